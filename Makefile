@@ -1,0 +1,56 @@
+# forcekit: every stage is a target of the same name; inputs are variables.
+#   make demo            set up, then run the pipeline on a simulated session
+#   make test            set up, then run the test suite
+#   make validate FILE=path/to/file.npz
+
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.forcekit-installed
+FK     := $(BIN)/forcekit
+OUT    ?= demo_out
+PYTEST_ARGS ?=
+
+.PHONY: setup system-deps test demo lint perf validate body-info clean help
+
+help:
+	@echo "make setup | test | demo | lint | perf | validate FILE=... | body-info [JSON=1]"
+
+# Debian packages that the Python wheels need at run time (open3d: libusb).
+system-deps:
+	@if ldconfig -p | grep -q 'libusb-1.0.so.0'; then :; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	  echo "installing libusb-1.0-0 (needed by open3d)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
+	else echo "warning: libusb-1.0-0 is missing and this is not root; install it for open3d" >&2; fi
+
+$(STAMP): pyproject.toml constraints.txt
+	$(MAKE) system-deps
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade "pip==26.3"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[ray,server,dev]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+demo: setup
+	$(FK) demo --out $(OUT)
+
+lint: setup
+	$(BIN)/ruff check core schemas capture processing augmentation baselines benchmark forcekit tests
+
+perf: setup
+	$(BIN)/python -m tests.perf --out perf_out
+
+validate: setup
+	@test -n "$(FILE)" || { echo "usage: make validate FILE=path" >&2; exit 2; }
+	$(FK) validate $(FILE)
+
+body-info: setup
+	$(FK) body info $(if $(JSON),--json,)
+
+clean:
+	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info
