@@ -1,0 +1,304 @@
+"""The SMPL-family body model: shape and pose blend shapes, joint regressor,
+forward kinematics along the kinematic tree, linear blend skinning.
+
+One implementation serves numpy (evaluation, float64) and torch (fitting,
+autograd; any float dtype and device): pass numpy arrays and get numpy back,
+pass tensors and get tensors. Both follow SMPL (Loper et al. 2015):
+
+    v_shaped = v_template + shapedirs . betas
+    J        = J_regressor . v_shaped                     (rest joints)
+    v_posed  = v_shaped + posedirs . (R_j - I)_{j >= 1}   (pose blend shapes)
+    G_j      = G_parent(j) . [R_j | J_j - J_parent(j)]    (forward kinematics)
+    v        = sum_j w_vj (G_j - [0 | G_j J_j]) v_posed + trans
+
+Frame: metres, world y up; the model's rest pose faces +z (SMPL's T-pose).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from array_api_compat import is_torch_array
+
+from core.array_ns import as_array, eye, namespace, to_numpy
+from core.body import anthropometry
+from core.body.skeleton import NUM_BODY_JOINTS, joint_names_for
+from core.errors import BodyModelError
+from core.hashing import sha256_arrays
+from core.rotations import axis_angle_to_matrix
+from core.transforms import make_transform
+
+
+@dataclass
+class BodyOutput:
+    """Result of posing a body model (batch size B; numpy or torch).
+
+    vertices : (B, V, 3) metres, world
+    joints : (B, J, 3) metres, world (posed joint centres)
+    transforms : (B, J, 4, 4) world-from-joint: global joint rotation, posed joint position
+    rest_joints : (B, J, 3) metres, model frame, shaped rest pose (no translation)
+    rest_vertices : (B, V, 3) metres, shaped rest pose (no pose, no translation)
+    """
+
+    vertices: Any
+    joints: Any
+    transforms: Any
+    rest_joints: Any
+    rest_vertices: Any
+
+    @property
+    def body_joints(self):
+        """(B, 22, 3): the 22 SMPL body joints (what the benchmark scores)."""
+        return self.joints[..., :NUM_BODY_JOINTS, :]
+
+
+@dataclass(eq=False)
+class BodyModel:
+    """A loaded SMPL, SMPL-H or stand-in model (arrays as numpy, float64).
+
+    v_template : (V, 3) metres, rest pose, y up, facing +z
+    shapedirs : (V, 3, S) metres per unit beta
+    posedirs : (V, 3, 9 (J-1)) or None (no pose blend shapes)
+    J_regressor : (J, V) joint = J_regressor @ vertices
+    weights : (V, J) skinning weights, rows sum to 1
+    parents : (J,) int, -1 for the root
+    faces : (F, 3) int, vertex indices, outward (counter-clockwise) winding
+    """
+
+    name: str
+    kind: str
+    gender: str
+    v_template: np.ndarray
+    shapedirs: np.ndarray
+    posedirs: np.ndarray | None
+    J_regressor: np.ndarray
+    weights: np.ndarray
+    parents: np.ndarray
+    faces: np.ndarray
+    source: str = ""
+    joint_names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        v = self.v_template.shape[0]
+        j = self.parents.shape[0]
+        checks = {
+            "v_template": (self.v_template.shape, (v, 3)),
+            "shapedirs": (self.shapedirs.shape[:2], (v, 3)),
+            "J_regressor": (self.J_regressor.shape, (j, v)),
+            "weights": (self.weights.shape, (v, j)),
+        }
+        if self.posedirs is not None:
+            checks["posedirs"] = (self.posedirs.shape, (v, 3, 9 * (j - 1)))
+        for key, (got, want) in checks.items():
+            if tuple(got) != tuple(want):
+                raise BodyModelError(f"{self.source or self.name}: '{key}' has shape {got}, "
+                                     f"expected {want}")
+        if self.faces.ndim != 2 or self.faces.shape[1] != 3 or self.faces.max() >= v:
+            raise BodyModelError(f"{self.source or self.name}: 'f' must be (F, 3) indices < {v}")
+        for j_, p in enumerate(self.parents[1:], start=1):
+            if not 0 <= p < j_:
+                raise BodyModelError(f"{self.source or self.name}: joint {j_} has parent {p}; "
+                                     "parents must precede their children")
+        if not self.joint_names:
+            self.joint_names = joint_names_for(j)
+
+    # ------------------------------------------------------------------ facts
+    @property
+    def num_joints(self) -> int:
+        return int(self.parents.shape[0])
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.v_template.shape[0])
+
+    @property
+    def num_betas(self) -> int:
+        return int(self.shapedirs.shape[2])
+
+    @functools.cached_property
+    def hash(self) -> str:
+        """SHA-256 (first 16 hex digits) of the arrays that define the model."""
+        arrays = {
+            "v_template": self.v_template, "shapedirs": self.shapedirs,
+            "J_regressor": self.J_regressor, "weights": self.weights,
+            "parents": self.parents, "faces": self.faces,
+        }
+        if self.posedirs is not None:
+            arrays["posedirs"] = self.posedirs
+        return sha256_arrays(arrays)[:16]
+
+    @property
+    def id(self) -> str:
+        """``name@hash``: what every output records as its body model."""
+        return f"{self.name}@{self.hash}"
+
+    @functools.cached_property
+    def segments(self) -> list[anthropometry.Segment]:
+        return anthropometry.segments_for(self.num_joints)
+
+    @functools.cached_property
+    def landmarks(self) -> dict[str, int]:
+        return anthropometry.landmark_vertices(self.v_template, self.weights)
+
+    # ---------------------------------------------------------------- arrays
+    def _arrays(self, like: Any) -> dict[str, Any]:
+        if not is_torch_array(like):
+            return self._np_arrays
+        key = (like.dtype, like.device)
+        cache = self.__dict__.setdefault("_torch_cache", {})
+        if key not in cache:
+            cache[key] = {k: as_array(v, like=like) for k, v in self._np_arrays.items()}
+        return cache[key]
+
+    @functools.cached_property
+    def _np_arrays(self) -> dict[str, np.ndarray]:
+        v, s = self.num_vertices, self.num_betas
+        out = {
+            "v_template": self.v_template,
+            "shapedirs": np.ascontiguousarray(self.shapedirs.reshape(v * 3, s).T),
+            "J_regressor": self.J_regressor,
+            "weights": self.weights,
+        }
+        if self.posedirs is not None:
+            out["posedirs"] = np.ascontiguousarray(self.posedirs.reshape(v * 3, -1).T)
+        return out
+
+    # ------------------------------------------------------------------ posing
+    def _prepare(self, pose, betas, trans):
+        pose = as_array(pose)
+        xp = namespace(pose)
+        single = pose.ndim == 1
+        if single:
+            pose = pose[None]
+        b = pose.shape[0]
+        pose = xp.reshape(pose, (b, -1, 3))
+        pose = self._fit_joint_count(pose, xp)
+        if betas is None:
+            betas = xp.zeros((b, 0), dtype=pose.dtype)
+        betas = as_array(betas, like=pose)
+        if betas.ndim == 1:
+            betas = xp.broadcast_to(betas[None], (b, betas.shape[0]))
+        if betas.shape[-1] > self.num_betas:
+            raise BodyModelError(f"{self.name}: {betas.shape[-1]} shape coefficients given, "
+                                 f"the model has {self.num_betas}")
+        if trans is None:
+            trans = xp.zeros((b, 3), dtype=pose.dtype)
+        trans = as_array(trans, like=pose)
+        if trans.ndim == 1:
+            trans = xp.broadcast_to(trans[None], (b, 3))
+        return pose, betas, trans, single, xp
+
+    def _fit_joint_count(self, pose, xp):
+        j, jm = pose.shape[1], self.num_joints
+        if j == jm:
+            return pose
+        if j < jm and j >= NUM_BODY_JOINTS:
+            if j == 24 and jm == 52:  # SMPL pose on SMPL-H: SMPL's hand joints carry no fingers
+                pose = pose[:, :NUM_BODY_JOINTS]
+            pad = xp.zeros((pose.shape[0], jm - pose.shape[1], 3), dtype=pose.dtype)
+            return xp.concat([pose, pad], axis=1)
+        if j == 52 and jm == 24:  # SMPL-H pose on SMPL: drop the fingers
+            pad = xp.zeros((pose.shape[0], 2, 3), dtype=pose.dtype)
+            return xp.concat([pose[:, :NUM_BODY_JOINTS], pad], axis=1)
+        raise BodyModelError(f"{self.name}: pose has {j} joints, the model has {jm} "
+                             f"(accepted: {NUM_BODY_JOINTS} to {jm}, or 24/52 SMPL/SMPL-H)")
+
+    def shaped(self, betas, like: Any = None):
+        """Rest-pose vertices and joints for shape coefficients.
+
+        betas : (B, S') with S' <= num_betas  ->  ((B, V, 3), (B, J, 3)) metres.
+        """
+        betas = as_array(betas, like=like)
+        if betas.ndim == 1:
+            betas = betas[None]
+        a = self._arrays(betas)
+        xp = namespace(betas)
+        s = betas.shape[-1]
+        v = a["v_template"] + xp.reshape(betas @ a["shapedirs"][:s], (betas.shape[0], -1, 3))
+        return v, a["J_regressor"] @ v
+
+    def forward(self, pose, betas=None, trans=None) -> BodyOutput:
+        """Pose the model.
+
+        pose : (B, J'*3) or (B, J', 3) axis-angle radians, SMPL joint order,
+            J' = 22 (body only), 24 (SMPL) or 52 (SMPL-H); missing joints are zero.
+            A single unbatched pose (J'*3,) is accepted and returns unbatched arrays.
+        betas : (B, S') or (S',) shape coefficients, S' <= num_betas (missing: zero)
+        trans : (B, 3) or (3,) metres, world translation of the model frame
+        numpy in -> numpy (float64) out; torch in -> torch out, differentiable.
+        """
+        pose, betas, trans, single, xp = self._prepare(pose, betas, trans)
+        a = self._arrays(pose)
+        b, j = pose.shape[0], self.num_joints
+        v_shaped, rest_j = self.shaped(betas, like=pose)
+        if v_shaped.shape[0] != b:
+            v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
+            rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
+        rot = axis_angle_to_matrix(pose)
+        v_posed = v_shaped
+        if "posedirs" in a:
+            feat = xp.reshape(rot[:, 1:] - eye(3, like=rot), (b, 9 * (j - 1)))
+            v_posed = v_shaped + xp.reshape(feat @ a["posedirs"], (b, -1, 3))
+        parents = self.parents
+        rel = xp.concat([rest_j[:, :1], rest_j[:, 1:] - rest_j[:, parents[1:]]], axis=1)
+        local = make_transform(rot, rel)
+        chain = [local[:, 0]]
+        for k in range(1, j):
+            chain.append(chain[int(parents[k])] @ local[:, k])
+        g = xp.stack(chain, axis=1)
+        posed_j = g[:, :, :3, 3]
+        corr = (g[:, :, :3, :3] @ rest_j[..., None])[..., 0]
+        skin = xp.concat([g[:, :, :3, :3], (posed_j - corr)[..., None]], axis=-1)  # (B,J,3,4)
+        t = xp.reshape(a["weights"] @ xp.reshape(skin, (b, j, 12)), (b, -1, 3, 4))
+        verts = (t[..., :3] @ v_posed[..., None])[..., 0] + t[..., 3]
+        tr = trans[:, None, :]
+        g_world = make_transform(g[..., :3, :3], posed_j + tr)
+        out = BodyOutput(verts + tr, posed_j + tr, g_world, rest_j, v_shaped)
+        if single:
+            out = BodyOutput(*(x[0] for x in (out.vertices, out.joints, out.transforms,
+                                              out.rest_joints, out.rest_vertices)))
+        return out
+
+    __call__ = forward
+
+    def regress_joints(self, vertices):
+        """vertices : (..., V, 3) metres  ->  (..., J, 3) = J_regressor @ vertices."""
+        return self._arrays(as_array(vertices))["J_regressor"] @ as_array(vertices)
+
+    # ------------------------------------------------------------ mass, CoM
+    def center_of_mass(self, out: BodyOutput):
+        """Whole-body centre of mass of a posed body, from de Leva's segment table.
+
+        out : a :class:`BodyOutput` of this model  ->  (B, 3) metres, world
+        (unbatched (3,) for an unbatched output).
+        """
+        xp = namespace(out.joints)
+        ids = self.landmarks
+        com_rest = anthropometry.segment_com_rest(self.segments, out.rest_joints,
+                                                  out.rest_vertices, ids)
+        return anthropometry.whole_body_com(self.segments, com_rest, out.rest_joints,
+                                            out.transforms) + xp.zeros_like(out.joints[..., 0, :])
+
+    def segment_mass_fractions(self) -> dict[str, float]:
+        """Segment name -> fraction of body mass (sums to 1)."""
+        return {s.name: s.mass_fraction for s in self.segments}
+
+    def rest_height(self, betas=None) -> float:
+        """Vertical extent of the rest mesh (metres): head top to sole."""
+        v, _ = self.shaped(np.zeros((1, 0)) if betas is None else betas)
+        v = to_numpy(v)[0]
+        return float(v[:, 1].max() - v[:, 1].min())
+
+    def volume(self, betas=None) -> float:
+        """Volume of the closed rest mesh (cubic metres), by the divergence theorem."""
+        v, _ = self.shaped(np.zeros((1, 0)) if betas is None else betas)
+        tri = to_numpy(v)[0][self.faces]
+        return float(abs(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum())
+                     / 6.0)
+
+    def mass_kg(self, betas=None) -> float:
+        """Body mass estimated from the mesh volume at the table's body density."""
+        return self.volume(betas) * anthropometry.BODY_DENSITY_KG_M3
