@@ -1,0 +1,241 @@
+"""Contracts for NPZ files: every key with its shape, dtype, units and frame.
+
+A :class:`Field` documents one key; an :class:`NpzContract` checks a file
+(loaded with ``allow_pickle=False``) and returns every violation as a
+:class:`~core.errors.SchemaError` naming the file, the key, the frame where
+it applies, what was expected and what was found.
+
+Shapes mix integers and symbols: ``("T", 22, 3)``. A symbol is bound by the
+first key that uses it and must agree in every other key; a contract can
+restrict a symbol to a set of values (``{"P": (66, 72, 156)}``). Keys may
+hold a ``{name}`` placeholder (``joints/{seq}``) to describe a family.
+"""
+
+from __future__ import annotations
+
+import re
+import zipfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.errors import SchemaError
+
+DTYPES = ("float", "int", "bool", "str")
+EXTRA_PREFIX = "extra/"
+"""Keys under this prefix are free for tools to add; contracts ignore them."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """One NPZ key.
+
+    key : name, possibly with one ``{placeholder}``
+    shape : dims, ints or symbols (``"T"``: frames); ``()`` for a scalar
+    dtype : ``float`` | ``int`` | ``bool`` | ``str``
+    doc : what it holds; units : e.g. ``m``, ``rad``, ``N``; frame : coordinate frame
+    required : whether the key must be present
+    finite : floats must be finite (NaN allowed only where ``nan_unless`` is False)
+    value_range : inclusive (low, high) bounds for numbers
+    choices : allowed values for strings
+    nan_unless : name of a bool key of shape (T, ...) that marks where values are required
+    """
+
+    key: str
+    shape: tuple[int | str, ...]
+    dtype: str
+    doc: str
+    units: str = ""
+    frame: str = ""
+    required: bool = True
+    finite: bool = True
+    value_range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    nan_unless: str | None = None
+
+    def describe(self) -> str:
+        dims = ", ".join(str(d) for d in self.shape)
+        extra = ", ".join(x for x in (self.units, self.frame) if x)
+        return f"{self.key}: ({dims}) {self.dtype}" + (f", {extra}" if extra else "")
+
+    def pattern(self) -> re.Pattern[str] | None:
+        if "{" not in self.key:
+            return None
+        return re.compile("^" + re.sub(r"\\\{\w+\\\}", r"(.+)", re.escape(self.key)) + "$")
+
+
+def _kind_ok(arr: np.ndarray, dtype: str) -> bool:
+    k = arr.dtype.kind
+    return {"float": k == "f", "int": k in "iu", "bool": k == "b", "str": k == "U"}[dtype]
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join(str(d) for d in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+CrossCheck = Callable[[Mapping[str, np.ndarray], str], list[SchemaError]]
+
+
+@dataclass
+class NpzContract:
+    """A versioned NPZ layout: fields, allowed symbol values and cross-key checks."""
+
+    name: str
+    version: str
+    fields: list[Field]
+    symbols: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    checks: list[CrossCheck] = field(default_factory=list)
+    group_by_placeholder: bool = False
+
+    def field(self, key: str) -> Field:
+        return next(f for f in self.fields if f.key == key)
+
+    # -------------------------------------------------------------- reading
+    def load(self, path: str | Path) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
+        """Read every array of ``path`` without pickle; unreadable keys become errors."""
+        path = Path(path)
+        errors: list[SchemaError] = []
+        data: dict[str, np.ndarray] = {}
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                for key in z.files:
+                    try:
+                        data[key] = z[key]
+                    except ValueError:
+                        errors.append(SchemaError(path, key, "a numeric or string array "
+                                                  "(no pickle)", "a pickled object array"))
+        except FileNotFoundError:
+            errors.append(SchemaError(path, None, "an existing .npz file", "no such file"))
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+            errors.append(SchemaError(path, None, "an NPZ (zip of .npy) archive",
+                                      f"unreadable data ({exc})"))
+        return data, errors
+
+    def validate_file(self, path: str | Path) -> list[SchemaError]:
+        data, errors = self.load(path)
+        if errors and not data:
+            return errors
+        return errors + self.validate(data, str(path))
+
+    # ----------------------------------------------------------- validation
+    def validate(self, data: Mapping[str, np.ndarray], file: str | None = None
+                 ) -> list[SchemaError]:
+        """All violations of the contract by ``data`` (an empty list when valid)."""
+        errors: list[SchemaError] = []
+        version = data.get("schema_version")
+        if version is not None and str(np.asarray(version)) != self.version:
+            errors.append(SchemaError(file, "schema_version", f"'{self.version}'",
+                                      f"'{np.asarray(version)}'"))
+        plain = [f for f in self.fields if f.pattern() is None]
+        families = [f for f in self.fields if f.pattern() is not None]
+        bound: dict[str, int] = {}
+        for f in plain:
+            if f.key not in data:
+                if f.required:
+                    errors.append(SchemaError(file, f.key, f.describe(), "the key is missing"))
+                continue
+            errors += self._check(f, f.key, np.asarray(data[f.key]), data, bound, file)
+        known = {f.key for f in plain}
+        groups: dict[str, dict[str, int]] = {}
+        for key in data:
+            if key in known:
+                continue
+            for f in families:
+                m = f.pattern().match(key)
+                if m:
+                    local = groups.setdefault(m.group(1), dict(bound))
+                    errors += self._check(f, key, np.asarray(data[key]), data, local, file)
+                    break
+            else:
+                if not key.startswith(EXTRA_PREFIX):
+                    errors.append(SchemaError(file, key, "one of the contract's keys ("
+                                              + ", ".join(f.key for f in self.fields)
+                                              + f") or a key under '{EXTRA_PREFIX}'",
+                                              "an unknown key"))
+        for f in families:
+            if f.required:
+                for name in groups:
+                    key = f.key.replace(f.key[f.key.index("{"):f.key.index("}") + 1], name)
+                    if key not in data:
+                        errors.append(SchemaError(file, key, f.describe(), "the key is missing"))
+        if not errors:
+            for check in self.checks:
+                errors += check(data, file)
+        return errors
+
+    def _check(self, f: Field, key: str, arr: np.ndarray, data: Mapping[str, np.ndarray],
+               bound: dict[str, int], file: str | None) -> list[SchemaError]:
+        if not _kind_ok(arr, f.dtype):
+            return [SchemaError(file, key, f"dtype {f.dtype} ({f.describe()})",
+                                f"dtype {arr.dtype}")]
+        shape_err = self._check_shape(f, key, arr.shape, bound, file)
+        if shape_err:
+            return [shape_err]
+        if f.dtype == "str" and f.choices is not None:
+            values = np.unique(arr)
+            bad = [str(v) for v in values if str(v) not in f.choices]
+            if bad:
+                return [SchemaError(file, key, f"one of {list(f.choices)}", repr(bad[0]))]
+        if f.dtype == "float" and f.finite:
+            ok = np.isfinite(arr)
+            if f.nan_unless is not None and f.nan_unless in data:
+                mask = np.asarray(data[f.nan_unless]).astype(bool)
+                if mask.shape == arr.shape[: mask.ndim]:
+                    ok = ok | ~mask.reshape(mask.shape + (1,) * (arr.ndim - mask.ndim))
+            if not ok.all():
+                return [self._frame_error(f, key, ~ok, "finite values", "NaN or inf", file)]
+        if f.value_range is not None and f.dtype in ("float", "int") and arr.size:
+            lo, hi = f.value_range
+            bad = np.isfinite(arr) & ((arr < lo) | (arr > hi)) if f.dtype == "float" else (
+                (arr < lo) | (arr > hi))
+            if bad.any():
+                first = arr[bad].flat[0]
+                return [self._frame_error(f, key, bad, f"values in [{lo}, {hi}]",
+                                          f"{first!r}", file)]
+        return []
+
+    def _check_shape(self, f: Field, key: str, shape: tuple[int, ...], bound: dict[str, int],
+                     file: str | None) -> SchemaError | None:
+        want = _shape_text(f.shape)
+        if len(shape) != len(f.shape):
+            return SchemaError(file, key, f"shape {want}", f"shape {_shape_text(shape)}")
+        for dim, size in zip(f.shape, shape, strict=True):
+            if isinstance(dim, int):
+                if dim != size:
+                    return SchemaError(file, key, f"shape {want}", f"shape {_shape_text(shape)}")
+                continue
+            allowed = self.symbols.get(dim)
+            if allowed is not None and size not in allowed:
+                return SchemaError(file, key, f"shape {want} with {dim} in {list(allowed)}",
+                                   f"shape {_shape_text(shape)}")
+            if dim in bound and bound[dim] != size:
+                return SchemaError(file, key, f"shape {want} with {dim} = {bound[dim]} "
+                                   "(as in the keys before it)", f"shape {_shape_text(shape)}")
+            bound.setdefault(dim, size)
+        return None
+
+    @staticmethod
+    def _frame_error(f: Field, key: str, bad: np.ndarray, expected: str, actual: str,
+                     file: str | None) -> SchemaError:
+        frame = None
+        if f.shape and f.shape[0] == "T" and bad.ndim >= 1:
+            frame = int(np.argwhere(bad)[0][0])
+        return SchemaError(file, key, expected, actual, frame=frame)
+
+    def describe(self) -> str:
+        """Markdown table of the contract (for docs and ``--help``)."""
+        rows = [f"### {self.name} (`{self.version}`)", "",
+                "| key | shape | dtype | units | frame | required | meaning |",
+                "|---|---|---|---|---|---|---|"]
+        for f in self.fields:
+            rows.append(f"| `{f.key}` | {_shape_text(f.shape)} | {f.dtype} | {f.units} | "
+                        f"{f.frame} | {'yes' if f.required else 'no'} | {f.doc} |")
+        return "\n".join(rows)
+
+
+def scalar_text(data: Mapping[str, Any], key: str, default: str = "") -> str:
+    """A 0-d string array as ``str`` (``default`` when absent)."""
+    return str(np.asarray(data[key])) if key in data else default
