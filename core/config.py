@@ -1,0 +1,45 @@
+"""Documented configuration fields, shared by every stage's config dataclass.
+
+A stage's configuration is a dataclass whose fields are made with
+:func:`option`, which stores the field's documentation; ``forcekit``
+generates the command line from these dataclasses. No configuration is
+read from the environment or from files at import time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+_MISSING = dataclasses.MISSING
+
+
+def option(default: Any = _MISSING, help: str = "", *, positional: bool = False,
+           flag: str | None = None, default_factory: Any = _MISSING,
+           affects_output: bool = True) -> Any:
+    """A documented dataclass field.
+
+    default : omitted -> the argument is required
+    help : the field's documentation (shown by ``--help``)
+    positional : a positional command-line argument
+    flag : the option's name if not ``--field-name``
+    affects_output : ``False`` for fields such as ``workers`` that never
+        change what a stage writes (left out of up-to-date checks)
+    """
+    meta = {"help": help, "positional": positional, "flag": flag,
+            "affects_output": affects_output}
+    if default_factory is not _MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def to_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
+    """A JSON-ready dict of a config dataclass (paths as strings)."""
+    out = {}
+    for f in dataclasses.fields(config):
+        if only_output_fields and not f.metadata.get("affects_output", True):
+            continue
+        v = getattr(config, f.name)
+        out[f.name] = str(v) if isinstance(v, Path) else v
+    return out

@@ -1,0 +1,5 @@
+import sys
+
+from forcekit.cli import main
+
+sys.exit(main())

@@ -1,0 +1,82 @@
+"""The ``forcekit`` command: one entry point, sub-commands generated from the
+stages' configuration dataclasses.
+
+Library code raises :class:`~core.errors.ForcekitError`; only here are errors
+turned into a message on stderr and an exit code (1, or 2 for bad
+configuration; 130 on Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from core.errors import ForcekitError
+from forcekit.config import add_arguments, from_namespace
+
+
+@dataclass(frozen=True)
+class Command:
+    """A sub-command: words (``("body", "info")``), its config dataclass, the
+    function that runs it (returns an exit code or ``None`` for 0), one-line help."""
+
+    words: tuple[str, ...]
+    config: type
+    run: Callable[[Any], int | None]
+    help: str
+
+
+def all_commands() -> list[Command]:
+    from forcekit.commands import body, demo, validate
+
+    return [*body.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
+
+
+def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:
+    commands = list(commands or all_commands())
+    parser = argparse.ArgumentParser(
+        prog="forcekit",
+        description="Toolkit and benchmark for physics-aware human-object interaction data.",
+    )
+    from core.provenance import code_version
+
+    parser.add_argument("--version", action="version", version=code_version())
+    subs = parser.add_subparsers(dest="_command", metavar="COMMAND")
+    subs.required = True
+    groups: dict[tuple[str, ...], Any] = {(): subs}
+    for cmd in commands:
+        parent = ()
+        for word in cmd.words[:-1]:
+            key = (*parent, word)
+            if key not in groups:
+                grp = groups[parent].add_parser(word, help=f"{word} commands")
+                groups[key] = grp.add_subparsers(dest=f"_{'_'.join(key)}", metavar="COMMAND")
+                groups[key].required = True
+            parent = key
+        p = groups[parent].add_parser(cmd.words[-1], help=cmd.help, description=cmd.help)
+        add_arguments(p, cmd.config)
+        p.set_defaults(_run=cmd)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    cmd: Command = ns._run
+    try:
+        config = from_namespace(cmd.config, ns)
+        code = cmd.run(config)
+    except ForcekitError as err:
+        print(f"forcekit {' '.join(cmd.words)}: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of ``forcekit``, one module per group."""

@@ -1,0 +1,137 @@
+"""``forcekit demo``: run every stage that exists, end to end, and say where
+each output is.
+
+It grows with the toolkit. Today: the body model (stand-in unless
+``FORCEKIT_BODY_MODELS`` has SMPL files), its rest mesh, the ``body pose``
+stage over FORCE-release motion (the sample, when ``--release`` points at
+it) run twice to show that up-to-date work is skipped, and the schema
+validator on a processed sequence made from that motion.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core.atomic_io import atomic_save_npz
+from core.body import load_body_model
+from core.config import option
+from core.errors import ConfigError
+from forcekit.cli import Command
+from forcekit.commands.body import BodyMeshConfig, body_info, run_mesh
+from forcekit.runner import run_stage
+from processing.motion_joints import BodyPoseConfig, BodyPoseStage
+from schemas import processed, validate_path
+
+
+@dataclass
+class DemoConfig:
+    """Configuration of ``forcekit demo``."""
+
+    out: Path = option(Path("demo_out"), "folder for every output of the demo")
+    release: Path | None = option(None, "a FORCE release folder (with force_npz/) to take "
+                                  "motion from; without it a motion is synthesised")
+    sequences: int = option(3, "how many release sequences to pose")
+
+
+def _synthetic_motion(path: Path, frames: int = 120, fps: float = 30.0) -> Path:
+    """A swinging-arms, bending-knees motion in the FORCE layout (for demos without data)."""
+    t = np.arange(frames) / fps
+    pose = np.zeros((frames, 156))
+    pose[:, 16 * 3 + 2] = -1.2 + 0.4 * np.sin(2 * np.pi * t)   # left shoulder down and up
+    pose[:, 17 * 3 + 2] = 1.2 - 0.4 * np.sin(2 * np.pi * t)    # right shoulder
+    pose[:, 4 * 3] = 0.6 * (1 - np.cos(2 * np.pi * 0.5 * t))   # left knee bends
+    trans = np.stack([0.3 * t, np.full(frames, 0.97), np.zeros(frames)], axis=1)
+    atomic_save_npz(path, {"smpl_pose": pose.astype(np.float32),
+                           "smpl_trans": trans.astype(np.float32),
+                           "obj_pose": np.zeros((frames, 3), np.float32),
+                           "obj_trans": np.zeros((frames, 3), np.float32)})
+    return path
+
+
+def _processed_from(body_npz: Path, motion_npz: Path, out: Path, model_id: str) -> Path:
+    """A processed-sequence NPZ with the motion's body and object and neutral labels."""
+    z, b = np.load(motion_npz), np.load(body_npz)
+    t = z["smpl_pose"].shape[0]
+    actions = np.zeros((t, 5), np.float32)
+    actions[:, 0] = 1.0
+    return atomic_save_npz(out, {
+        "schema_version": processed.VERSION, "sequence_id": motion_npz.stem,
+        "fps": np.float64(b["fps"]), "body_model": model_id, "gender": "neutral",
+        "betas": np.zeros(0, np.float32), "poses": z["smpl_pose"], "trans": z["smpl_trans"],
+        "joints": b["body_joints"], "obj_id": "unknown", "obj_rot": z["obj_pose"],
+        "obj_trans": z["obj_trans"], "contacts": np.zeros((t, 2), bool),
+        "contact_points": np.full((t, 2, 3), np.nan, np.float32), "actions": actions,
+        "human_force": np.zeros((t, 3), np.float32), "resistance": np.zeros(t, np.float32),
+        "added_mass_kg": np.float64(0.0), "outcome": "success",
+        "world_frame": "source frame (not yet gravity-aligned: the FORCE import does that)",
+        "world_from_source": np.eye(4), "provenance": json.dumps({"made_by": "forcekit demo"}),
+    })
+
+
+def run_demo(cfg: DemoConfig) -> int:
+    out = Path(cfg.out)
+    t0 = time.perf_counter()
+    steps: list[tuple[str, str]] = []
+
+    info = body_info()
+    print(f"[1/5] body model: {info['id']} ({info['kind']}), {info['joints']} joints, "
+          f"height {info['height_m']:.3f} m, mass {info['mass_kg']:.1f} kg")
+    steps.append(("body model", info["source"]))
+
+    mesh = out / "body" / f"{info['name']}_rest.ply"
+    run_mesh(BodyMeshConfig(out=mesh))
+    steps.append(("rest mesh", str(mesh)))
+
+    motion_dir = out / "motion"
+    motion_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.release is not None:
+        src = Path(cfg.release) / "force_npz"
+        files = sorted(src.glob("*.npz"), key=lambda p: p.stat().st_size)[: cfg.sequences]
+        if not files:
+            raise ConfigError(f"{src}: no FORCE motion files (expected force_npz/*.npz)")
+        for f in files:
+            link = motion_dir / f.name
+            if not link.exists():
+                link.symlink_to(f.resolve())
+        print(f"[2/5] motion: {len(files)} FORCE release sequence(s) from {src}")
+    else:
+        _synthetic_motion(motion_dir / "synthetic_walk.npz")
+        print("[2/5] motion: no --release given, synthesised one motion in FORCE layout")
+    steps.append(("motion", str(motion_dir)))
+
+    pose_cfg = BodyPoseConfig(motion=motion_dir, out=out / "body_pose", progress=False)
+    first = run_stage(BodyPoseStage(), pose_cfg, progress=False)
+    second = run_stage(BodyPoseStage(), pose_cfg, progress=False)
+    print(f"[3/5] body pose stage: {first.summary()}")
+    print(f"      rerun:           {second.summary()}")
+    steps.append(("joints + centre of mass", str(pose_cfg.out)))
+
+    model = load_body_model()
+    proc_dir = out / "processed"
+    made = []
+    for item in BodyPoseStage().plan(pose_cfg):
+        made.append(_processed_from(item.outputs[0], item.inputs[0],
+                                    proc_dir / f"{item.id}.npz", model.id))
+    results = [validate_path(p) for p in made]
+    ok = sum(1 for _, errs in results if not errs)
+    print(f"[4/5] processed-sequence NPZ written and validated: {ok}/{len(made)} valid")
+    for p, (_, errs) in zip(made, results, strict=True):
+        for e in errs:
+            print(f"      {p.name}: {e.message()}")
+    steps.append(("processed sequences (neutral labels)", str(proc_dir)))
+
+    print(f"[5/5] done in {time.perf_counter() - t0:.1f} s. Outputs:")
+    for what, where in steps:
+        print(f"      {what:<38} {where}")
+    print("      Not in the demo yet (later issues): simulated rig, calibration, sync, "
+          "tracking, augmentation, export, splits, baselines, scoring.")
+    return 0 if ok == len(made) else 1
+
+
+COMMANDS = [Command(("demo",), DemoConfig, run_demo,
+                    "run every stage that exists on a small example and say where outputs are")]

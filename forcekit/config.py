@@ -1,0 +1,73 @@
+"""The command line, generated from the stages' configuration dataclasses.
+
+Each field carries its documentation in ``metadata["help"]`` (made with
+:func:`core.config.option`), and its type decides the argument: ``bool`` becomes
+``--x/--no-x``, ``Literal[...]`` a choice, ``Path``/``int``/``float``/``str``
+a typed value, ``list[T]`` several values. A field made with
+``positional=True`` is a positional argument. Nothing is read from the
+environment or from files at import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+from core.config import option, to_dict  # noqa: F401  (re-exported)
+
+_MISSING = dataclasses.MISSING
+
+
+def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
+    if get_origin(tp) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], True
+    return tp, False
+
+
+def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """Add one argument per field of the dataclass ``cls`` to ``parser``."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp, _ = _unwrap_optional(hints[f.name])
+        meta = f.metadata
+        help_text = meta.get("help", "")
+        has_default = f.default is not _MISSING or f.default_factory is not _MISSING
+        default = f.default if f.default is not _MISSING else (
+            f.default_factory() if f.default_factory is not _MISSING else None)
+        kwargs: dict[str, Any] = {"help": help_text + (f" (default: {default})"
+                                                       if has_default and default not in
+                                                       (None, "", []) else "")}
+        if get_origin(tp) is Literal:
+            kwargs["choices"] = list(get_args(tp))
+            kwargs["type"] = type(get_args(tp)[0])
+        elif get_origin(tp) is list:
+            kwargs["nargs"] = "+"
+            kwargs["type"] = get_args(tp)[0]
+        elif tp is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif tp in (int, float, str, Path):
+            kwargs["type"] = tp
+        else:
+            raise TypeError(f"{cls.__name__}.{f.name}: unsupported option type {tp}")
+        if meta.get("positional"):
+            if has_default:
+                kwargs["nargs"] = "?"
+                kwargs["default"] = default
+            parser.add_argument(f.name, metavar=f.name.upper(), **kwargs)
+            continue
+        flag = meta.get("flag") or "--" + f.name.replace("_", "-")
+        if has_default:
+            kwargs["default"] = default
+        else:
+            kwargs["required"] = True
+        parser.add_argument(flag, dest=f.name, **kwargs)
+
+
+def from_namespace(cls: type, ns: argparse.Namespace) -> Any:
+    """Build the dataclass ``cls`` from parsed arguments."""
+    return cls(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(cls)})

@@ -1,0 +1,212 @@
+"""The stage runner: map a stage over work items (the takes of a session, the
+sequences of a folder) with a local process pool.
+
+For every item the runner
+
+- skips it when it is up to date: a stamp records the hashes of its inputs,
+  the configuration, the stage's version and the hashes of its outputs, and
+  all of them still match;
+- otherwise runs it; the stage writes its outputs atomically (temp file and
+  rename, :mod:`core.atomic_io`), and the runner then writes the stamp,
+  also atomically. A run killed part-way leaves finished items stamped and
+  the unfinished one unstamped, so the next run resumes where it stopped;
+- records provenance (inputs' hashes, config, code version, outputs' hashes,
+  time taken) in the stamp, ``<output folder>/.forcekit/<stage>/<item>.json``.
+
+A failing item does not stop the others; the runner raises one
+:class:`~core.errors.StageError` naming every failed item at the end.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from core.atomic_io import atomic_write_json
+from core.config import to_dict
+from core.errors import ForcekitError, StageError
+from core.hashing import sha256_file, sha256_json
+from core.provenance import code_version
+from core.stage import Stage, WorkItem
+
+
+@dataclass
+class RunReport:
+    """What a run did: item ids that ran, were skipped, or failed (with reasons)."""
+
+    stage: str
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    outputs: list[Path] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def summary(self) -> str:
+        return (f"{self.stage}: {len(self.ran)} ran, {len(self.skipped)} up to date, "
+                f"{len(self.failed)} failed in {self.seconds:.1f} s")
+
+
+def _file_record(path: Path, previous: dict[str, Any] | None) -> dict[str, Any]:
+    st = path.stat()
+    same = previous and (previous.get("size"), previous.get("mtime_ns")) == (st.st_size,
+                                                                              st.st_mtime_ns)
+    if same:
+        return previous
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": sha256_file(path)}
+
+
+def _load_stamp(path: Path) -> dict[str, Any] | None:
+    import json
+
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+def _same_hashes(records: dict[str, Any], paths: Sequence[Path]) -> bool:
+    if set(records) != {str(p) for p in paths}:
+        return False
+    for p in paths:
+        if not p.exists():
+            return False
+        rec = records[str(p)]
+        if _file_record(p, rec)["sha256"] != rec["sha256"]:
+            return False
+    return True
+
+
+def is_up_to_date(stage: Stage, item: WorkItem, config_hash: str) -> bool:
+    """Whether ``item``'s stamp matches its inputs, config, stage version and outputs."""
+    stamp = _load_stamp(item.stamp_path(stage.name))
+    if not stamp or stamp.get("stage_version") != stage.version:
+        return False
+    if stamp.get("config_hash") != config_hash or stamp.get("params") != _jsonable(item.params):
+        return False
+    return _same_hashes(stamp.get("inputs", {}), item.inputs) and _same_hashes(
+        stamp.get("outputs", {}), item.outputs)
+
+
+def _jsonable(obj: Any) -> Any:
+    import json
+
+    return json.loads(json.dumps(obj, default=str, sort_keys=True))
+
+
+def _config_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
+    if dataclasses.is_dataclass(config):
+        return to_dict(config, only_output_fields)
+    return dict(config or {})
+
+
+def _execute(stage: Stage, item: WorkItem, config: Any) -> float:
+    start = time.perf_counter()
+    stage.process(item, config)
+    missing = [str(p) for p in item.outputs if not p.exists()]
+    if missing:
+        raise StageError(stage.name, item.id, f"did not write its declared outputs {missing}")
+    return time.perf_counter() - start
+
+
+def _write_stamp(stage: Stage, item: WorkItem, config: Any, config_hash: str,
+                 seconds: float) -> None:
+    previous = _load_stamp(item.stamp_path(stage.name)) or {}
+    old_in, old_out = previous.get("inputs", {}), previous.get("outputs", {})
+    atomic_write_json(item.stamp_path(stage.name), {
+        "stage": stage.name,
+        "stage_version": stage.version,
+        "item": item.id,
+        "params": _jsonable(item.params),
+        "config": _jsonable(_config_dict(config)),
+        "config_hash": config_hash,
+        "code_version": code_version(),
+        "inputs": {str(p): _file_record(p, old_in.get(str(p))) for p in item.inputs},
+        "outputs": {str(p): _file_record(p, old_out.get(str(p))) for p in item.outputs},
+        "seconds": round(seconds, 4),
+        "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+    })
+
+
+def config_hash_of(config: Any) -> str:
+    """Hash of the config fields that can change outputs (not workers, progress, ...)."""
+    return sha256_json(_config_dict(config, only_output_fields=True))
+
+
+def run_stage(stage: Stage, config: Any, *, workers: int = 1, force: bool = False,
+              progress: bool = True,
+              on_item: Callable[[str, str], None] | None = None) -> RunReport:
+    """Run ``stage`` over its planned items; see the module docstring.
+
+    workers : processes in the local pool (1: run in this process)
+    force : rerun items even when up to date
+    on_item : called with (item id, "ran" | "skipped" | "failed") as items finish
+    """
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    items = stage.plan(config)
+    ids = [it.id for it in items]
+    if len(set(ids)) != len(ids):
+        raise ForcekitError(f"stage '{stage.name}' planned duplicate item ids")
+    chash = config_hash_of(config)
+    report = RunReport(stage.name)
+    todo = []
+    for it in items:
+        missing = [str(p) for p in it.inputs if not p.exists()]
+        if missing:
+            report.failed[it.id] = f"missing input(s) {missing}"
+        elif not force and is_up_to_date(stage, it, chash):
+            report.skipped.append(it.id)
+            report.outputs += it.outputs
+        else:
+            todo.append(it)
+    bar = tqdm(total=len(items), desc=stage.name, unit="item", disable=not progress,
+               initial=len(report.skipped) + len(report.failed))
+
+    def finish(it: WorkItem, seconds: float | None, error: str | None) -> None:
+        if error is None:
+            _write_stamp(stage, it, config, chash, seconds or 0.0)
+            report.ran.append(it.id)
+            report.outputs += it.outputs
+        else:
+            report.failed[it.id] = error
+        if on_item:
+            on_item(it.id, "ran" if error is None else "failed")
+        bar.update(1)
+
+    def reason(exc: BaseException) -> str:
+        if isinstance(exc, ForcekitError):
+            return str(exc)
+        return f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_tb(exc.__traceback__))
+
+    if workers <= 1 or len(todo) <= 1:
+        for it in todo:
+            try:
+                finish(it, _execute(stage, it, config), None)
+            except Exception as exc:  # one item's failure must not stop the others
+                finish(it, None, reason(exc))
+    else:
+        with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_execute, stage, it, config): it for it in todo}
+            for fut in cf.as_completed(futures):
+                it = futures[fut]
+                try:
+                    finish(it, fut.result(), None)
+                except Exception as exc:
+                    finish(it, None, reason(exc))
+    bar.close()
+    report.seconds = time.perf_counter() - start
+    if report.failed:
+        detail = "; ".join(f"{k}: {v.splitlines()[0]}" for k, v in sorted(report.failed.items()))
+        err = StageError(stage.name, ",".join(sorted(report.failed)),
+                         f"{len(report.failed)} of {len(items)} item(s) failed: {detail}")
+        err.report = report
+        raise err
+    return report
