@@ -54,6 +54,8 @@ _SAFE = {
     ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "scalar"),
     ("numpy._core.multiarray", "scalar"), ("copy_reg", "_reconstructor"),
     ("copyreg", "_reconstructor"), ("__builtin__", "object"), ("builtins", "object"),
+    ("_codecs", "encode"), ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"), ("__builtin__", "set"), ("builtins", "set"),
 }
 
 

@@ -241,22 +241,38 @@ def skinning_weights(verts: np.ndarray, joints: np.ndarray, tau: float = 0.012,
     return w / w.sum(axis=1, keepdims=True)
 
 
-def joint_regressor(verts: np.ndarray, joints: np.ndarray, k: int = 40) -> np.ndarray:
-    """(52, V) sparse-in-effect regressor with ``J_regressor @ verts == joints`` exactly.
+def joint_regressor(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+                    min_count: int = 16) -> np.ndarray:
+    """(52, V) regressor with ``J_regressor @ verts == joints`` exactly.
 
-    For each joint the ``k`` nearest skin vertices get Gaussian weights, then
-    the least-norm correction that makes the weights sum to 1 and reproduce
-    the joint position.
+    For each joint: the ring of skin vertices around it (carried by the joint
+    or its parent, within a slab across the bone through the joint), Gaussian
+    weights by distance, then the least-norm correction that makes the
+    weights sum to 1 and reproduce the joint. The ring surrounds the joint,
+    so the correction is small and the regressed joint follows the skin when
+    the shape changes.
     """
+    dom = np.argmax(weights, axis=1)
+    ends = _bone_ends(joints)
     reg = np.zeros((joints.shape[0], verts.shape[0]))
     for j, c in enumerate(joints):
-        d = np.linalg.norm(verts - c, axis=1)
-        ids = np.argsort(d)[:k]
-        w0 = np.exp(-((d[ids] / d[ids].max()) ** 2))
+        par = int(SMPLH_PARENTS[j])
+        kids = [k for k in range(1, 52) if SMPLH_PARENTS[k] == j]
+        tip = joints[kids].mean(axis=0) if kids else ends.get(j, 2 * c - joints[par])
+        axis = tip - c if j == 0 or np.linalg.norm(tip - c) > 1e-6 else c - joints[par]
+        axis /= np.linalg.norm(axis)
+        carried = np.isin(dom, [j, par] if par >= 0 else [j, *kids])
+        along = np.abs((verts - c) @ axis)
+        dist = np.linalg.norm(verts - c, axis=1)
+        for slab in (0.006, 0.01, 0.015, 0.025, 0.04, 0.08):
+            ids = np.flatnonzero(carried & (along < slab) & (dist < 0.3))
+            if ids.size >= min_count:
+                break
+        w0 = np.exp(-((dist[ids] / dist[ids].max()) ** 2))
         w0 /= w0.sum()
-        a = np.concatenate([verts[ids], np.ones((k, 1))], axis=1)  # (k, 4)
+        a = np.concatenate([verts[ids], np.ones((ids.size, 1))], axis=1)  # (k, 4)
         target = np.append(c, 1.0)
-        w = w0 + a @ np.linalg.solve(a.T @ a, target - a.T @ w0)
+        w = w0 + a @ np.linalg.lstsq(a.T @ a, target - a.T @ w0, rcond=None)[0]
         reg[j, ids] = w
     return reg
 
@@ -298,7 +314,7 @@ def build_standin_arrays() -> dict[str, np.ndarray]:
     verts, faces = _skin_surface(joints)
     verts, faces = _decimate(verts, faces, TARGET_FACES)
     weights = skinning_weights(verts, joints)
-    jreg = joint_regressor(verts, joints)
+    jreg = joint_regressor(verts, joints, weights)
     shapedirs = shape_directions(verts, joints, weights)
     kintree = np.stack([SMPLH_PARENTS, np.arange(52)]).astype(np.int64)
     kintree[0, 0] = np.iinfo(np.uint32).max

@@ -1,0 +1,119 @@
+"""Shared fixtures: the stand-in body (built once per run in a temporary
+cache), a small random SMPL-layout model, the FORCE release sample (skipped
+when absent) and builders of valid files to break in tests."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+FORCE_SAMPLE = Path(os.environ.get("FORCEKIT_FORCE_SAMPLE",
+                                   REPO.parent / "shared" / "data" / "force_release_sample"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    """Build the stand-in into a fresh cache and never use real SMPL files by accident."""
+    old = {k: os.environ.get(k) for k in ("FORCEKIT_CACHE", "FORCEKIT_BODY_MODELS")}
+    os.environ["FORCEKIT_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    os.environ.pop("FORCEKIT_BODY_MODELS", None)
+    yield
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def standin():
+    from core.body.standin import load_standin
+
+    return load_standin()
+
+
+@pytest.fixture(scope="session")
+def force_sample() -> Path:
+    if not (FORCE_SAMPLE / "force_npz").is_dir():
+        pytest.skip(f"FORCE release sample not found at {FORCE_SAMPLE}")
+    return FORCE_SAMPLE
+
+
+def tiny_model_arrays(num_joints: int = 24, num_verts: int = 60, num_betas: int = 4,
+                      seed: int = 0, posedirs: bool = True) -> dict[str, np.ndarray]:
+    """Random arrays in the official SMPL layout (kintree, J_regressor, ...)."""
+    from core.body.skeleton import SMPL_PARENTS, SMPLH_PARENTS
+
+    rng = np.random.default_rng(seed)
+    parents = SMPL_PARENTS if num_joints == 24 else SMPLH_PARENTS
+    v = rng.normal(scale=0.3, size=(num_verts, 3))
+    w = rng.random((num_verts, num_joints)) ** 4
+    w /= w.sum(1, keepdims=True)
+    reg = rng.random((num_joints, num_verts))
+    reg /= reg.sum(1, keepdims=True)
+    kt = np.stack([parents, np.arange(num_joints)]).astype(np.int64)
+    kt[0, 0] = 4294967295
+    faces = rng.integers(0, num_verts, size=(40, 3))
+    return {
+        "v_template": v, "shapedirs": rng.normal(scale=0.01, size=(num_verts, 3, num_betas)),
+        "posedirs": (rng.normal(scale=0.01, size=(num_verts, 3, 9 * (num_joints - 1)))
+                     if posedirs else np.zeros((num_verts, 3, 0))),
+        "J_regressor": reg, "weights": w, "kintree_table": kt, "f": faces,
+    }
+
+
+@pytest.fixture
+def tiny_model():
+    from core.body.loaders import model_from_arrays
+
+    return model_from_arrays(tiny_model_arrays(), Path("tiny.npz"), name="tiny")
+
+
+def processed_arrays(frames: int = 12, seed: int = 0) -> dict[str, np.ndarray]:
+    """A valid processed-sequence dict (schemas.processed) with random content."""
+    from schemas import processed
+
+    rng = np.random.default_rng(seed)
+    contacts = np.zeros((frames, 2), bool)
+    contacts[frames // 2:, 0] = True
+    cp = np.full((frames, 2, 3), np.nan, np.float32)
+    cp[contacts] = rng.normal(size=(int(contacts.sum()), 3))
+    actions = rng.random((frames, 5)).astype(np.float32)
+    actions /= actions.sum(1, keepdims=True)
+    return {
+        "schema_version": np.array(processed.VERSION), "sequence_id": np.array("seq0"),
+        "fps": np.float64(30.0), "body_model": np.array("forcekit-standin@0"),
+        "gender": np.array("neutral"), "betas": np.zeros(5, np.float32),
+        "poses": rng.normal(size=(frames, 156)).astype(np.float32),
+        "trans": rng.normal(size=(frames, 3)).astype(np.float32),
+        "joints": rng.normal(size=(frames, 22, 3)).astype(np.float32),
+        "obj_id": np.array("box"), "obj_rot": np.zeros((frames, 3), np.float32),
+        "obj_trans": np.zeros((frames, 3), np.float32), "contacts": contacts,
+        "contact_points": cp, "actions": actions,
+        "human_force": np.zeros((frames, 3), np.float32),
+        "resistance": np.full(frames, 50.0, np.float32), "added_mass_kg": np.float64(10.0),
+        "outcome": np.array("success"), "world_frame": np.array("y up, floor y=0"),
+        "world_from_source": np.eye(4), "provenance": np.array(json.dumps({"test": True})),
+    }
+
+
+def rig_doc(num_cameras: int = 2) -> dict:
+    """A valid rig.json document."""
+    def intr(w, h):
+        return {"width": w, "height": h, "fx": 500.0, "fy": 500.0, "cx": w / 2, "cy": h / 2,
+                "distortion": {"model": "brown_conrady", "k": [0.0] * 6, "p": [0.0, 0.0]}}
+    eye = {"R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.0]}
+    return json.loads(json.dumps({
+        "schema_version": "forcekit.rig/1", "rig_id": "test-rig",
+        "world_frame": {"up": "+y", "units": "m", "floor_height": 0.0},
+        "cameras": [{"serial": f"00{i}", "model": "sim", "color": intr(128, 72),
+                     "depth": intr(64, 58), "depth_scale_m": 0.001, "depth_to_color": eye,
+                     "world_from_camera": eye} for i in range(num_cameras)],
+        "imu_suit": {"kind": "xsens_mvn", "segments": 23, "sensors": 17, "frame_rate": 60},
+        "sync": {"clock": "hardware", "master": "000"},
+    }))  # a deep copy: no nested dict is shared

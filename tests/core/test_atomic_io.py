@@ -1,0 +1,32 @@
+import numpy as np
+import pytest
+
+from core.atomic_io import TMP_PREFIX, atomic_save_npz, atomic_write, atomic_write_json
+
+
+def test_atomic_write_replaces_only_on_success(tmp_path):
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_write(target, "w") as fh:
+        fh.write("half")
+        raise RuntimeError("killed")
+    assert target.read_text() == "old"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(TMP_PREFIX)]
+    with atomic_write(target, "w") as fh:
+        fh.write("new")
+    assert target.read_text() == "new"
+
+
+def test_atomic_save_npz_refuses_object_arrays(tmp_path):
+    with pytest.raises(TypeError, match="'bad'"):
+        atomic_save_npz(tmp_path / "x.npz", {"ok": np.zeros(3), "bad": np.array([{}, 1],
+                                                                                dtype=object)})
+    assert not list(tmp_path.iterdir())
+    atomic_save_npz(tmp_path / "x.npz", {"a": np.arange(3), "s": "text"})
+    with np.load(tmp_path / "x.npz", allow_pickle=False) as z:
+        assert str(z["s"]) == "text" and z["a"].tolist() == [0, 1, 2]
+
+
+def test_atomic_write_json(tmp_path):
+    atomic_write_json(tmp_path / "a" / "b.json", {"b": 1, "a": [1, 2]})
+    assert (tmp_path / "a" / "b.json").read_text().startswith('{\n  "a"')

@@ -1,0 +1,87 @@
+"""The forcekit command line: generated options, validate's messages and exit codes."""
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pytest
+
+from core.config import option
+from forcekit.cli import Command, build_parser, main
+from forcekit.config import from_namespace
+from tests.conftest import REPO, processed_arrays
+
+
+def _forcekit(*args):
+    return subprocess.run([sys.executable, "-m", "forcekit", *args], cwd=REPO,
+                          capture_output=True, text=True, check=False)
+
+
+def test_validate_prints_key_expected_actual_and_fails(tmp_path):
+    arrays = processed_arrays()
+    arrays["joints"] = np.zeros((12, 24, 3), np.float32)
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    res = _forcekit("validate", str(path))
+    assert res.returncode == 1
+    assert "key 'joints'" in res.stdout and "(T, 22, 3)" in res.stdout
+    assert "(12, 24, 3)" in res.stdout and str(path) in res.stdout
+    good = tmp_path / "good.npz"
+    np.savez(good, **processed_arrays())
+    res = _forcekit("validate", str(good))
+    assert res.returncode == 0 and "valid processed" in res.stdout
+    res = _forcekit("validate", str(path), "--json")
+    doc = json.loads(res.stdout)
+    assert doc["valid"] is False and doc["errors"][0]["key"] == "joints"
+
+
+def test_body_info_json():
+    res = _forcekit("body", "info", "--json")
+    assert res.returncode == 0, res.stderr
+    info = json.loads(res.stdout)
+    assert info["joints"] == 52 and 1.6 <= info["height_m"] <= 1.9
+    assert abs(sum(r["fraction"] for r in info["mass_split"].values()) - 1) < 1e-3
+    assert len(info["hash"]) == 16
+
+
+def test_errors_become_messages_and_exit_codes(tmp_path, capsys):
+    assert main(["body", "pose", str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2
+    assert "no such motion file or folder" in capsys.readouterr().err
+
+
+@dataclass
+class _Cfg:
+    path: Path = option(help="a path", positional=True)
+    count: int = option(help="required count")
+    mode: Literal["a", "b"] = option("a", "a mode")
+    ratio: float = option(0.5, "a ratio")
+    flag: bool = option(False, "a flag")
+    names: list[str] = option(default_factory=lambda: ["x"], help="names")
+
+
+def test_options_are_generated_from_dataclasses(capsys):
+    cmd = Command(("group", "thing"), _Cfg, lambda c: 0, "help")
+    parser = build_parser([cmd])
+    ns = parser.parse_args(["group", "thing", "p", "--count", "3", "--mode", "b", "--flag",
+                            "--names", "u", "v"])
+    assert from_namespace(_Cfg, ns) == _Cfg(Path("p"), 3, "b", 0.5, True, ["u", "v"])
+    assert from_namespace(_Cfg, parser.parse_args(["group", "thing", "p", "--count", "1"])) == \
+        _Cfg(Path("p"), 1)
+    for bad in (["p", "--count", "3", "--mode", "c"], ["p"], ["p", "--count", "x"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["group", "thing", *bad])
+    with pytest.raises(SystemExit):
+        parser.parse_args(["group", "thing", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "a ratio (default: 0.5)" in text and "{a,b}" in text and "--no-flag" in text
+
+
+def test_help_lists_commands():
+    res = _forcekit("--help")
+    assert res.returncode == 0
+    for word in ("body", "validate", "demo"):
+        assert word in res.stdout

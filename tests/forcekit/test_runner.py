@@ -1,0 +1,109 @@
+"""The stage runner: skipping up-to-date work, reruns, failures, resume after a kill."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from core.errors import StageError
+from core.stage import STAMP_DIR
+from forcekit.runner import run_stage
+from tests.conftest import REPO
+from tests.forcekit.counting_stage import CountingConfig, CountingStage, executions
+
+
+@pytest.fixture
+def cfg(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    for i in range(5):
+        (src / f"take{i}.txt").write_text(f"take {i}")
+    return CountingConfig(src=src, out=tmp_path / "work" / "out")
+
+
+def test_runs_then_skips_up_to_date_work(cfg):
+    first = run_stage(CountingStage(), cfg, progress=False)
+    assert sorted(first.ran) == [f"take{i}" for i in range(5)] and not first.skipped
+    assert (cfg.out / "take3.out").read_text() == "TAKE 3"
+    second = run_stage(CountingStage(), cfg, progress=False)
+    assert second.ran == [] and len(second.skipped) == 5
+    assert len(executions(cfg)) == 5
+    stamp = cfg.out / STAMP_DIR / "counting" / "take0.json"
+    import json
+
+    rec = json.loads(stamp.read_text())
+    assert rec["stage_version"] == "1" and rec["code_version"].startswith("forcekit")
+    assert list(rec["inputs"]) == [str(cfg.src / "take0.txt")]
+    assert len(rec["outputs"][str(cfg.out / "take0.out")]["sha256"]) == 64
+
+
+def test_reruns_what_changed(cfg):
+    run_stage(CountingStage(), cfg, progress=False)
+    (cfg.src / "take1.txt").write_text("changed")          # input changed
+    (cfg.out / "take2.out").write_text("tampered")         # output changed
+    (cfg.out / "take3.out").unlink()                       # output gone
+    report = run_stage(CountingStage(), cfg, progress=False)
+    assert sorted(report.ran) == ["take1", "take2", "take3"]
+    assert (cfg.out / "take1.out").read_text() == "CHANGED"
+    cfg.sleep = 0.01  # does not affect outputs: nothing reruns
+    assert run_stage(CountingStage(), cfg, progress=False).ran == []
+    cfg.suffix = "!"  # affects outputs: everything reruns
+    assert len(run_stage(CountingStage(), cfg, progress=False).ran) == 5
+    assert len(run_stage(CountingStage(), cfg, progress=False, force=True).ran) == 5
+
+
+def test_a_failing_item_does_not_stop_the_others(cfg):
+    cfg.fail = "take2"
+    with pytest.raises(StageError, match="take2: ValueError: cannot process take2") as info:
+        run_stage(CountingStage(), cfg, progress=False)
+    assert len(info.value.report.ran) == 4
+    assert not (cfg.out / "take2.out").exists()
+    cfg.fail = ""
+    assert run_stage(CountingStage(), cfg, progress=False).ran == ["take2"]
+
+
+def test_process_pool_gives_the_same_outputs(cfg, tmp_path):
+    report = run_stage(CountingStage(), cfg, workers=2, progress=False)
+    assert len(report.ran) == 5
+    pids = {line.split()[1] for line in (cfg.out.parent / "executions.log").read_text()
+            .splitlines()}
+    assert str(os.getpid()) not in pids
+    assert (cfg.out / "take4.out").read_text() == "TAKE 4"
+
+
+def test_resumes_after_a_kill(cfg):
+    """Kill a slow run after two items finished; the rerun does only the rest."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "tests.forcekit.counting_stage",
+                             str(cfg.src), str(cfg.out), "0.4"], cwd=REPO, env=env)
+    stamps = cfg.out / STAMP_DIR / "counting"
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(stamps.glob("*.json"))) < 2:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.stem for p in stamps.glob("*.json"))
+    assert 2 <= len(done) < 5
+    # no partial output under a real name: every .out present is complete
+    for out in cfg.out.glob("*.out"):
+        assert out.read_text() == (cfg.src / f"{out.stem}.txt").read_text().upper()
+    before = executions(cfg)
+    report = run_stage(CountingStage(), cfg, progress=False)
+    assert sorted(report.skipped) == done
+    assert sorted(report.ran) == sorted(set(f"take{i}" for i in range(5)) - set(done))
+    assert len(executions(cfg)) == len(before) + len(report.ran)
+
+
+def test_missing_inputs_fail_clearly(cfg):
+    class Missing(CountingStage):
+        def plan(self, config):
+            items = super().plan(config)
+            items[0].inputs.append(Path(config.src) / "gone.txt")
+            return items
+
+    with pytest.raises(StageError, match=r"missing input\(s\).*gone.txt"):
+        run_stage(Missing(), cfg, progress=False)
