@@ -2,6 +2,7 @@
 #   make demo            set up, then run the pipeline on a simulated session
 #   make test            set up, then run the test suite
 #   make validate FILE=path/to/file.npz
+#   make body-info [JSON=1] | body-mesh MESH=out.ply | body-pose MOTION=dir OUT=dir
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -9,12 +10,19 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.forcekit-installed
 FK     := $(BIN)/forcekit
 OUT    ?= demo_out
+# The FORCE release (or its sample) beside the checkout; the demo uses it when present.
+RELEASE ?= ../shared/data/force_release_sample
+MODEL  ?= auto
+WORKERS ?= 1
 PYTEST_ARGS ?=
 
-.PHONY: setup system-deps test demo lint perf validate body-info clean help
+.PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose clean help
 
 help:
-	@echo "make setup | test | demo | lint | perf | validate FILE=... | body-info [JSON=1]"
+	@echo "make setup | test | demo | lint | perf"
+	@echo "make validate FILE=path [KIND=processed|submission|session|take|rig|manifest]"
+	@echo "make body-info [JSON=1] [MODEL=auto|smplh|smpl|standin]"
+	@echo "make body-mesh MESH=out.ply | body-pose MOTION=file-or-dir OUT=dir [WORKERS=n]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -37,20 +45,28 @@ test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 demo: setup
-	$(FK) demo --out $(OUT)
+	$(FK) demo --out $(OUT) $(if $(wildcard $(RELEASE)/force_npz),--release $(RELEASE),)
 
 lint: setup
 	$(BIN)/ruff check core schemas capture processing augmentation baselines benchmark forcekit tests
 
 perf: setup
-	$(BIN)/python -m tests.perf --out perf_out
+	$(BIN)/python -m tests.perf --out perf_out $(if $(ONLY),--only $(ONLY),)
 
 validate: setup
 	@test -n "$(FILE)" || { echo "usage: make validate FILE=path" >&2; exit 2; }
-	$(FK) validate $(FILE)
+	$(FK) validate $(FILE) $(if $(KIND),--kind $(KIND),)
 
 body-info: setup
-	$(FK) body info $(if $(JSON),--json,)
+	$(FK) body info --model $(MODEL) $(if $(JSON),--json,)
+
+body-mesh: setup
+	@test -n "$(MESH)" || { echo "usage: make body-mesh MESH=out.ply" >&2; exit 2; }
+	$(FK) body mesh $(MESH) --model $(MODEL)
+
+body-pose: setup
+	@test -n "$(MOTION)" || { echo "usage: make body-pose MOTION=file-or-dir OUT=dir" >&2; exit 2; }
+	$(FK) body pose $(MOTION) --out $(OUT) --model $(MODEL) --workers $(WORKERS)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

@@ -25,8 +25,9 @@ def _check_cameras(doc, file, base):
     seen = {}
     for i, cam in enumerate(doc["cameras"]):
         if cam["serial"] in seen:
+            first = seen[cam["serial"]]
             errors.append(SchemaError(file, f"cameras[{i}].serial", "serials unique in the rig",
-                                      f"'{cam['serial']}' again (as cameras[{seen[cam['serial']]}])"))
+                                      f"'{cam['serial']}' again (as cameras[{first}])"))
         seen.setdefault(cam["serial"], i)
         for pose_key in ("depth_to_color", "world_from_camera"):
             if pose_key in cam:

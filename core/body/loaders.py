@@ -129,6 +129,17 @@ def _text(value: Any, default: str) -> str:
     return str(arr.item()) if arr.ndim == 0 else default
 
 
+def _gender_from_name(path: Path) -> str:
+    """Gender from an official file name (``SMPLH_FEMALE.pkl``, ``basicmodel_m_...``,
+    ``smplh/male/model.npz``); ``neutral`` when it says nothing."""
+    text = "/".join(Path(path).parts[-2:]).lower()
+    for token, gender in (("female", "female"), ("neutral", "neutral"), ("male", "male"),
+                          ("basicmodel_f_", "female"), ("basicmodel_m_", "male")):
+        if token in text:
+            return gender
+    return "neutral"
+
+
 def model_from_arrays(data: dict[str, Any], source: Path, name: str | None = None) -> BodyModel:
     """Build a :class:`BodyModel` from SMPL-layout arrays.
 
@@ -155,7 +166,7 @@ def model_from_arrays(data: dict[str, Any], source: Path, name: str | None = Non
         posedirs = np.asarray(posedirs, dtype=np.float64)
         if posedirs.size == 0 or not np.any(posedirs):
             posedirs = None
-    gender = _text(data.get("gender"), "neutral")
+    gender = _text(data.get("gender"), _gender_from_name(source))
     if gender in ("m", "f"):
         gender = {"m": "male", "f": "female"}[gender]
     return BodyModel(

@@ -57,18 +57,17 @@ def test_rigidly_weighted_vertex_moves_with_its_joint(tiny_model):
 
 
 def test_pose_blend_shapes_follow_definition(tiny_model):
+    """v = sum_j w_j G_j (v_shaped + posedirs . (R - I)): the offsets are skinned too."""
     m = tiny_model
     pose = _poses(1, 24)
     rot = axis_angle_to_matrix(pose.reshape(1, 24, 3))
-    feat = (rot[:, 1:] - np.eye(3)).reshape(1, -1)
-    offsets = (m.posedirs.reshape(-1, feat.shape[1]) @ feat[0]).reshape(-1, 3)
+    feat = (rot[0, 1:] - np.eye(3)).reshape(-1)
+    offsets = (m.posedirs.reshape(-1, feat.shape[0]) @ feat).reshape(-1, 3)
     without = type(m)(**{**m.__dict__, "posedirs": None})
-    with_pbs = m.forward(pose).vertices
-    # skinning is linear: the blend-shape offset is skinned by the same transforms
-    t = np.einsum("vj,bjik->bvik", m.weights, np.concatenate(
-        [m.forward(pose).transforms[..., :3, :3]], 0))
-    np.testing.assert_allclose(with_pbs - without.forward(pose).vertices,
-                               np.einsum("bvij,vj->bvi", t, offsets), atol=1e-12)
+    out = m.forward(pose)
+    skin_rot = np.einsum("vj,jik->vik", m.weights, out.transforms[0, :, :3, :3])
+    np.testing.assert_allclose(out.vertices[0] - without.forward(pose).vertices[0],
+                               np.einsum("vij,vj->vi", skin_rot, offsets), atol=1e-12)
 
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 1e-5)])

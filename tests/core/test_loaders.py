@@ -116,3 +116,12 @@ def test_discovery_through_env(tmp_path, monkeypatch):
         load_body_model("smplh", "female")
     monkeypatch.delenv("FORCEKIT_BODY_MODELS")
     assert load_body_model("auto").kind == "standin"
+
+
+def test_gender_comes_from_the_official_file_name(tmp_path):
+    (tmp_path / "female").mkdir()
+    for rel, gender in (("SMPLH_FEMALE.npz", "female"), ("female/model.npz", "female"),
+                        ("basicmodel_m_lbs_10_207_0_v1.1.0.npz", "male"),
+                        ("SMPL_NEUTRAL.npz", "neutral")):
+        np.savez(tmp_path / rel, **tiny_model_arrays())
+        assert load_model_file(tmp_path / rel).gender == gender, rel

@@ -181,3 +181,11 @@ def test_contract_describes_every_field():
     for f in processed.CONTRACT.fields:
         assert f"`{f.key}`" in text
     assert json.dumps(text)
+
+
+def test_docs_reference_is_current():
+    from schemas.docs import markdown
+    from tests.conftest import REPO
+
+    assert (REPO / "docs" / "schemas.md").read_text() == markdown(), \
+        "docs/schemas.md is stale: python -m schemas.docs > docs/schemas.md"

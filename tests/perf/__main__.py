@@ -1,0 +1,45 @@
+"""Run every benchmark and write ``<out>/perf.json`` (and print it)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import pkgutil
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from core.atomic_io import atomic_write_json
+from core.provenance import code_version, machine_info
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tests.perf")
+    parser.add_argument("--out", type=Path, default=Path("perf_out"))
+    parser.add_argument("--only", default="", help="run only benchmarks whose name contains this")
+    args = parser.parse_args(argv)
+    import tests.perf as pkg
+
+    results = []
+    for mod in sorted(m.name for m in pkgutil.iter_modules(pkg.__path__)):
+        if not mod.startswith("bench_") or args.only not in mod:
+            continue
+        start = time.perf_counter()
+        figures = importlib.import_module(f"tests.perf.{mod}").run()
+        for f in figures:
+            f.setdefault("target", None)
+            f["benchmark"] = mod
+        results += figures
+        print(f"{mod}: {len(figures)} figure(s) in {time.perf_counter() - start:.1f} s",
+              file=sys.stderr)
+    report = {"code_version": code_version(), "machine": machine_info(),
+              "date": datetime.now(UTC).isoformat(timespec="seconds"), "figures": results}
+    atomic_write_json(args.out / "perf.json", report)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
