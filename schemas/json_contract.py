@@ -78,12 +78,16 @@ class JsonContract:
                 errors += check(doc, file, base)
         return errors
 
-    def validate_file(self, path: str | Path) -> list[SchemaError]:
+    def load(self, path: str | Path, base: Path | None = None) -> tuple[Any, list[SchemaError]]:
+        """Read and validate a JSON file: (document, violations)."""
         path = Path(path)
         doc, errors = read_json(path)
         if errors:
-            return errors
-        return self.validate(doc, str(path), path.parent)
+            return None, errors
+        return doc, self.validate(doc, str(path), base or path.parent)
+
+    def validate_file(self, path: str | Path) -> list[SchemaError]:
+        return self.load(path)[1]
 
 
 def read_json(path: Path) -> tuple[Any, list[SchemaError]]:

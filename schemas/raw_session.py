@@ -21,7 +21,7 @@ from pathlib import Path
 
 from core.errors import SchemaError
 from schemas import rig as rig_schema
-from schemas.json_contract import JsonContract, read_json
+from schemas.json_contract import JsonContract
 
 VERSION = "forcekit.raw_session/1"
 TAKE_VERSION = "forcekit.take/1"
@@ -67,10 +67,7 @@ def _check_timestamps(path: Path, frames: int) -> list[SchemaError]:
 def validate_take(take_dir: Path, serials: set[str]) -> list[SchemaError]:
     """Check a take folder: take.json and every stream it lists."""
     path = take_dir / TAKE_FILE
-    doc, errors = read_json(path)
-    if errors:
-        return errors
-    errors = TAKE_CONTRACT.validate(doc, str(path), take_dir)
+    doc, errors = TAKE_CONTRACT.load(path)
     if errors:
         return errors
     for i, stream in enumerate(doc["streams"]):
@@ -102,19 +99,11 @@ def validate_session(folder: str | Path) -> list[SchemaError]:
     path = folder / SESSION_FILE
     if not folder.is_dir():
         return [SchemaError(folder, None, "a raw session folder", "no such folder")]
-    doc, errors = read_json(path)
+    doc, errors = SESSION_CONTRACT.load(path)
     if errors:
         return errors
-    errors = SESSION_CONTRACT.validate(doc, str(path), folder)
-    if errors:
-        return errors
-    rig_path = folder / doc["rig"]
-    rig_errors = rig_schema.CONTRACT.validate_file(rig_path)
-    errors += rig_errors
-    serials = set()
-    if not rig_errors:
-        rig_doc, _ = read_json(rig_path)
-        serials = {c["serial"] for c in rig_doc["cameras"]}
+    rig_doc, errors = rig_schema.CONTRACT.load(folder / doc["rig"])
+    serials = {c["serial"] for c in rig_doc["cameras"]} if not errors else set()
     for key in ("background", "ground_truth"):
         if key in doc and not (folder / doc[key]).is_dir():
             errors.append(SchemaError(path, key, "an existing folder", f"no folder {doc[key]}"))

@@ -33,6 +33,7 @@ from core.atomic_io import atomic_save_npz
 from core.body.anthropometry import DE_LEVA_MALE
 from core.body.model import BodyModel
 from core.body.skeleton import FINGERS, SMPLH_JOINT_NAMES, SMPLH_PARENTS
+from core.optional import require
 
 STANDIN_VERSION = 1
 STANDIN_NAME = "forcekit-standin"
@@ -176,7 +177,8 @@ def _ellipsoid_sdf(p: np.ndarray, c: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 def _skin_surface(joints: np.ndarray):
     """Vertices (N, 3) and faces (F, 3) of the closed skin, before decimation."""
-    from skimage.measure import marching_cubes
+    marching_cubes = require("skimage.measure", "building the stand-in body",
+                             "scikit-image").marching_cubes
 
     lo = np.array([-0.98, joints[7, 1] - ANKLE_HEIGHT - 0.02, -0.2])
     hi = np.array([0.98, joints[15, 1] + 0.2, 0.3])
@@ -205,8 +207,7 @@ def _skin_surface(joints: np.ndarray):
 
 
 def _decimate(verts: np.ndarray, faces: np.ndarray, target: int):
-    import pymeshlab
-
+    pymeshlab = require("pymeshlab", "building the stand-in body")
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(verts, faces))
     ms.meshing_decimation_quadric_edge_collapse(targetfacenum=target, preservetopology=True,

@@ -10,6 +10,7 @@ from typing import Literal
 from core.atomic_io import atomic_write_bytes
 from core.body import load_body_model
 from core.config import option
+from core.optional import require
 from forcekit.cli import Command
 from forcekit.runner import run_stage
 from processing.motion_joints import BodyPoseConfig, BodyPoseStage
@@ -83,8 +84,7 @@ class BodyMeshConfig:
 
 
 def run_mesh(cfg: BodyMeshConfig) -> int:
-    import trimesh
-
+    trimesh = require("trimesh", "writing meshes")
     model = load_body_model(cfg.model, cfg.gender)
     mesh = trimesh.Trimesh(model.v_template, model.faces, process=False)
     suffix = Path(cfg.out).suffix.lstrip(".").lower()

@@ -30,3 +30,4 @@ def test_atomic_save_npz_refuses_object_arrays(tmp_path):
 def test_atomic_write_json(tmp_path):
     atomic_write_json(tmp_path / "a" / "b.json", {"b": 1, "a": [1, 2]})
     assert (tmp_path / "a" / "b.json").read_text().startswith('{\n  "a"')
+
