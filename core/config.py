@@ -41,5 +41,7 @@ def to_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
         if only_output_fields and not f.metadata.get("affects_output", True):
             continue
         v = getattr(config, f.name)
+        if dataclasses.is_dataclass(v):
+            v = to_dict(v, only_output_fields)
         out[f.name] = str(v) if isinstance(v, Path) else v
     return out

@@ -30,9 +30,10 @@ class Command:
 
 
 def all_commands() -> list[Command]:
-    from forcekit.commands import body, demo, validate
+    from forcekit.commands import body, dataset, demo, export, import_force, validate
 
-    return [*body.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
+    return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
+            *validate.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

@@ -29,11 +29,19 @@ def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
-def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
-    """Add one argument per field of the dataclass ``cls`` to ``parser``."""
+def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
+    """Add one argument per field of the dataclass ``cls`` to ``parser``.
+
+    A field whose type is itself a dataclass adds that dataclass's fields as
+    ``--<field>-<subfield>`` options (in an argument group of their own).
+    """
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp, _ = _unwrap_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            group = parser.add_argument_group(f.name, f.metadata.get("help") or tp.__doc__)
+            add_arguments(group, tp, prefix=f"{prefix}{f.name}.")
+            continue
         meta = f.metadata
         help_text = meta.get("help", "")
         has_default = f.default is not _MISSING or f.default_factory is not _MISSING
@@ -58,16 +66,24 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             if has_default:
                 kwargs["nargs"] = "?"
                 kwargs["default"] = default
-            parser.add_argument(f.name, metavar=f.name.upper(), **kwargs)
+            parser.add_argument(prefix + f.name, metavar=f.name.upper(), **kwargs)
             continue
-        flag = meta.get("flag") or "--" + f.name.replace("_", "-")
+        flag = meta.get("flag") or "--" + (prefix + f.name).replace(".", "-").replace("_", "-")
         if has_default:
             kwargs["default"] = default
         else:
             kwargs["required"] = True
-        parser.add_argument(flag, dest=f.name, **kwargs)
+        parser.add_argument(flag, dest=prefix + f.name, **kwargs)
 
 
-def from_namespace(cls: type, ns: argparse.Namespace) -> Any:
-    """Build the dataclass ``cls`` from parsed arguments."""
-    return cls(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(cls)})
+def from_namespace(cls: type, ns: argparse.Namespace, prefix: str = "") -> Any:
+    """Build the dataclass ``cls`` (and nested config dataclasses) from parsed arguments."""
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        tp, _ = _unwrap_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            values[f.name] = from_namespace(tp, ns, prefix=f"{prefix}{f.name}.")
+        else:
+            values[f.name] = getattr(ns, prefix + f.name)
+    return cls(**values)

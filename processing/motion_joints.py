@@ -119,9 +119,7 @@ class BodyPoseStage:
         if motion.betas is not None and model.kind != "standin":
             betas = motion.betas[: model.num_betas]
         joints, com = [], []
-        for s in range(0, motion.poses.shape[0], CHUNK_FRAMES):
-            sl = slice(s, s + CHUNK_FRAMES)
-            out = model.forward(motion.poses[sl], betas, motion.trans[sl])
+        for _, out in model.forward_chunks(motion.poses, betas, motion.trans, CHUNK_FRAMES):
             joints.append(out.joints)
             com.append(model.center_of_mass(out))
         joints = np.concatenate(joints).astype(np.float32)

@@ -20,6 +20,8 @@ ACTION_NAMES = ("idle", "walk", "carry", "push", "pull")
 OUTCOMES = ("success", "dropped", "failed")
 HANDS = ("left", "right")
 WORLD = "world (y up, floor y=0)"
+WORLD_FRAME = "forcekit world: metres, right-handed, +y up, floor at y = 0"
+HAND_MODES = ("left", "right", "both", "none")
 
 
 def _actions_sum_to_one(data, file):
@@ -92,6 +94,7 @@ CONTRACT = NpzContract(
         Field("added_mass_kg", (), "float", "removable mass added to the object", units="kg",
               value_range=(0.0, 1000.0)),
         Field("outcome", (), "str", "how the attempt ended", choices=OUTCOMES),
+        Field("hand_mode", (), "str", "hands the interaction uses", choices=HAND_MODES),
         Field("world_frame", (), "str", "description of the world frame"),
         Field("world_from_source", (4, 4), "float", "rigid transform applied to the source "
               "data to reach this world frame", units="m"),

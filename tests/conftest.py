@@ -97,7 +97,8 @@ def processed_arrays(frames: int = 12, seed: int = 0) -> dict[str, np.ndarray]:
         "contact_points": cp, "actions": actions,
         "human_force": np.zeros((frames, 3), np.float32),
         "resistance": np.full(frames, 50.0, np.float32), "added_mass_kg": np.float64(10.0),
-        "outcome": np.array("success"), "world_frame": np.array("y up, floor y=0"),
+        "outcome": np.array("success"), "hand_mode": np.array("both"),
+        "world_frame": np.array("y up, floor y=0"),
         "world_from_source": np.eye(4), "provenance": np.array(json.dumps({"test": True})),
     }
 

@@ -264,6 +264,16 @@ class BodyModel:
 
     __call__ = forward
 
+    def forward_chunks(self, pose, betas=None, trans=None, chunk: int = 256):
+        """Yield ``(slice, BodyOutput)`` over a long sequence, ``chunk`` frames at a time.
+
+        pose : (T, J'*3); betas : (S',) shared by all frames; trans : (T, 3).
+        Keeps memory bounded for sequences of thousands of frames.
+        """
+        for s in range(0, pose.shape[0], chunk):
+            sl = slice(s, s + chunk)
+            yield sl, self.forward(pose[sl], betas, None if trans is None else trans[sl])
+
     def regress_joints(self, vertices):
         """vertices : (..., V, 3) metres  ->  (..., J, 3) = J_regressor @ vertices."""
         return self._arrays(as_array(vertices))["J_regressor"] @ as_array(vertices)

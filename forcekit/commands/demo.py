@@ -67,7 +67,7 @@ def _processed_from(body_npz: Path, motion_npz: Path, out: Path, model_id: str) 
         "obj_trans": z["obj_trans"], "contacts": np.zeros((t, 2), bool),
         "contact_points": np.full((t, 2, 3), np.nan, np.float32), "actions": actions,
         "human_force": np.zeros((t, 3), np.float32), "resistance": np.zeros(t, np.float32),
-        "added_mass_kg": np.float64(0.0), "outcome": "success",
+        "added_mass_kg": np.float64(0.0), "outcome": "success", "hand_mode": "none",
         "world_frame": "source frame (not yet gravity-aligned: the FORCE import does that)",
         "world_from_source": np.eye(4), "provenance": json.dumps({"made_by": "forcekit demo"}),
     })

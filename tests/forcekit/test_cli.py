@@ -85,3 +85,25 @@ def test_help_lists_commands():
     assert res.returncode == 0
     for word in ("body", "validate", "demo"):
         assert word in res.stdout
+
+
+@dataclass
+class _Inner:
+    """inner options"""
+
+    on_m: float = option(0.05, "threshold")
+
+
+@dataclass
+class _Outer:
+    name: str = option("x", "a name")
+    inner: _Inner = option(default_factory=_Inner, help="nested")
+
+
+def test_nested_config_dataclasses_get_prefixed_options():
+    parser = build_parser([Command(("outer",), _Outer, lambda c: 0, "help")])
+    cfg = from_namespace(_Outer, parser.parse_args(["outer", "--inner-on-m", "0.1"]))
+    assert cfg == _Outer("x", _Inner(0.1))
+    from core.config import to_dict
+
+    assert to_dict(cfg) == {"name": "x", "inner": {"on_m": 0.1}}
