@@ -30,10 +30,18 @@ class Command:
 
 
 def all_commands() -> list[Command]:
-    from forcekit.commands import body, dataset, demo, export, import_force, validate
+    from forcekit.commands import (
+        body,
+        dataset,
+        demo,
+        export,
+        import_force,
+        plot_render,
+        validate,
+    )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
-            *validate.COMMANDS, *demo.COMMANDS]
+            *plot_render.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

@@ -54,7 +54,7 @@ from processing.forces import (
 )
 from processing.kinematics import horizontal
 from processing.objects import ObjectMesh, ObjectTable, load_object_table
-from processing.world_frame import align_to_floor, detect_up_axis
+from processing.world_frame import align_to_floor, detect_up_axis, still_frames
 from schemas import processed
 
 ANALYSIS_SUFFIX = ".analysis.npz"
@@ -180,7 +180,7 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     up = detect_up_axis(joints[:, 15], joints[:, 0])
     axis = "xyz".index(up[1])
     lowest = vmin[:, axis] if up[0] == "+" else -vmax[:, axis]
-    align = align_to_floor(up, lowest)
+    align = align_to_floor(up, lowest, still_frames(joints[:, 0], up, cfg.fps))
     # Everything into the world frame.
     joints, com = align.points(joints), align.points(com)
     hand_v = {k: align.points(v) for k, v in hand_v.items()}
@@ -199,7 +199,7 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     actions = soft_channels(labels, cfg.fps, cfg.action.transition_s)
     mass = info["own_mass_kg"] + ann.added_mass_kg
     touching = contacts.any(axis=1)
-    moving = inter.moving | (inter.lifted if action_class == "carry" else False)
+    moving = inter.moving  # static contact frames (also on a raised support) ramp, see forces
     force = fill_static(moving_force(obj_trans, action_class, mass, cfg.fps, cfg.force),
                         touching, moving & touching)
     resistance = np.where(touching, resistance_of(action_class, mass, cfg.force), 0.0)

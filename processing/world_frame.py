@@ -1,10 +1,11 @@
 """The gravity-aligned world frame: +y up, floor at y = 0, metres.
 
 The up axis is detected from the body (the signed coordinate axis closest to
-the mean pelvis-to-head direction) and the floor from the feet (the median
-over frames of the body's lowest skin point along up: on almost every frame
-of walking, carrying or pushing, that point is a sole on the ground). The
-rigid transform that reaches the world frame is recorded with every output.
+the mean pelvis-to-head direction) and the floor from the feet: the median of
+the body's lowest skin point along up over the frames where the person
+stands still (pelvis slower than 0.1 m/s horizontally, both feet planted),
+or over all frames when fewer than 30 are still. The rigid transform that
+reaches the world frame is recorded with every output.
 """
 
 from __future__ import annotations
@@ -69,12 +70,33 @@ def rotation_to_y_up(up_axis: str) -> np.ndarray:
     return np.eye(3) + k + k @ k / (1 + c)
 
 
-def align_to_floor(up_axis: str, lowest_along_up: np.ndarray) -> WorldAlignment:
+STILL_SPEED = 0.1
+MIN_STILL_FRAMES = 30
+
+
+def still_frames(pelvis: np.ndarray, up_axis: str, fps: float) -> np.ndarray:
+    """(T,) bool: frames whose pelvis moves slower than 0.1 m/s across the up axis.
+
+    pelvis : (T, 3) metres, source frame.
+    """
+    from processing.kinematics import butterworth_derivatives
+
+    _, vel, _ = butterworth_derivatives(pelvis, fps, 3.0)
+    i, _ = AXES[up_axis]
+    vel[:, i] = 0.0
+    return np.linalg.norm(vel, axis=1) < STILL_SPEED
+
+
+def align_to_floor(up_axis: str, lowest_along_up: np.ndarray,
+                   still: np.ndarray | None = None) -> WorldAlignment:
     """The alignment for a detected up axis and per-frame lowest heights.
 
     lowest_along_up : (T,) metres, the lowest skin point's coordinate along the
-    source up axis on each frame. The floor is their median.
+    source up axis on each frame; still : (T,) bool frames standing still.
     """
     rot = rotation_to_y_up(up_axis)
-    floor = float(np.median(lowest_along_up))
+    use = lowest_along_up
+    if still is not None and still.sum() >= MIN_STILL_FRAMES:
+        use = lowest_along_up[still]
+    floor = float(np.median(use))
     return WorldAlignment(up_axis, floor, rot, np.array([0.0, -floor, 0.0]))

@@ -118,3 +118,20 @@ def rig_doc(num_cameras: int = 2) -> dict:
         "imu_suit": {"kind": "xsens_mvn", "segments": 23, "sensors": 17, "frame_rate": 60},
         "sync": {"clock": "hardware", "master": "000"},
     }))  # a deep copy: no nested dict is shared
+
+
+@pytest.fixture(scope="session")
+def imported_sample(force_sample, tmp_path_factory):
+    """The whole FORCE sample imported (stand-in body) and split, once per run."""
+    from forcekit.commands.import_force import import_force
+    from processing.import_force import ImportForceConfig
+    from processing.splits import SplitsConfig, run_splits
+
+    out = tmp_path_factory.mktemp("force_import")
+    cfg = ImportForceConfig(release=force_sample, out=out, model="standin", workers=2,
+                            progress=False)
+    result = import_force(cfg)
+    result["splits_result"] = run_splits(SplitsConfig(data=out))
+    result["root"] = out
+    result["config"] = cfg
+    return result
