@@ -94,7 +94,9 @@ class ImportPlan:
 
 
 def plan_import(cfg: ImportForceConfig) -> ImportPlan:
-    """Index the release and check every annotation it will use; nothing is written."""
+    """Index the release and check every annotation and npz it will use (keys,
+    shapes, lengths, finite values, object indices); nothing is written, so bad
+    input stops the import before any output exists."""
     index = scan_release(cfg.release)
     table = load_object_table(cfg.objects)
     names = index.matched if cfg.only is None else [n for n in index.matched if n in cfg.only]
@@ -107,13 +109,15 @@ def plan_import(cfg: ImportForceConfig) -> ImportPlan:
     objs_file = Path(cfg.release) / "annotations_final" / "objs.txt"
     for name in names:
         ann = index.annotations[name]
-        info = table.by_index(ann.object_index, str(objs_file))
+        info = table.by_index(ann.object_index, str(objs_file),
+                              f"line {ann.line} (sequence {name})")
         if info.mesh is None:
             plan.skipped[name] = f"object {info.name} (index {ann.object_index}) has no mesh"
             continue
         if not (Path(cfg.release) / "assets" / info.mesh).is_file():
             raise SchemaError(Path(cfg.release) / "assets" / info.mesh, None,
                               f"the mesh of object {info.name}", "no such file")
+        read_sequence(index.npz[name])  # bad arrays stop the import before anything is written
         plan.sequences.append(name)
     return plan
 

@@ -47,14 +47,16 @@ class ObjectTable:
     objects: list[ObjectInfo]
     source: str
 
-    def by_index(self, index: int, file: str | None = None, frame: int | None = None
+    def by_index(self, index: int, file: str | None = None, where: str = "object index"
                  ) -> ObjectInfo:
+        """The object with annotation ``index``; an error naming ``file`` and ``where``
+        (e.g. the annotation line and sequence) when the table has none."""
         for o in self.objects:
             if o.index == index:
                 return o
-        raise SchemaError(file, "object index", "one of "
+        raise SchemaError(file, where, "an object index of the table "
                           + str(sorted(o.index for o in self.objects)) + f" ({self.source})",
-                          str(index), frame)
+                          str(index))
 
     def by_name(self, name: str) -> ObjectInfo:
         for o in self.objects:

@@ -104,11 +104,18 @@ def landmark_vertices(v_template: np.ndarray, weights: np.ndarray) -> dict[str, 
     carried by the ankle or foot joint).
     """
     dom = np.argmax(weights, axis=1)
+
+    def carried_by(*joints: int) -> np.ndarray:
+        ids = np.flatnonzero(np.isin(dom, joints))
+        if ids.size == 0:  # no vertex mostly on these joints: the ones weighted most to them
+            ids = np.argsort(-weights[:, list(joints)].sum(axis=1))[:10]
+        return ids
+
     out = {}
-    head = np.flatnonzero(dom == 15)
+    head = carried_by(15)
     out["head_top"] = int(head[np.argmax(v_template[head, 1])])
     for side, ankle, foot in (("left", 7, 10), ("right", 8, 11)):
-        ids = np.flatnonzero((dom == ankle) | (dom == foot))
+        ids = carried_by(ankle, foot)
         out[f"{side}_heel"] = int(ids[np.argmin(v_template[ids, 2])])
         out[f"{side}_toe"] = int(ids[np.argmax(v_template[ids, 2])])
     return out
