@@ -14,15 +14,21 @@ OUT    ?= demo_out
 RELEASE ?= ../shared/data/force_release_sample
 MODEL  ?= auto
 WORKERS ?= 1
+DATA   ?= data/force
+SEED   ?= 0
 PYTEST_ARGS ?=
 
-.PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose clean help
+.PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
+        import-force splits export plot render clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
 	@echo "make validate FILE=path [KIND=processed|submission|session|take|rig|manifest]"
 	@echo "make body-info [JSON=1] [MODEL=auto|smplh|smpl|standin]"
 	@echo "make body-mesh MESH=out.ply | body-pose MOTION=file-or-dir OUT=dir [WORKERS=n]"
+	@echo "make import-force [RELEASE=dir] DATA=dir [WORKERS=n] [OBJECTS=table.json]"
+	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|bvh DATA=dir"
+	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -67,6 +73,25 @@ body-mesh: setup
 body-pose: setup
 	@test -n "$(MOTION)" || { echo "usage: make body-pose MOTION=file-or-dir OUT=dir" >&2; exit 2; }
 	$(FK) body pose $(MOTION) --out $(OUT) --model $(MODEL) --workers $(WORKERS)
+
+
+import-force: setup
+	$(FK) import-force --release $(RELEASE) --out $(DATA) --model $(MODEL) --workers $(WORKERS) \
+	  $(if $(OBJECTS),--objects $(OBJECTS),)
+
+splits: setup
+	$(FK) splits --data $(DATA) --seed $(SEED)
+
+export: setup
+	@test -n "$(FORMAT)" || { echo "usage: make export FORMAT=amass|usd|bvh DATA=dir" >&2; exit 2; }
+	$(FK) export $(FORMAT) --data $(DATA) --workers $(WORKERS)
+
+plot: setup
+	$(FK) plot $(DATA)
+
+render: setup
+	@test -n "$(SEQ)" || { echo "usage: make render SEQ=sequences/x.npz VIDEO=x.mp4" >&2; exit 2; }
+	$(FK) render $(SEQ) --out $(or $(VIDEO),$(basename $(notdir $(SEQ))).mp4)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

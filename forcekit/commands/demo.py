@@ -3,9 +3,10 @@ each output is.
 
 It grows with the toolkit. Today: the body model (stand-in unless
 ``FORCEKIT_BODY_MODELS`` has SMPL files), its rest mesh, the ``body pose``
-stage over FORCE-release motion (the sample, when ``--release`` points at
-it) run twice to show that up-to-date work is skipped, and the schema
-validator on a processed sequence made from that motion.
+stage run twice (the second run skips up-to-date work), and, when
+``--release`` points at the FORCE release (or its sample): the import of a
+few sequences with every label, splits, AMASS / USD / BVH exports, plots and
+a rendered video.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ class DemoConfig:
     out: Path = option(Path("demo_out"), "folder for every output of the demo")
     release: Path | None = option(None, "a FORCE release folder (with force_npz/) to take "
                                   "motion from; without it a motion is synthesised")
-    sequences: int = option(3, "how many release sequences to pose")
+    sequences: int = option(4, "how many release sequences to import")
 
 
 def _synthetic_motion(path: Path, frames: int = 120, fps: float = 30.0) -> Path:
@@ -111,26 +112,62 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"      rerun:           {second.summary()}")
     steps.append(("joints + centre of mass", str(pose_cfg.out)))
 
-    model = load_body_model()
-    proc_dir = out / "processed"
-    made = []
-    for item in BodyPoseStage().plan(pose_cfg):
-        made.append(_processed_from(item.outputs[0], item.inputs[0],
-                                    proc_dir / f"{item.id}.npz", model.id))
-    results = [validate_path(p) for p in made]
-    ok = sum(1 for _, errs in results if not errs)
-    print(f"[4/5] processed-sequence NPZ written and validated: {ok}/{len(made)} valid")
-    for p, (_, errs) in zip(made, results, strict=True):
-        for e in errs:
-            print(f"      {p.name}: {e.message()}")
-    steps.append(("processed sequences (neutral labels)", str(proc_dir)))
-
+    if cfg.release is None:
+        model = load_body_model()
+        proc_dir = out / "processed"
+        made = [_processed_from(it.outputs[0], it.inputs[0], proc_dir / f"{it.id}.npz",
+                                model.id) for it in BodyPoseStage().plan(pose_cfg)]
+        bad = [e for p in made for e in validate_path(p)[1]]
+        print(f"[4/5] processed-sequence NPZ written and validated: {len(made) - len(bad)}/"
+              f"{len(made)} valid (neutral labels; the FORCE import needs --release)")
+        steps.append(("processed sequences (neutral labels)", str(proc_dir)))
+        ok = not bad
+    else:
+        ok = _force_pipeline(cfg, [f.stem for f in files], out, steps)
     print(f"[5/5] done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<38} {where}")
     print("      Not in the demo yet (later issues): simulated rig, calibration, sync, "
-          "tracking, augmentation, export, splits, baselines, scoring.")
-    return 0 if ok == len(made) else 1
+          "tracking, augmentation, baselines, scoring.")
+    return 0 if ok else 1
+
+
+def _force_pipeline(cfg: DemoConfig, names: list[str], out: Path,
+                    steps: list[tuple[str, str]]) -> bool:
+    """Import, split, export, plot and render a few release sequences."""
+    from forcekit.commands.import_force import import_force
+    from processing.export_stage import ExportConfig, ExportStage
+    from processing.import_force import ImportForceConfig
+    from processing.plots import com_table, plot_com_vs_resistance, plot_timeline
+    from processing.render import RenderConfig, render_sequence
+    from processing.sequence import load_sequence
+    from processing.splits import SplitsConfig, run_splits
+
+    data = out / "force"
+    res = import_force(ImportForceConfig(release=Path(cfg.release), out=data, only=names,
+                                         workers=2, progress=False))
+    print(f"[4/5] FORCE import: {res['assemble'].summary()}; "
+          f"{len(res['plan'].index.annotated_without_npz)} annotated sequences lack an npz")
+    steps += [("processed dataset", str(data)), ("import report", str(res["report"]))]
+    sp = run_splits(SplitsConfig(data=data, test_fraction=0.25, val_fraction=0.25))
+    print("      splits: " + ", ".join(f"{k} {len(v)}" for k, v in sp["splits"].items()))
+    steps += [("splits + archives", str(data / "splits.json")),
+              ("manifest", str(sp["manifest"]))]
+    first = res["assemble"].outputs[0]
+    for fmt in ("amass", "usd", "bvh"):
+        run_stage(ExportStage(), ExportConfig(format=fmt, data=first, progress=False),
+                  progress=False)
+    steps.append(("exports (AMASS, USD, BVH)", str(data / "exports")))
+    plots = data / "reports" / "plots"
+    plot_timeline(load_sequence(first), plots / f"{first.stem}_timeline.png")
+    plot_com_vs_resistance(com_table(res["assemble"].outputs), plots / "com_vs_resistance.png")
+    steps.append(("plots", str(plots)))
+    video, sheet = render_sequence(load_sequence(first), RenderConfig(
+        sequence=first, out=out / "render" / f"{first.stem}.mp4", stride=4, width=320,
+        height=240))
+    steps += [("video", str(video)), ("contact sheet", str(sheet))]
+    print("      exports, plots and a rendered video written")
+    return not res["failures"]
 
 
 COMMANDS = [Command(("demo",), DemoConfig, run_demo,
