@@ -20,12 +20,11 @@ sequence's joints (the same forward kinematics).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from core.atomic_io import atomic_path
 from core.optional import require
 from core.rotations import axis_angle_to_matrix, matrix_to_quat
 from processing.objects import ObjectMesh
@@ -81,12 +80,8 @@ def write_usd(seq: Sequence, out: Path) -> Path:
     rel = rest_j - np.where(parents[:, None] >= 0, rest_j[np.maximum(parents, 0)], 0.0)
     trans = np.asarray(seq["trans"], dtype=np.float64)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    os.unlink(tmp)
-    try:
-        stage = Usd.Stage.CreateNew(tmp)
+    with atomic_path(out) as tmp:
+        stage = Usd.Stage.CreateNew(str(tmp))
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
         stage.SetTimeCodesPerSecond(seq.fps)
@@ -160,11 +155,6 @@ def write_usd(seq: Sequence, out: Path) -> Path:
         prim.CreateAttribute("forcekit:sequence", Sdf.ValueTypeNames.String).Set(seq.name)
         prim.CreateAttribute("forcekit:bodyModel", Sdf.ValueTypeNames.String).Set(model.id)
         stage.GetRootLayer().Save()
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return out
 
 

@@ -167,33 +167,23 @@ def frame_indices(seq: Sequence, cfg: RenderConfig) -> range:
 
 def write_video(frames, out: Path, fps: float) -> Path:
     """Encode RGB frames (iterable of (H, W, 3) uint8) to H.264 MP4, atomically."""
-    import os
-    import tempfile
+    from core.atomic_io import atomic_path
 
     av = require("av", "writing videos")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".mp4", dir=out.parent)
-    os.close(fd)
-    try:
-        with av.open(tmp, "w") as container:
-            stream = None
-            for img in frames:
-                if stream is None:
-                    stream = container.add_stream("libx264", rate=int(round(fps)))
-                    stream.width, stream.height = img.shape[1] // 2 * 2, img.shape[0] // 2 * 2
-                    stream.pix_fmt = "yuv420p"
-                frame = av.VideoFrame.from_ndarray(
-                    np.ascontiguousarray(img[: stream.height, : stream.width]), format="rgb24")
-                for packet in stream.encode(frame):
-                    container.mux(packet)
-            if stream is not None:
-                for packet in stream.encode():
-                    container.mux(packet)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(out) as tmp, av.open(str(tmp), "w") as container:
+        stream = None
+        for img in frames:
+            if stream is None:
+                stream = container.add_stream("libx264", rate=int(round(fps)))
+                stream.width, stream.height = img.shape[1] // 2 * 2, img.shape[0] // 2 * 2
+                stream.pix_fmt = "yuv420p"
+            frame = av.VideoFrame.from_ndarray(
+                np.ascontiguousarray(img[: stream.height, : stream.width]), format="rgb24")
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        if stream is not None:
+            for packet in stream.encode():
+                container.mux(packet)
     return out
 
 

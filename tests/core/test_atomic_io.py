@@ -31,3 +31,17 @@ def test_atomic_write_json(tmp_path):
     atomic_write_json(tmp_path / "a" / "b.json", {"b": 1, "a": [1, 2]})
     assert (tmp_path / "a" / "b.json").read_text().startswith('{\n  "a"')
 
+
+
+def test_atomic_path_for_writers_that_take_a_name(tmp_path):
+    from core.atomic_io import atomic_path
+
+    target = tmp_path / "scene.usda"
+    with pytest.raises(ValueError), atomic_path(target) as tmp:
+        tmp.write_text("partial")
+        raise ValueError("writer crashed")
+    assert not target.exists() and list(tmp_path.iterdir()) == []
+    with atomic_path(target) as tmp:
+        assert tmp.suffix == ".usda" and tmp.parent == tmp_path
+        tmp.write_text("#usda 1.0")
+    assert target.read_text() == "#usda 1.0" and len(list(tmp_path.iterdir())) == 1

@@ -29,7 +29,7 @@ def run():
     from forcekit.commands.import_force import import_force
     from processing.export_usd import export_usd
     from processing.import_force import ImportForceConfig
-    from processing.render import Renderer, RenderConfig
+    from processing.render import RenderConfig, Renderer
     from processing.sequence import load_sequence
 
     tmp = Path(tempfile.mkdtemp())
