@@ -38,7 +38,7 @@ def _npz_version(path: Path) -> str | None:
         with np.load(path, allow_pickle=False) as z:
             if "schema_version" in z.files:
                 return str(z["schema_version"])
-            if any(k.startswith("joints/") for k in z.files):
+            if "meta/protocol" in z.files or any(k.endswith("/joints") for k in z.files):
                 return submission.VERSION
     except (OSError, ValueError, zipfile.BadZipFile, EOFError):
         return None

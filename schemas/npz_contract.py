@@ -42,6 +42,7 @@ class Field:
     value_range : inclusive (low, high) bounds for numbers
     choices : allowed values for strings
     nan_unless : name of a bool key of shape (T, ...) that marks where values are required
+    alt_shapes : other accepted shapes (e.g. without a leading samples axis)
     """
 
     key: str
@@ -55,11 +56,12 @@ class Field:
     value_range: tuple[float, float] | None = None
     choices: tuple[str, ...] | None = None
     nan_unless: str | None = None
+    alt_shapes: tuple[tuple[int | str, ...], ...] = ()
 
     def describe(self) -> str:
-        dims = ", ".join(str(d) for d in self.shape)
+        dims = " or ".join(_shape_text(s) for s in (self.shape, *self.alt_shapes))
         extra = ", ".join(x for x in (self.units, self.frame) if x)
-        return f"{self.key}: ({dims}) {self.dtype}" + (f", {extra}" if extra else "")
+        return f"{self.key}: {dims} {self.dtype}" + (f", {extra}" if extra else "")
 
     def pattern(self) -> re.Pattern[str] | None:
         if "{" not in self.key:
@@ -88,7 +90,8 @@ class NpzContract:
     fields: list[Field]
     symbols: dict[str, tuple[int, ...]] = field(default_factory=dict)
     checks: list[CrossCheck] = field(default_factory=list)
-    group_by_placeholder: bool = False
+    free_prefixes: tuple[str, ...] = ()
+    """Key prefixes (besides ``extra/``) whose keys the contract does not check."""
 
     def field(self, key: str) -> Field:
         return next(f for f in self.fields if f.key == key)
@@ -150,7 +153,7 @@ class NpzContract:
                     errors += self._check(f, key, np.asarray(data[key]), data, local, file)
                     break
             else:
-                if not key.startswith(EXTRA_PREFIX):
+                if not key.startswith((EXTRA_PREFIX, *self.free_prefixes)):
                     errors.append(SchemaError(file, key, "one of the contract's keys ("
                                               + ", ".join(f.key for f in self.fields)
                                               + f") or a key under '{EXTRA_PREFIX}'",
@@ -172,6 +175,14 @@ class NpzContract:
             return [SchemaError(file, key, f"dtype {f.dtype} ({f.describe()})",
                                 f"dtype {arr.dtype}")]
         shape_err = self._check_shape(f, key, arr.shape, bound, file)
+        if shape_err is not None and f.alt_shapes:
+            if any(self._check_shape(f, key, arr.shape, bound, file, alt) is None
+                   for alt in f.alt_shapes):
+                shape_err = None
+            else:
+                specs = " or ".join(_shape_text(sp) for sp in (f.shape, *f.alt_shapes))
+                shape_err = SchemaError(file, key, f"shape {specs} (consistent with the keys "
+                                        "before it)", f"shape {_shape_text(arr.shape)}")
         if shape_err:
             return [shape_err]
         if f.dtype == "str" and f.choices is not None:
@@ -198,11 +209,13 @@ class NpzContract:
         return []
 
     def _check_shape(self, f: Field, key: str, shape: tuple[int, ...], bound: dict[str, int],
-                     file: str | None) -> SchemaError | None:
-        want = _shape_text(f.shape)
-        if len(shape) != len(f.shape):
+                     file: str | None, spec: tuple | None = None) -> SchemaError | None:
+        spec = f.shape if spec is None else spec
+        want = _shape_text(spec)
+        if len(shape) != len(spec):
             return SchemaError(file, key, f"shape {want}", f"shape {_shape_text(shape)}")
-        for dim, size in zip(f.shape, shape, strict=True):
+        trial = dict(bound)
+        for dim, size in zip(spec, shape, strict=True):
             if isinstance(dim, int):
                 if dim != size:
                     return SchemaError(file, key, f"shape {want}", f"shape {_shape_text(shape)}")
@@ -211,10 +224,11 @@ class NpzContract:
             if allowed is not None and size not in allowed:
                 return SchemaError(file, key, f"shape {want} with {dim} in {list(allowed)}",
                                    f"shape {_shape_text(shape)}")
-            if dim in bound and bound[dim] != size:
-                return SchemaError(file, key, f"shape {want} with {dim} = {bound[dim]} "
+            if dim in trial and trial[dim] != size:
+                return SchemaError(file, key, f"shape {want} with {dim} = {trial[dim]} "
                                    "(as in the keys before it)", f"shape {_shape_text(shape)}")
-            bound.setdefault(dim, size)
+            trial.setdefault(dim, size)
+        bound.update(trial)
         return None
 
     @staticmethod

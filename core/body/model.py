@@ -55,6 +55,24 @@ class BodyOutput:
         return self.joints[..., :NUM_BODY_JOINTS, :]
 
 
+@dataclass
+class Kinematics:
+    """Forward kinematics of a batch (no skin).
+
+    rotations : (B, J, 3, 3) local joint rotations
+    transforms : (B, J, 4, 4) world-from-joint (global rotation, posed joint, with trans)
+    skin : (B, J, 3, 4) skinning transforms: world position of a rest-pose point
+        carried rigidly by joint j is ``skin[..., :3] @ p + skin[..., 3]``
+    rest_joints : (B, J, 3), rest_vertices : (B, V, 3) shaped rest pose, metres
+    """
+
+    rotations: Any
+    transforms: Any
+    skin: Any
+    rest_joints: Any
+    rest_vertices: Any
+
+
 @dataclass(eq=False)
 class BodyModel:
     """A loaded SMPL, SMPL-H or stand-in model (arrays as numpy, float64).
@@ -220,6 +238,30 @@ class BodyModel:
         v = a["v_template"] + xp.reshape(betas @ a["shapedirs"][:s], (betas.shape[0], -1, 3))
         return v, a["J_regressor"] @ v
 
+    def kinematics(self, pose, betas=None, trans=None) -> Kinematics:
+        """Forward kinematics only (no skin): see :class:`Kinematics`.
+
+        Arguments as :meth:`forward` (batched only).
+        """
+        pose, betas, trans, _, xp = self._prepare(pose, betas, trans)
+        b, j = pose.shape[0], self.num_joints
+        v_shaped, rest_j = self.shaped(betas, like=pose)
+        if v_shaped.shape[0] != b:
+            v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
+            rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
+        rot = axis_angle_to_matrix(pose)
+        parents = self.parents
+        rel = xp.concat([rest_j[:, :1], rest_j[:, 1:] - rest_j[:, parents[1:]]], axis=1)
+        local = make_transform(rot, rel)
+        chain = [local[:, 0]]
+        for k in range(1, j):
+            chain.append(chain[int(parents[k])] @ local[:, k])
+        g = xp.stack(chain, axis=1)
+        posed_j = g[:, :, :3, 3] + trans[:, None, :]
+        corr = (g[:, :, :3, :3] @ rest_j[..., None])[..., 0]
+        skin = xp.concat([g[:, :, :3, :3], (posed_j - corr)[..., None]], axis=-1)  # (B,J,3,4)
+        return Kinematics(rot, make_transform(g[..., :3, :3], posed_j), skin, rest_j, v_shaped)
+
     def forward(self, pose, betas=None, trans=None) -> BodyOutput:
         """Pose the model.
 
@@ -230,37 +272,49 @@ class BodyModel:
         trans : (B, 3) or (3,) metres, world translation of the model frame
         numpy in -> numpy (float64) out; torch in -> torch out, differentiable.
         """
-        pose, betas, trans, single, xp = self._prepare(pose, betas, trans)
-        a = self._arrays(pose)
-        b, j = pose.shape[0], self.num_joints
-        v_shaped, rest_j = self.shaped(betas, like=pose)
-        if v_shaped.shape[0] != b:
-            v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
-            rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
-        rot = axis_angle_to_matrix(pose)
-        v_posed = v_shaped
+        single = as_array(pose).ndim == 1
+        if single:
+            pose = as_array(pose)[None]
+            trans = None if trans is None else as_array(trans, like=pose)
+        k = self.kinematics(pose, betas, trans)
+        xp = namespace(k.skin)
+        a = self._arrays(k.skin)
+        b, j = k.skin.shape[0], self.num_joints
+        v_posed = k.rest_vertices
         if "posedirs" in a:
-            feat = xp.reshape(rot[:, 1:] - eye(3, like=rot), (b, 9 * (j - 1)))
-            v_posed = v_shaped + xp.reshape(feat @ a["posedirs"], (b, -1, 3))
-        parents = self.parents
-        rel = xp.concat([rest_j[:, :1], rest_j[:, 1:] - rest_j[:, parents[1:]]], axis=1)
-        local = make_transform(rot, rel)
-        chain = [local[:, 0]]
-        for k in range(1, j):
-            chain.append(chain[int(parents[k])] @ local[:, k])
-        g = xp.stack(chain, axis=1)
-        posed_j = g[:, :, :3, 3]
-        corr = (g[:, :, :3, :3] @ rest_j[..., None])[..., 0]
-        skin = xp.concat([g[:, :, :3, :3], (posed_j - corr)[..., None]], axis=-1)  # (B,J,3,4)
-        t = xp.reshape(a["weights"] @ xp.reshape(skin, (b, j, 12)), (b, -1, 3, 4))
+            feat = xp.reshape(k.rotations[:, 1:] - eye(3, like=k.rotations), (b, 9 * (j - 1)))
+            v_posed = v_posed + xp.reshape(feat @ a["posedirs"], (b, -1, 3))
+        t = xp.reshape(a["weights"] @ xp.reshape(k.skin, (b, j, 12)), (b, -1, 3, 4))
         verts = (t[..., :3] @ v_posed[..., None])[..., 0] + t[..., 3]
-        tr = trans[:, None, :]
-        g_world = make_transform(g[..., :3, :3], posed_j + tr)
-        out = BodyOutput(verts + tr, posed_j + tr, g_world, rest_j, v_shaped)
+        out = BodyOutput(verts, k.transforms[..., :3, 3], k.transforms, k.rest_joints,
+                         k.rest_vertices)
         if single:
             out = BodyOutput(*(x[0] for x in (out.vertices, out.joints, out.transforms,
                                               out.rest_joints, out.rest_vertices)))
         return out
+
+    def skin_points(self, kin: Kinematics, frames: np.ndarray, vertex_ids: np.ndarray,
+                    influences: int = 4) -> np.ndarray:
+        """Posed positions of chosen skin vertices on chosen frames (numpy).
+
+        kin : from :meth:`kinematics`; frames, vertex_ids : (N,) int pairs.
+        Uses each vertex's ``influences`` largest weights (renormalised) and no
+        pose blend shapes, so it costs O(N) instead of O(T V J).
+        Returns (N, 3) metres, world.
+        """
+        idx, w = self.top_weights(influences)
+        ji = idx[vertex_ids]                                    # (N, k)
+        a = kin.skin[frames[:, None], ji]                       # (N, k, 3, 4)
+        rest = kin.rest_vertices[frames, vertex_ids]            # (N, 3)
+        p = (a[..., :3] @ rest[:, None, :, None])[..., 0] + a[..., 3]
+        return np.einsum("nk,nkc->nc", w[vertex_ids], p)
+
+    @functools.lru_cache(maxsize=4)  # noqa: B019  (models live for the whole run)
+    def top_weights(self, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
+        """(V, k) joint indices and renormalised weights of each vertex's top influences."""
+        idx = np.argsort(-self.weights, axis=1)[:, :k]
+        w = np.take_along_axis(self.weights, idx, axis=1)
+        return idx, w / w.sum(axis=1, keepdims=True)
 
     __call__ = forward
 

@@ -145,10 +145,10 @@ def test_unreadable_and_missing_files(tmp_path):
 
 def _submission(seqs=("a", "b"), samples=2, frames=10):
     rng = np.random.default_rng(0)
-    out = {"schema_version": np.array(submission.VERSION), "method": np.array("m"),
-           "protocol": np.array("offline")}
+    out = {"meta/method": np.array("m"), "meta/protocol": np.array("offline"),
+           "meta/authors": np.array("A. Author")}
     for s in seqs:
-        out[f"joints/{s}"] = rng.normal(size=(samples, frames, 22, 3)).astype(np.float32)
+        out[f"{s}/joints"] = rng.normal(size=(samples, frames, 22, 3)).astype(np.float32)
     return out
 
 
@@ -156,24 +156,34 @@ def test_submission_contract(tmp_path):
     path = _write(tmp_path, _submission(), "sub.npz")
     assert schemas.validate_path(path) == ("submission", [])
     sub = _submission()
-    sub["poses/a"] = np.zeros((2, 10, 156), np.float32)
-    sub["trans/a"] = np.zeros((3, 10, 3), np.float32)
-    _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub2.npz"))
-    assert err.key == "trans/a" and "S = 2" in err.expected
+    sub["c/joints"] = np.zeros((10, 22, 3), np.float32)  # one sample without the S axis
+    sub["a/poses"] = np.zeros((2, 10, 156), np.float32)
+    sub["a/betas"] = np.zeros(10, np.float32)
+    assert schemas.validate_path(_write(tmp_path, sub, "sub1.npz"))[1] == []
     sub = _submission()
-    sub["poses/c"] = np.zeros((2, 10, 156), np.float32)
+    sub["a/poses"] = np.zeros((2, 10, 156), np.float32)
+    sub["a/trans"] = np.zeros((3, 10, 3), np.float32)
+    _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub2.npz"))
+    assert err.key == "a/trans" and "(S, T, 3) or (T, 3)" in err.expected
+    assert err.actual == "shape (3, 10, 3)"
+    sub = _submission()
+    sub["c/poses"] = np.zeros((2, 10, 156), np.float32)
     _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub3.npz"))
-    assert err.key == "joints/c" and err.actual == "the key is missing"
+    assert err.key == "c/joints" and err.actual == "the key is missing"
     sub = _submission(seqs=())
     _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub4.npz"), "submission")
     assert "at least one sequence" in err.expected
     sub = _submission()
-    sub["protocol"] = np.array("cheating")
+    sub["meta/protocol"] = np.array("cheating")
     _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub5.npz"))
-    assert err.key == "protocol"
+    assert err.key == "meta/protocol"
     sub = _submission(seqs=("a",), samples=65)
     _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub6.npz"))
-    assert err.key == "joints/a" and "S in" in err.expected
+    assert err.key == "a/joints"
+    sub = _submission()
+    sub["a/joints"][0, 3, 2, 1] = np.nan
+    _, [err] = schemas.validate_path(_write(tmp_path, sub, "sub7.npz"))
+    assert err.key == "a/joints" and err.actual == "NaN or inf"
 
 
 def test_contract_describes_every_field():
