@@ -31,6 +31,7 @@ class Command:
 
 def all_commands() -> list[Command]:
     from forcekit.commands import (
+        benchmark,
         body,
         dataset,
         demo,
@@ -41,7 +42,7 @@ def all_commands() -> list[Command]:
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
-            *plot_render.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
+            *plot_render.COMMANDS, *benchmark.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

@@ -7,9 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.body import BodyModel, load_body_model
-from core.body.standin import STANDIN_NAME
-from core.errors import BodyModelError
+from core.body import BodyModel
+from core.body.loaders import load_body_model_by_id
 from schemas import processed
 
 
@@ -47,13 +46,5 @@ def load_sequence(path: str | Path) -> Sequence:
 
 
 def body_model_for(seq: Sequence) -> BodyModel:
-    """The body model recorded in the sequence (stand-in, or the SMPL files in
-    ``FORCEKIT_BODY_MODELS``); an error if the model found is not the one recorded."""
-    recorded = str(seq["body_model"])
-    name, _, digest = recorded.partition("@")
-    kind = "standin" if name == STANDIN_NAME else "auto"
-    model = load_body_model(kind, str(seq["gender"]) if kind == "auto" else "neutral")
-    if model.hash != digest:
-        raise BodyModelError(f"{seq.path}: made with body model {recorded}, but the model "
-                             f"available is {model.id} ({model.source})")
-    return model
+    """The body model recorded in the sequence (see :func:`load_body_model_by_id`)."""
+    return load_body_model_by_id(str(seq["body_model"]), str(seq["gender"]), seq.path)

@@ -262,3 +262,18 @@ def load_body_model(kind: str = "auto", gender: str = "neutral",
     where = root or os.environ.get(ENV_VAR) or f"(unset {ENV_VAR})"
     raise BodyModelError(f"no {kind} {gender} model file found in {where}; "
                          f"expected one of {_candidates(kind, gender)}")
+
+
+def load_body_model_by_id(model_id: str, gender: str = "neutral",
+                          source: str | Path = "") -> BodyModel:
+    """The body model recorded as ``name@hash`` in an output (the stand-in, or the
+    SMPL files in ``FORCEKIT_BODY_MODELS``); an error when the model found differs."""
+    from core.body.standin import STANDIN_NAME
+
+    name, _, digest = model_id.partition("@")
+    kind = "standin" if name == STANDIN_NAME else "auto"
+    model = load_body_model(kind, gender if kind == "auto" else "neutral")
+    if model.hash != digest:
+        raise BodyModelError(f"{source or 'data'}: made with body model {model_id}, but the "
+                             f"model available is {model.id} ({model.source})")
+    return model

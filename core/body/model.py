@@ -245,7 +245,10 @@ class BodyModel:
         """
         pose, betas, trans, _, xp = self._prepare(pose, betas, trans)
         b, j = pose.shape[0], self.num_joints
-        v_shaped, rest_j = self.shaped(betas, like=pose)
+        shared = betas.shape[-1] == 0 or (not is_torch_array(betas) and bool(
+            np.all(betas == betas[:1])))
+        # one shape for the whole batch (the usual case): shape it once, broadcast
+        v_shaped, rest_j = self.shaped(betas[:1] if shared else betas, like=pose)
         if v_shaped.shape[0] != b:
             v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
             rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
@@ -303,11 +306,14 @@ class BodyModel:
         Returns (N, 3) metres, world.
         """
         idx, w = self.top_weights(influences)
-        ji = idx[vertex_ids]                                    # (N, k)
-        a = kin.skin[frames[:, None], ji]                       # (N, k, 3, 4)
-        rest = kin.rest_vertices[frames, vertex_ids]            # (N, 3)
-        p = (a[..., :3] @ rest[:, None, :, None])[..., 0] + a[..., 3]
-        return np.einsum("nk,nkc->nc", w[vertex_ids], p)
+        skin = np.asarray(kin.skin, dtype=np.float32).reshape(*kin.skin.shape[:2], 12)
+        wv = w[vertex_ids].astype(np.float32)
+        blend = np.zeros((frames.size, 12), np.float32)
+        for k in range(idx.shape[1]):  # blend the k influences' transforms, then apply once
+            blend += wv[:, k:k + 1] * skin[frames, idx[vertex_ids, k]]
+        blend = blend.reshape(-1, 3, 4)
+        rest = np.asarray(kin.rest_vertices[frames, vertex_ids], dtype=np.float32)
+        return np.einsum("nij,nj->ni", blend[..., :3], rest) + blend[..., 3]
 
     @functools.lru_cache(maxsize=4)  # noqa: B019  (models live for the whole run)
     def top_weights(self, k: int = 4) -> tuple[np.ndarray, np.ndarray]:

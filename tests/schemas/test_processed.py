@@ -9,7 +9,7 @@ import pytest
 
 import schemas
 from core.errors import SchemaError
-from schemas import processed, submission
+from schemas import processed
 from tests.conftest import processed_arrays
 
 

@@ -1,0 +1,50 @@
+"""The strict submission checker: the contract plus the split it is scored on."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from core.errors import SchemaError
+from schemas import submission
+
+
+def submission_names(data: dict[str, np.ndarray]) -> list[str]:
+    """Sequence / trial names present in a submission."""
+    return sorted({k.rsplit("/", 1)[0] for k in data if k.endswith("/joints")
+                   and not k.startswith(submission.META)})
+
+
+def check_submission(path: str | Path, expected: dict[str, int] | None = None,
+                     protocol: str | None = None) -> tuple[dict[str, np.ndarray],
+                                                         list[SchemaError]]:
+    """Load ``path`` without pickle and list every problem.
+
+    expected : name -> frame count of the split or trial set (None: contract only)
+    protocol : the protocol the scores are for (None: whatever the file says)
+    """
+    path = Path(path)
+    data, errors = submission.CONTRACT.load(path)
+    if errors and not data:
+        return data, errors
+    errors += submission.CONTRACT.validate(data, str(path))
+    if "meta/protocol" in data and protocol is not None and \
+            str(data["meta/protocol"]) != protocol:
+        errors.append(SchemaError(path, "meta/protocol", f"'{protocol}'",
+                                  repr(str(data["meta/protocol"]))))
+    if expected is not None:
+        names = submission_names(data)
+        for name in sorted(set(expected) - set(names)):
+            errors.append(SchemaError(path, f"{name}/joints", "a prediction for every "
+                                      "sequence of the split", "the sequence is missing"))
+        for name in sorted(set(names) - set(expected)):
+            errors.append(SchemaError(path, f"{name}/joints", "only sequences of the split",
+                                      "a sequence that is not in it"))
+        for name in sorted(set(names) & set(expected)):
+            t = np.asarray(data[f"{name}/joints"]).shape
+            frames = t[-3] if len(t) >= 3 else None
+            if frames != expected[name]:
+                errors.append(SchemaError(path, f"{name}/joints", f"{expected[name]} frames "
+                                          "(as the ground truth)", f"{frames} frames"))
+    return data, errors

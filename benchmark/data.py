@@ -1,0 +1,110 @@
+"""The benchmark's view of a processed dataset: a split's sequences, their
+objects (mesh and distance field) and the body model that made them.
+
+Reads the processed dataset folder (``splits.json``, ``sequences/``,
+``objects/``) through the data contracts only.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core.body import BodyModel
+from core.body.loaders import load_body_model_by_id
+from core.errors import ConfigError, SchemaError
+from core.mesh import ObjectMesh
+from core.rotations import axis_angle_to_matrix
+from core.sdf import DistanceField, build_distance_field
+from schemas import processed
+
+ACTIONS = ("carry", "push", "pull")
+
+
+@dataclass
+class TestSequence:
+    """One ground-truth sequence of a split (arrays as stored, see schemas/processed.py)."""
+
+    name: str
+    path: Path
+    data: dict[str, np.ndarray]
+
+    def __getitem__(self, key):
+        return self.data[key]
+
+    @property
+    def frames(self) -> int:
+        return int(self.data["joints"].shape[0])
+
+    @property
+    def fps(self) -> float:
+        return float(self.data["fps"])
+
+    @property
+    def action(self) -> str:
+        """The dominant interaction channel (carry / push / pull)."""
+        a = self.data["actions"][:, 2:].sum(axis=0)
+        if a.max() < 1e-6:  # never moved (failed): carry if the force lifts, else push
+            return "carry" if np.abs(self.data["human_force"][:, 1]).max() > 0 else "push"
+        return ACTIONS[int(np.argmax(a))]
+
+    @property
+    def active(self) -> np.ndarray:
+        """(T,) bool interaction frames (interaction channels > 0.5, else contact frames)."""
+        act = self.data["actions"][:, 2:].sum(axis=1) > 0.5
+        return act if act.any() else self.data["contacts"].any(axis=1)
+
+    @property
+    def obj_rot_matrices(self) -> np.ndarray:
+        return axis_angle_to_matrix(np.asarray(self.data["obj_rot"], dtype=np.float64))
+
+
+class Dataset:
+    """A processed dataset folder as the benchmark reads it."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        if not (self.root / "sequences").is_dir():
+            raise ConfigError(f"{self.root}: not a processed dataset folder (no sequences/)")
+
+    def split(self, name: str) -> list[str]:
+        path = self.root / "splits.json"
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError as exc:
+            raise ConfigError(f"{path}: no splits (run forcekit splits --data "
+                              f"{self.root})") from exc
+        if name not in doc:
+            raise SchemaError(path, name, "a split name (train / val / test)",
+                              f"splits {sorted(k for k in doc if isinstance(doc[k], list))}")
+        return list(doc[name])
+
+    def sequence(self, name: str) -> TestSequence:
+        path = self.root / "sequences" / f"{name}.npz"
+        data, errors = processed.CONTRACT.load(path)
+        errors = errors or processed.CONTRACT.validate(data, str(path))
+        if errors:
+            raise errors[0]
+        return TestSequence(name, path, data)
+
+    def sequences(self, split: str) -> list[TestSequence]:
+        return [self.sequence(n) for n in self.split(split)]
+
+    @functools.lru_cache(maxsize=32)  # noqa: B019  (one dataset per scoring run)
+    def object_mesh(self, name: str) -> ObjectMesh:
+        return ObjectMesh.load(self.root / "objects" / f"{name}.ply", name)
+
+    @functools.lru_cache(maxsize=32)  # noqa: B019
+    def distance_field(self, name: str) -> DistanceField:
+        return build_distance_field(self.object_mesh(name))
+
+    def object_table(self) -> dict:
+        return json.loads((self.root / "objects" / "objects.json").read_text())
+
+    @functools.lru_cache(maxsize=4)  # noqa: B019
+    def body_model(self, model_id: str, gender: str) -> BodyModel:
+        return load_body_model_by_id(model_id, gender, self.root)

@@ -1,0 +1,370 @@
+"""Benchmark metrics: formulas, units and thresholds.
+
+Joints are the 22 SMPL body joints, metres, in the dataset's world frame
+(+y up, floor y = 0). ``S`` samples per sequence allow best-of-N.
+
+MPJPE (cm)
+    ``100 * mean_{t,j} |p_tj - g_tj|``; root-relative subtracts the pelvis
+    (joint 0) from both first. With S samples the best sample counts.
+Non-collision (%) and penetration (cm)
+    A frame collides when any body-skin vertex lies inside the object deeper
+    than ``tolerance_m`` (2 cm): signed distance of the vertex in the object
+    frame from a precomputed distance field (:mod:`core.sdf`). Non-collision
+    is the share of frames without collision; penetration is the mean over
+    frames of the deepest vertex's depth (0 on frames without penetration).
+    Only skin near the object is posed (see :func:`penetration`).
+Foot slide (cm)
+    A foot (SMPL ``left_foot`` / ``right_foot``, the ball of the foot) is in
+    ground contact while its height is below ``height_m`` (5 cm) and its
+    vertical speed below ``vspeed_m_s`` (0.2 m/s); a step is one run of
+    contact frames. Slide = horizontal path length of the foot during a step,
+    averaged over steps.
+Diversity (m)
+    Between the S samples of a sequence: the mean over sample pairs of the
+    mean per-joint distance of root-relative joints, averaged over frames;
+    the dataset's own value uses random pairs of frames from different
+    sequences (fixed seed).
+Success (%) and execution time (s), online
+    Success when, within ``time_limit_s`` (10 s), the required hands touch
+    the object (wrist within ``wrist_contact_m`` = 12 cm of its surface: the
+    palm lies ~8 cm beyond the wrist) and, when the submission gives the
+    object's motion, the interaction happens (carry: lifted 10 cm; push:
+    moved 20 cm away from the start root; pull: 20 cm towards it).
+    Execution time: the first frame where both hold, in seconds.
+Force feasibility (%), new
+    Share of sequences / trials whose outcome matches physics: success where
+    the resistance is within the person's capacity, giving up where it exceeds
+    it (ground truth: the sequence's outcome, or the trial's capacity).
+CoM-resistance correlation, new
+    Pearson r between each sequence's mean horizontal centre-of-mass shift
+    towards the object (joints-only centre of mass from de Leva's table) and
+    its resistance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.body import BodyModel
+from core.body.anthropometry import DE_LEVA_MALE
+from core.sdf import DistanceField
+
+CM = 100.0
+PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11
+WRISTS = {"left": 20, "right": 21}
+
+
+def _samples(pred: np.ndarray) -> np.ndarray:
+    pred = np.asarray(pred, dtype=np.float64)
+    return pred[None] if pred.ndim == 3 else pred
+
+
+def mpjpe(pred: np.ndarray, gt: np.ndarray, root_relative: bool = False
+          ) -> tuple[float, np.ndarray]:
+    """pred : (S, T, 22, 3) or (T, 22, 3); gt : (T, 22, 3) metres.
+
+    Returns (best-of-S MPJPE, per-sample MPJPE (S,)), centimetres.
+    """
+    p = _samples(pred)
+    g = np.asarray(gt, dtype=np.float64)[None]
+    if root_relative:
+        p = p - p[:, :, :1]
+        g = g - g[:, :, :1]
+    per = CM * np.linalg.norm(p - g, axis=-1).mean(axis=(1, 2))
+    return float(per.min()), per
+
+
+def foot_contacts(joints: np.ndarray, fps: float, height_m: float = 0.05,
+                  vspeed_m_s: float = 0.2) -> np.ndarray:
+    """(T, 22, 3) metres -> (T, 2) bool ground contact of [left, right] foot."""
+    feet = np.asarray(joints, dtype=np.float64)[:, [LEFT_FOOT, RIGHT_FOOT]]
+    vy = np.gradient(feet[..., 1], 1.0 / fps, axis=0) if len(feet) > 1 else np.zeros(
+        feet.shape[:2])
+    return (feet[..., 1] < height_m) & (np.abs(vy) < vspeed_m_s)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.05,
+               vspeed_m_s: float = 0.2) -> tuple[float, int]:
+    """Mean horizontal foot travel per ground-contact step (cm) and the number of steps.
+
+    joints : (T, 22, 3) metres. Steps of a single frame travel nothing and count.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    contact = foot_contacts(j, fps, height_m, vspeed_m_s)
+    slides = []
+    for k, foot in enumerate((LEFT_FOOT, RIGHT_FOOT)):
+        xz = j[:, foot][:, [0, 2]]
+        for s, e in _runs(contact[:, k]):
+            slides.append(np.linalg.norm(np.diff(xz[s:e], axis=0), axis=1).sum())
+    if not slides:
+        return 0.0, 0
+    return float(CM * np.mean(slides)), len(slides)
+
+
+def diversity(samples: np.ndarray) -> float | None:
+    """Mean pairwise distance (m) of root-relative joints between S >= 2 samples.
+
+    samples : (S, T, 22, 3) metres; None for a single sample.
+    """
+    x = _samples(samples)
+    if x.shape[0] < 2:
+        return None
+    x = x - x[:, :, :1]
+    d = [np.linalg.norm(x[a] - x[b], axis=-1).mean() for a in range(len(x))
+         for b in range(a + 1, len(x))]
+    return float(np.mean(d))
+
+
+def dataset_diversity(sequences: list[np.ndarray], pairs: int = 2000, seed: int = 0
+                      ) -> float | None:
+    """Mean root-relative pose distance (m) of random frame pairs from different sequences."""
+    if len(sequences) < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(pairs):
+        a, b = rng.choice(len(sequences), 2, replace=False)
+        pa = sequences[a][rng.integers(len(sequences[a]))]
+        pb = sequences[b][rng.integers(len(sequences[b]))]
+        out.append(np.linalg.norm((pa - pa[0]) - (pb - pb[0]), axis=-1).mean())
+    return float(np.mean(out))
+
+
+@dataclass
+class Penetration:
+    """Per frame: colliding (T,) bool and deepest penetration (T,) metres (>= 0)."""
+
+    colliding: np.ndarray
+    depth: np.ndarray
+    vertices_tested: int
+
+    @property
+    def non_collision_pct(self) -> float:
+        return float(100.0 * (1.0 - self.colliding.mean())) if self.colliding.size else 100.0
+
+    @property
+    def mean_depth_cm(self) -> float:
+        return float(CM * self.depth.mean()) if self.depth.size else 0.0
+
+
+def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenated ranges ``[s, s + c)`` for each start / count pair."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return np.arange(total) + offsets
+
+
+class CollisionTester:
+    """Penetration of a body model's skin into an object, with two levels of culling.
+
+    The skin is split once into clusters (the vertices a joint carries, binned
+    in 4 cm cells of the rest pose), each with a centre and a radius. Per frame,
+    only joints that can reach the object's bounding sphere are kept; their
+    clusters' centres are moved rigidly with the joint and looked up in the
+    distance field, and a cluster is skipped when even its nearest vertex could
+    not be deeper than the tolerance (the field is 1-Lipschitz: ``sdf(centre) >=
+    radius + lbs_margin - tolerance``). The remaining vertices are posed (4
+    largest weights, no pose blend shapes), moved into the object frame and
+    looked up exactly. A naive test poses every vertex on every frame.
+    """
+
+    CELL_M = 0.04
+    LBS_MARGIN_M = 0.02
+
+    def __init__(self, model: BodyModel, field: DistanceField, tolerance_m: float = 0.02):
+        self.model = model
+        self.field = field
+        self.tolerance = tolerance_m
+        dom = np.argmax(model.weights, axis=1)
+        rest_v = model.v_template
+        rest_j = model.J_regressor @ rest_v
+        carried = [np.flatnonzero(dom == j) for j in range(model.num_joints)]
+        self.reach = np.array([np.linalg.norm(rest_v[c] - rest_j[j], axis=1).max()
+                               if c.size else 0.0 for j, c in enumerate(carried)])
+        joint, centre, radius, members = [], [], [], []
+        for j, ids in enumerate(carried):
+            if not ids.size:
+                continue
+            cells = np.floor(rest_v[ids] / self.CELL_M).astype(np.int64)
+            _, inverse = np.unique(cells, axis=0, return_inverse=True)
+            for c in range(inverse.max() + 1):
+                mid = ids[inverse.ravel() == c]
+                ctr = rest_v[mid].mean(axis=0)
+                joint.append(j)
+                centre.append(ctr)
+                radius.append(np.linalg.norm(rest_v[mid] - ctr, axis=1).max())
+                members.append(mid)
+        order = np.argsort(joint, kind="stable")  # clusters grouped by joint
+        self.cl_joint = np.array(joint)[order]
+        self.cl_centre = np.array(centre)[order]
+        self.cl_radius = np.array(radius)[order]
+        members = [members[i] for i in order]
+        self.cl_count = np.array([m.size for m in members])
+        self.cl_start = np.concatenate([[0], np.cumsum(self.cl_count)[:-1]])
+        self.cl_flat = np.concatenate(members)
+        self.jc_count = np.bincount(self.cl_joint, minlength=model.num_joints)
+        self.jc_start = np.concatenate([[0], np.cumsum(self.jc_count)[:-1]])
+        lo, hi = field.bounds
+        self.centre = 0.5 * (lo + hi)
+        self.radius = 0.5 * float(np.linalg.norm(hi - lo))
+
+    def run(self, poses: np.ndarray, betas: np.ndarray | None, trans: np.ndarray,
+            obj_rot: np.ndarray, obj_trans: np.ndarray, chunk: int = 2048) -> Penetration:
+        """poses : (T, P) rad; trans : (T, 3) m; obj_rot : (T, 3, 3) object-to-world;
+        obj_trans : (T, 3) m."""
+        t_count = poses.shape[0]
+        depth = np.zeros(t_count)
+        tested = 0
+        lo, hi = self.field.bounds
+        for s in range(0, t_count, chunk):
+            sl = slice(s, min(s + chunk, t_count))
+            kin = self.model.kinematics(poses[sl], betas, trans[sl])
+            joints = kin.transforms[:, :, :3, 3]
+            rot, tr = obj_rot[sl], obj_trans[sl]
+            centre = np.einsum("tij,j->ti", rot, self.centre) + tr
+            near = np.linalg.norm(joints - centre[:, None], axis=-1) < (
+                self.radius + self.reach[None] + self.tolerance)
+            f_idx, j_idx = np.nonzero(near)
+            if not f_idx.size:
+                continue
+            fr = np.repeat(f_idx, self.jc_count[j_idx])
+            cl = _ragged(self.jc_start[j_idx], self.jc_count[j_idx])
+            a = kin.skin[fr, self.cl_joint[cl]]                      # (N, 3, 4)
+            c_world = np.einsum("nij,nj->ni", a[..., :3], self.cl_centre[cl]) + a[..., 3]
+            c_local = np.einsum("nji,nj->ni", rot[fr], c_world - tr[fr])
+            keep = self.field.query(c_local) < (self.cl_radius[cl] + self.LBS_MARGIN_M
+                                                - self.tolerance)
+            if not keep.any():
+                continue
+            fr, cl = fr[keep], cl[keep]
+            vfr = np.repeat(fr, self.cl_count[cl])
+            vid = self.cl_flat[_ragged(self.cl_start[cl], self.cl_count[cl])]
+            tested += vid.size
+            p = self.model.skin_points(kin, vfr, vid)
+            local = np.einsum("nji,nj->ni", rot[vfr], p - tr[vfr])
+            box = np.all((local > lo) & (local < hi), axis=1)
+            if not box.any():
+                continue
+            pen = np.maximum(-self.field.query(local[box]), 0.0)
+            np.maximum.at(depth, s + vfr[box], pen)
+        return Penetration(depth > self.tolerance, depth, tested)
+
+
+def naive_penetration(model: BodyModel, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
+                      poses: np.ndarray, betas, trans: np.ndarray, obj_rot: np.ndarray,
+                      obj_trans: np.ndarray, tolerance_m: float = 0.02) -> Penetration:
+    """The reference: every skin vertex of every frame against the mesh with trimesh's
+    signed distance (exact, slow). For benchmarks and tests only."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
+    depth = np.zeros(poses.shape[0])
+    for t in range(poses.shape[0]):
+        v = model.forward(poses[t], betas, trans[t]).vertices
+        local = (v - obj_trans[t]) @ obj_rot[t]
+        sd = trimesh.proximity.signed_distance(mesh, local)  # positive inside
+        depth[t] = max(0.0, float(sd.max()))
+    return Penetration(depth > tolerance_m, depth, poses.shape[0] * model.num_vertices)
+
+
+# ---------------------------------------------------------------- centre of mass
+_SEGMENTS_22 = (  # (table segment, proximal joint(s), distal joint(s)) on the 22 joints
+    ("head", (15,), (12,)), ("upper_trunk", (12,), (9,)), ("middle_trunk", (9,), (3,)),
+    ("lower_trunk", (3,), (1, 2)),
+    ("thigh", (1,), (4,)), ("thigh", (2,), (5,)), ("shank", (4,), (7,)), ("shank", (5,), (8,)),
+    ("foot", (7,), (10,)), ("foot", (8,), (11,)), ("upper_arm", (16,), (18,)),
+    ("upper_arm", (17,), (19,)), ("forearm", (18,), (20,)), ("forearm", (19,), (21,)),
+    ("hand", (20,), (20,)), ("hand", (21,), (21,)),
+)
+
+
+def com_from_joints(joints: np.ndarray) -> np.ndarray:
+    """Whole-body centre of mass from the 22 joints alone (de Leva 1996 fractions).
+
+    joints : (..., 22, 3) metres -> (..., 3). Segments whose landmarks are not
+    joints use the nearest joints: the head's mass at 0.6 of the way from the
+    neck joint past the head joint, a foot between ankle and ball, a hand at
+    the wrist.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    total = np.zeros(j.shape[:-2] + (3,))
+    mass = 0.0
+    for seg, prox, dist in _SEGMENTS_22:
+        m, _, frac = DE_LEVA_MALE[seg]
+        p = j[..., prox, :].mean(axis=-2)
+        d = j[..., dist, :].mean(axis=-2)
+        if seg == "head":
+            c = d + 1.3 * (p - d)  # 40 % of the head's length above the neck
+        else:
+            c = p + frac * (d - p)
+        total += m * c
+        mass += m
+    return total / mass
+
+
+def com_shift(joints: np.ndarray, obj_trans: np.ndarray, active: np.ndarray) -> float | None:
+    """Mean horizontal CoM shift (m) from the ankle midpoint towards the object.
+
+    joints : (T, 22, 3); obj_trans : (T, 3); active : (T,) bool interaction frames.
+    """
+    if not np.any(active):
+        return None
+    j = np.asarray(joints, dtype=np.float64)[active]
+    com = com_from_joints(j)
+    base = 0.5 * (j[:, 7] + j[:, 8])
+    u = np.asarray(obj_trans, dtype=np.float64)[active] - j[:, 0]
+    u[:, 1] = 0.0
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
+    d = com - base
+    d[:, 1] = 0.0
+    return float(np.mean(np.einsum("ti,ti->t", d, u)))
+
+
+def pearson(x: list[float], y: list[float]) -> float | None:
+    """Pearson correlation, None for fewer than 3 points or no spread."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+# --------------------------------------------------------------------- online
+def success_time(joints: np.ndarray, fps: float, hands: str, wrist_dist: np.ndarray,
+                 obj_trans: np.ndarray | None, action: str, start_root: np.ndarray,
+                 time_limit_s: float = 10.0, wrist_contact_m: float = 0.12
+                 ) -> float | None:
+    """Seconds until success, or None (see the module text).
+
+    joints : (T, 22, 3) m; hands : left | right | both; wrist_dist : (T, 2)
+    distance (m) of [left, right] wrist to the object surface; obj_trans : (T, 3)
+    the submitted object motion or None; start_root : (3,) m.
+    """
+    need = [0, 1] if hands == "both" else [0 if hands == "left" else 1]
+    ok = np.all(wrist_dist[:, need] < wrist_contact_m, axis=1)
+    if obj_trans is not None:
+        o = np.asarray(obj_trans, dtype=np.float64)
+        if action.startswith("carry"):
+            ok &= o[:, 1] > o[0, 1] + 0.10
+        else:
+            away = np.linalg.norm((o - start_root)[:, [0, 2]], axis=1) - np.linalg.norm(
+                (o[0] - start_root)[[0, 2]])
+            ok &= away > 0.20 if action == "push" else away < -0.20
+    limit = int(round(time_limit_s * fps))
+    hit = np.flatnonzero(ok[: limit + 1])
+    return None if hit.size == 0 else float(hit[0] / fps)
+
+
+def feasibility(expected_success: list[bool], achieved: list[bool]) -> float | None:
+    """Share (%) of outcomes that match physics."""
+    if not expected_success:
+        return None
+    return float(100.0 * np.mean(np.array(expected_success) == np.array(achieved)))
