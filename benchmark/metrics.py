@@ -15,10 +15,11 @@ Non-collision (%) and penetration (cm)
     Only skin near the object is posed (see :func:`penetration`).
 Foot slide (cm)
     A foot (SMPL ``left_foot`` / ``right_foot``, the ball of the foot) is in
-    ground contact while its height is below ``height_m`` (5 cm) and its
-    vertical speed below ``vspeed_m_s`` (0.2 m/s); a step is one run of
-    contact frames. Slide = horizontal path length of the foot during a step,
-    averaged over steps.
+    ground contact while it is less than ``height_m`` (3 cm) above its own
+    lowest height in the sequence (5th percentile, so any body model's foot
+    joint height works) and its vertical speed is below ``vspeed_m_s``
+    (0.1 m/s); a step is one run of contact frames. Slide = horizontal path
+    length of the foot during a step, averaged over steps.
 Diversity (m)
     Between the S samples of a sequence: the mean over sample pairs of the
     mean per-joint distance of root-relative joints, averaged over frames;
@@ -76,13 +77,14 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, root_relative: bool = False
     return float(per.min()), per
 
 
-def foot_contacts(joints: np.ndarray, fps: float, height_m: float = 0.05,
-                  vspeed_m_s: float = 0.2) -> np.ndarray:
+def foot_contacts(joints: np.ndarray, fps: float, height_m: float = 0.03,
+                  vspeed_m_s: float = 0.1) -> np.ndarray:
     """(T, 22, 3) metres -> (T, 2) bool ground contact of [left, right] foot."""
     feet = np.asarray(joints, dtype=np.float64)[:, [LEFT_FOOT, RIGHT_FOOT]]
-    vy = np.gradient(feet[..., 1], 1.0 / fps, axis=0) if len(feet) > 1 else np.zeros(
-        feet.shape[:2])
-    return (feet[..., 1] < height_m) & (np.abs(vy) < vspeed_m_s)
+    h = feet[..., 1]
+    vy = np.gradient(h, 1.0 / fps, axis=0) if len(feet) > 1 else np.zeros(h.shape)
+    base = np.percentile(h, 5, axis=0)
+    return (h < base + height_m) & (np.abs(vy) < vspeed_m_s)
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -90,8 +92,8 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
-def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.05,
-               vspeed_m_s: float = 0.2) -> tuple[float, int]:
+def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.03,
+               vspeed_m_s: float = 0.1) -> tuple[float, int]:
     """Mean horizontal foot travel per ground-contact step (cm) and the number of steps.
 
     joints : (T, 22, 3) metres. Steps of a single frame travel nothing and count.

@@ -326,8 +326,9 @@ def write_objects(plan: ImportPlan, cfg: ImportForceConfig) -> list[Path]:
         data = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(file_type="ply")
         written.append(atomic_write_bytes(folder / f"{info.name}.ply", data))
     table = plan.table.to_json()
+    names = {p.stem for p in written}
     for row in table["objects"]:
-        row["centred_mesh"] = f"{row['name']}.ply" if row["mesh"] else None
+        row["centred_mesh"] = f"{row['name']}.ply" if row["name"] in names else None
     written.append(atomic_write_json(folder / dataset.OBJECT_TABLE_FILE, table))
     return written
 
