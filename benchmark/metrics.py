@@ -52,6 +52,8 @@ from core.body import BodyModel
 from core.body.anthropometry import DE_LEVA_MALE
 from core.sdf import DistanceField
 
+METRICS_VERSION = 1
+"""Bump when a metric's definition changes (invalidates cached ground-truth values)."""
 CM = 100.0
 PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11
 WRISTS = {"left": 20, "right": 21}
@@ -170,11 +172,12 @@ class CollisionTester:
 
     The skin is split once into clusters (the vertices a joint carries, binned
     in 4 cm cells of the rest pose), each with a centre and a radius. Per frame,
-    only joints that can reach the object's bounding sphere are kept; their
-    clusters' centres are moved rigidly with the joint and looked up in the
-    distance field, and a cluster is skipped when even its nearest vertex could
-    not be deeper than the tolerance (the field is 1-Lipschitz: ``sdf(centre) >=
-    radius + lbs_margin - tolerance``). The remaining vertices are posed (4
+    only joints that can reach the object's bounding sphere are kept, then only
+    those whose reach sphere comes near the surface in the distance field; their
+    clusters' centres are moved rigidly with the joint and looked up too, and a
+    cluster is skipped when even its nearest vertex could not be deeper than the
+    tolerance (the field is 1-Lipschitz: skip when a lower bound of
+    ``sdf(centre) >= radius + lbs_margin - tolerance``). The remaining vertices are posed (4
     largest weights, no pose blend shapes), moved into the object frame and
     looked up exactly. A naive test poses every vertex on every frame.
     """
@@ -226,7 +229,6 @@ class CollisionTester:
         t_count = poses.shape[0]
         depth = np.zeros(t_count)
         tested = 0
-        lo, hi = self.field.bounds
         for s in range(0, t_count, chunk):
             sl = slice(s, min(s + chunk, t_count))
             kin = self.model.kinematics(poses[sl], betas, trans[sl])
@@ -238,26 +240,39 @@ class CollisionTester:
             f_idx, j_idx = np.nonzero(near)
             if not f_idx.size:
                 continue
+            # every skinning transform moved into the object frame once: (t, J, 3, 4)
+            local_skin = np.einsum("tji,tajk->taik", rot, kin.skin)
+            local_skin[..., 3] -= np.einsum("tji,tj->ti", rot, tr)[:, None]
+            # level 1b: the joint's reach sphere against the distance field
+            j_local = local_skin[f_idx, j_idx, :, 3] + np.einsum(
+                "nij,nj->ni", local_skin[f_idx, j_idx, :, :3], kin.rest_joints[f_idx, j_idx])
+            keep_j = self.field.lower_bound(j_local) < (self.reach[j_idx] + self.LBS_MARGIN_M
+                                                        - self.tolerance)
+            f_idx, j_idx = f_idx[keep_j], j_idx[keep_j]
+            if not f_idx.size:
+                continue
             fr = np.repeat(f_idx, self.jc_count[j_idx])
             cl = _ragged(self.jc_start[j_idx], self.jc_count[j_idx])
-            a = kin.skin[fr, self.cl_joint[cl]]                      # (N, 3, 4)
-            c_world = np.einsum("nij,nj->ni", a[..., :3], self.cl_centre[cl]) + a[..., 3]
-            c_local = np.einsum("nji,nj->ni", rot[fr], c_world - tr[fr])
-            keep = self.field.query(c_local) < (self.cl_radius[cl] + self.LBS_MARGIN_M
-                                                - self.tolerance)
+            a = local_skin[fr, self.cl_joint[cl]]                   # (N, 3, 4)
+            c_local = np.einsum("nij,nj->ni", a[..., :3], self.cl_centre[cl]) + a[..., 3]
+            keep = self.field.lower_bound(c_local) < (self.cl_radius[cl] + self.LBS_MARGIN_M
+                                                      - self.tolerance)
             if not keep.any():
                 continue
             fr, cl = fr[keep], cl[keep]
             vfr = np.repeat(fr, self.cl_count[cl])
             vid = self.cl_flat[_ragged(self.cl_start[cl], self.cl_count[cl])]
             tested += vid.size
-            p = self.model.skin_points(kin, vfr, vid)
-            local = np.einsum("nji,nj->ni", rot[vfr], p - tr[vfr])
+            local = self.model.skin_points(kin, vfr, vid, skin=local_skin)
+            lo, hi = self.field.bounds
             box = np.all((local > lo) & (local < hi), axis=1)
             if not box.any():
                 continue
             pen = np.maximum(-self.field.query(local[box]), 0.0)
-            np.maximum.at(depth, s + vfr[box], pen)
+            f_hit = vfr[box]  # non-decreasing: pairs were made frame by frame
+            starts = np.flatnonzero(np.r_[True, f_hit[1:] != f_hit[:-1]])
+            depth[s + f_hit[starts]] = np.maximum(depth[s + f_hit[starts]],
+                                                  np.maximum.reduceat(pen, starts))
         return Penetration(depth > self.tolerance, depth, tested)
 
 

@@ -8,6 +8,7 @@ submission and use the dataset's body model; without them they are ``None``.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -17,8 +18,11 @@ from benchmark import metrics
 from benchmark.checker import check_submission
 from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import TrialSet, make_trials
+from core.atomic_io import atomic_write_json
 from core.errors import SchemaError
+from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
+from core.stage import STAMP_DIR
 
 
 def _stack(data: dict, key: str, per_sample_rank: int) -> np.ndarray | None:
@@ -57,6 +61,29 @@ def _collision(dataset: Dataset, seq_model_id: str, gender: str, obj: str, poses
     return tester.run(poses, betas, trans, obj_rot_m, obj_trans)
 
 
+def ground_truth_values(dataset: Dataset, seq: TestSequence, tolerance_m: float) -> dict:
+    """The data's own per-sequence figures (foot slide, collision, CoM shift), cached
+    in ``<data>/.forcekit/benchmark/`` by the sequence file's hash, the tolerance and
+    the metrics' version, so the ground truth is measured once per dataset."""
+    digest = sha256_file(seq.path)[:16]
+    cache = (dataset.root / STAMP_DIR / "benchmark" /
+             f"{seq.name}.{digest}.tol{tolerance_m:g}.v{metrics.METRICS_VERSION}.json")
+    if cache.exists():
+        return json.loads(cache.read_text())
+    gt = np.asarray(seq["joints"], dtype=np.float64)
+    betas = np.asarray(seq["betas"], dtype=np.float64)
+    pen = _collision(dataset, str(seq["body_model"]), str(seq["gender"]), str(seq["obj_id"]),
+                     np.asarray(seq["poses"], np.float64), betas if betas.size else None,
+                     np.asarray(seq["trans"], np.float64), seq.obj_rot_matrices,
+                     np.asarray(seq["obj_trans"], np.float64), tolerance_m)
+    vals = {"gt_foot_slide_cm": metrics.foot_slide(gt, seq.fps)[0],
+            "gt_non_collision_pct": pen.non_collision_pct,
+            "gt_penetration_cm": pen.mean_depth_cm,
+            "gt_com_shift_m": metrics.com_shift(gt, seq["obj_trans"], seq.active)}
+    atomic_write_json(cache, vals)
+    return vals
+
+
 def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
                   tolerance_m: float = 0.02) -> dict:
     rows, gt_joints = [], []
@@ -67,16 +94,12 @@ def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
         best, per = metrics.mpjpe(pred, gt)
         best_rr, _ = metrics.mpjpe(pred, gt, root_relative=True)
         slide = _mean(metrics.foot_slide(p, seq.fps)[0] for p in pred)
-        gt_slide, _ = metrics.foot_slide(gt, seq.fps)
         obj_rot_m = seq.obj_rot_matrices
         obj_trans = np.asarray(seq["obj_trans"], dtype=np.float64)
         model_id, gender = str(seq["body_model"]), str(seq["gender"])
         betas = np.asarray(seq["betas"], dtype=np.float64)
         betas = betas if betas.size else None
-        gt_pen = _collision(dataset, model_id, gender, str(seq["obj_id"]),
-                            np.asarray(seq["poses"], np.float64), betas,
-                            np.asarray(seq["trans"], np.float64), obj_rot_m, obj_trans,
-                            tolerance_m)
+        gt_vals = ground_truth_values(dataset, seq, tolerance_m)
         pen = None
         poses, trans = _stack(data, f"{seq.name}/poses", 2), _stack(data, f"{seq.name}/trans", 2)
         if poses is not None and trans is not None:
@@ -104,11 +127,9 @@ def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
             "non_collision_pct": None if pen is None else pen[0],
             "penetration_cm": None if pen is None else pen[1],
             "diversity": metrics.diversity(pred),
-            "gt_foot_slide_cm": gt_slide, "gt_non_collision_pct": gt_pen.non_collision_pct,
-            "gt_penetration_cm": gt_pen.mean_depth_cm,
+            **gt_vals,
             "resistance_N": float(seq["resistance"].max()),
             "com_shift_m": metrics.com_shift(pred[k], seq["obj_trans"], seq.active),
-            "gt_com_shift_m": metrics.com_shift(gt, seq["obj_trans"], seq.active),
             "expected_success": str(seq["outcome"]) != "failed", "achieved_success": achieved,
         })
     return {

@@ -37,6 +37,19 @@ class DistanceField:
         out = map_coordinates(self.sdf, idx, order=1, mode="nearest")
         return out.reshape(np.shape(points)[:-1])
 
+    def lower_bound(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) -> (...,) a value never above the true signed distance (for culling):
+        inside the grid the interpolated value less one voxel, outside it the
+        distance to the grid's box (the mesh lies inside the box)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        lo, hi = self.bounds
+        outside = np.linalg.norm(np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0), axis=1)
+        out = outside.copy()
+        inside = outside == 0.0
+        if inside.any():
+            out[inside] = self.query(p[inside]) - self.voxel
+        return out.reshape(np.shape(points)[:-1])
+
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Low and high corners of the grid (metres)."""

@@ -297,20 +297,23 @@ class BodyModel:
         return out
 
     def skin_points(self, kin: Kinematics, frames: np.ndarray, vertex_ids: np.ndarray,
-                    influences: int = 4) -> np.ndarray:
+                    influences: int = 4, skin: np.ndarray | None = None) -> np.ndarray:
         """Posed positions of chosen skin vertices on chosen frames (numpy).
 
         kin : from :meth:`kinematics`; frames, vertex_ids : (N,) int pairs.
         Uses each vertex's ``influences`` largest weights (renormalised) and no
-        pose blend shapes, so it costs O(N) instead of O(T V J).
-        Returns (N, 3) metres, world.
+        pose blend shapes, so it costs O(N) instead of O(T V J). ``skin``
+        replaces ``kin.skin`` (e.g. the transforms composed into another frame).
+        Returns (N, 3) metres, world (or the frame of ``skin``).
         """
         idx, w = self.top_weights(influences)
-        skin = np.asarray(kin.skin, dtype=np.float32).reshape(*kin.skin.shape[:2], 12)
+        skin = kin.skin if skin is None else skin
+        skin = np.asarray(skin, dtype=np.float32).reshape(*skin.shape[:2], 12)
         wv = w[vertex_ids].astype(np.float32)
         blend = np.zeros((frames.size, 12), np.float32)
         for k in range(idx.shape[1]):  # blend the k influences' transforms, then apply once
-            blend += wv[:, k:k + 1] * skin[frames, idx[vertex_ids, k]]
+            rows = slice(None) if k == 0 else np.flatnonzero(wv[:, k] > 0)
+            blend[rows] += wv[rows, k:k + 1] * skin[frames[rows], idx[vertex_ids[rows], k]]
         blend = blend.reshape(-1, 3, 4)
         rest = np.asarray(kin.rest_vertices[frames, vertex_ids], dtype=np.float32)
         return np.einsum("nij,nj->ni", blend[..., :3], rest) + blend[..., 3]

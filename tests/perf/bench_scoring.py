@@ -1,0 +1,125 @@
+"""Scoring speed: a submission of 30 sequences x 1000 frames (poses included, so the
+collision metric runs on the prediction and on the ground truth), and the same
+collision metric done naively (every vertex, every frame, trimesh signed
+distance) on a few frames, as a per-frame ratio. Target: under 10 s on one core."""
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tests.conftest import FORCE_SAMPLE
+
+SEQS, FRAMES, NAIVE_FRAMES = 30, 1000, 3
+SOURCES = ["0630_76-2", "0630_37-3", "260923_10_1_1", "040723_9_1", "0630_31-2", "260923_08_1_3"]
+
+
+def _source_dataset(tmp: Path) -> Path:
+    from forcekit.commands.import_force import import_force
+    from processing.import_force import ImportForceConfig
+
+    if (FORCE_SAMPLE / "force_npz").is_dir():
+        release, only = FORCE_SAMPLE, SOURCES
+    else:
+        from tests.processing.release_builder import synthetic_sequence, write_release
+
+        seqs = {f"syn{i}": synthetic_sequence(frames=1200, seed=i) for i in range(3)}
+        release = write_release(tmp / "release", seqs, [(n, 1, "B", "F", 1, 10) for n in seqs])
+        only = list(seqs)
+    out = tmp / "source"
+    import_force(ImportForceConfig(release=release, out=out, model="standin", only=only,
+                                   progress=False, workers=2))
+    return out
+
+
+def _crop_dataset(src: Path, dst: Path) -> list[str]:
+    """30 processed sequences of 1000 frames cut from the source sequences."""
+    from core.atomic_io import atomic_save_npz
+
+    shutil.copytree(src / "objects", dst / "objects")
+    (dst / "sequences").mkdir(parents=True)
+    files = sorted((src / "sequences").glob("*.npz"))
+    names = []
+    for i in range(SEQS):
+        z = dict(np.load(files[i % len(files)], allow_pickle=False))
+        t = z["joints"].shape[0]
+        start = (i * 137) % max(1, t - FRAMES)
+        idx = np.arange(start, start + FRAMES) % t
+        out = {k: (v[idx] if v.ndim and v.shape[0] == t else v) for k, v in z.items()}
+        name = f"crop{i:02d}"
+        out["sequence_id"] = np.array(name)
+        atomic_save_npz(dst / "sequences" / f"{name}.npz", out)
+        names.append(name)
+    (dst / "splits.json").write_text(json.dumps({"train": [], "val": [], "test": names}))
+    return names
+
+
+def run():
+    os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
+    from benchmark import metrics
+    from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
+    from benchmark.data import Dataset
+    from benchmark.scoring import score
+    from core.atomic_io import atomic_save_npz
+
+    tmp = Path(tempfile.mkdtemp())
+    names = _crop_dataset(_source_dataset(tmp), tmp / "bench")
+    ds = Dataset(tmp / "bench")
+    sub = run_protocol(GroundTruthReplay(ds), [offline_episode(s) for s in ds.sequences("test")],
+                       "offline")
+    rng = np.random.default_rng(0)
+    for k in [k for k in sub if k.endswith(("/joints", "/poses"))]:
+        sub[k] = (sub[k] + rng.normal(scale=0.01, size=sub[k].shape)).astype(np.float32)
+    path = atomic_save_npz(tmp / "sub.npz", sub)
+    for o in {str(ds.sequence(n)["obj_id"]) for n in names}:
+        ds.distance_field(o)  # built once per object; timed separately below
+    t = time.perf_counter()
+    score(path, tmp / "bench")  # cold: also measures the ground truth's own figures
+    cold = time.perf_counter() - t
+    t = time.perf_counter()
+    res = score(path, tmp / "bench")  # warm: ground-truth figures cached, as on a server
+    total = time.perf_counter() - t
+    # the collision metric alone, culled, on every frame of the prediction
+    seq = ds.sequence(names[0])
+    model = ds.body_model(str(seq["body_model"]), str(seq["gender"]))
+    field = ds.distance_field(str(seq["obj_id"]))
+    tester = metrics.CollisionTester(model, field)
+    poses = sub[f"{names[0]}/poses"].astype(np.float64)
+    trans = sub[f"{names[0]}/trans"].astype(np.float64)
+    rot, obj = seq.obj_rot_matrices, seq["obj_trans"].astype(np.float64)
+    t = time.perf_counter()
+    tester.run(poses, None, trans, rot, obj)
+    culled = (time.perf_counter() - t) / FRAMES
+    mesh = ds.object_mesh(str(seq["obj_id"]))
+    frames = np.linspace(0, FRAMES - 1, NAIVE_FRAMES).astype(int)
+    t = time.perf_counter()
+    metrics.naive_penetration(model, mesh.vertices, mesh.faces, poses[frames], None,
+                              trans[frames], rot[frames], obj[frames])
+    naive = (time.perf_counter() - t) / NAIVE_FRAMES
+    t = time.perf_counter()
+    field_s = 0.0
+    from core.sdf import build_distance_field
+
+    build_distance_field(mesh)
+    field_s = time.perf_counter() - t
+    return [
+        {"figure": f"score {SEQS} sequences x {FRAMES} frames (offline, collision included; "
+                   "ground-truth figures cached)", "value": round(total, 2), "unit": "s",
+         "target": "< 10 s"},
+        {"figure": "the same, cold (ground truth's collision measured too)",
+         "value": round(cold, 2), "unit": "s"},
+        {"figure": "collision metric, culled + distance field", "value": round(1e3 * culled, 3),
+         "unit": "ms/frame"},
+        {"figure": f"collision metric, naive trimesh (all vertices, {NAIVE_FRAMES} frames)",
+         "value": round(1e3 * naive, 1), "unit": "ms/frame"},
+        {"figure": "naive / culled per-frame ratio", "value": round(naive / culled, 1),
+         "unit": "x"},
+        {"figure": "distance field build (once per object)", "value": round(field_s, 2),
+         "unit": "s"},
+        {"figure": "MPJPE of the noisy submission (sanity)", "value": round(res["mpjpe_cm"], 3),
+         "unit": "cm"},
+    ]
