@@ -16,10 +16,13 @@ MODEL  ?= auto
 WORKERS ?= 1
 DATA   ?= data/force
 SEED   ?= 0
+SPLIT  ?= test
+PROTOCOL ?= offline
+SCORES ?= scores
 PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
-        import-force splits export plot render clean help
+        import-force splits export plot render check-submission score trials reference clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -29,6 +32,8 @@ help:
 	@echo "make import-force [RELEASE=dir] DATA=dir [WORKERS=n] [OBJECTS=table.json]"
 	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|bvh DATA=dir"
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
+	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
+	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -92,6 +97,22 @@ plot: setup
 render: setup
 	@test -n "$(SEQ)" || { echo "usage: make render SEQ=sequences/x.npz VIDEO=x.mp4" >&2; exit 2; }
 	$(FK) render $(SEQ) --out $(or $(VIDEO),$(basename $(notdir $(SEQ))).mp4)
+
+check-submission: setup
+	@test -n "$(FILE)" || { echo "usage: make check-submission FILE=sub.npz DATA=dir" >&2; exit 2; }
+	$(FK) check-submission $(FILE) --data $(DATA) --split $(SPLIT)
+
+score: setup
+	@test -n "$(FILE)" || { echo "usage: make score FILE=sub.npz DATA=dir" >&2; exit 2; }
+	$(FK) score $(FILE) --data $(DATA) --split $(SPLIT) --json $(SCORES)/scores.json \
+	  --report $(SCORES)
+
+trials: setup
+	$(FK) benchmark trials --data $(DATA) --out $(or $(TRIALS),trials.json)
+
+reference: setup
+	$(FK) benchmark reference $(or $(METHOD),gt-replay) --data $(DATA) --protocol $(PROTOCOL) \
+	  --split $(SPLIT) --out $(or $(FILE),submission.npz)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

@@ -6,7 +6,8 @@ It grows with the toolkit. Today: the body model (stand-in unless
 stage run twice (the second run skips up-to-date work), and, when
 ``--release`` points at the FORCE release (or its sample): the import of a
 few sequences with every label, splits, AMASS / USD / BVH exports, plots and
-a rendered video.
+a rendered video, and the benchmark's two reference methods scored on
+both protocols with a report.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def run_demo(cfg: DemoConfig) -> int:
     for what, where in steps:
         print(f"      {what:<38} {where}")
     print("      Not in the demo yet (later issues): simulated rig, calibration, sync, "
-          "tracking, augmentation, baselines, scoring.")
+          "tracking, augmentation, trained baselines, the server.")
     return 0 if ok else 1
 
 
@@ -167,7 +168,41 @@ def _force_pipeline(cfg: DemoConfig, names: list[str], out: Path,
         height=240))
     steps += [("video", str(video)), ("contact sheet", str(sheet))]
     print("      exports, plots and a rendered video written")
+    _benchmark(data, out, steps)
     return not res["failures"]
+
+
+def _benchmark(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
+    """Score the two reference methods on the test split and the online trials."""
+    from benchmark.controller import (
+        ConstantVelocity,
+        GroundTruthReplay,
+        offline_episode,
+        online_episode,
+        run_protocol,
+    )
+    from benchmark.data import Dataset
+    from benchmark.report import write_reports
+    from benchmark.scoring import online_trials, score
+
+    ds = Dataset(data)
+    bench = out / "benchmark"
+    scores = []
+    trials = [online_episode(t) for t in online_trials(ds).trials]
+    for ctl in (GroundTruthReplay(ds), ConstantVelocity()):
+        for protocol, eps in (("offline", [offline_episode(s) for s in ds.sequences("test")]),
+                              ("online", trials)):
+            slug = ctl.name.replace(" ", "-")
+            sub = atomic_save_npz(bench / f"{slug}_{protocol}.npz",
+                                  run_protocol(ctl, eps, protocol))
+            scores.append(score(sub, data))
+    paths = write_reports(scores, bench)
+    for s in scores:
+        main = (f"MPJPE {s['mpjpe_cm']:.1f} cm" if s["protocol"] == "offline"
+                else f"success {s['success_rate_pct']:.0f} %")
+        print(f"      {s['method']:<20} {s['protocol']:<7} {main}")
+    steps += [("benchmark submissions + scores", str(bench)),
+              ("benchmark report", str(paths["markdown"]))]
 
 
 COMMANDS = [Command(("demo",), DemoConfig, run_demo,
