@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,29 +19,13 @@ from core.errors import ConfigError, SchemaError
 from core.mesh import ObjectMesh
 from core.rotations import axis_angle_to_matrix
 from core.sdf import DistanceField, build_distance_field
-from schemas import processed
+from schemas.processed import ProcessedSequence
 
 ACTIONS = ("carry", "push", "pull")
 
 
-@dataclass
-class TestSequence:
-    """One ground-truth sequence of a split (arrays as stored, see schemas/processed.py)."""
-
-    name: str
-    path: Path
-    data: dict[str, np.ndarray]
-
-    def __getitem__(self, key):
-        return self.data[key]
-
-    @property
-    def frames(self) -> int:
-        return int(self.data["joints"].shape[0])
-
-    @property
-    def fps(self) -> float:
-        return float(self.data["fps"])
+class TestSequence(ProcessedSequence):
+    """One ground-truth sequence of a split, with what the benchmark derives from it."""
 
     @property
     def action(self) -> str:
@@ -84,12 +67,7 @@ class Dataset:
         return list(doc[name])
 
     def sequence(self, name: str) -> TestSequence:
-        path = self.root / "sequences" / f"{name}.npz"
-        data, errors = processed.CONTRACT.load(path)
-        errors = errors or processed.CONTRACT.validate(data, str(path))
-        if errors:
-            raise errors[0]
-        return TestSequence(name, path, data)
+        return TestSequence.load(self.root / "sequences" / f"{name}.npz")
 
     def sequences(self, split: str) -> list[TestSequence]:
         return [self.sequence(n) for n in self.split(split)]

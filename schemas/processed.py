@@ -102,3 +102,37 @@ CONTRACT = NpzContract(
     ],
     checks=[_actions_sum_to_one, _transform_rigid, _provenance_json],
 )
+
+
+class ProcessedSequence:
+    """A processed sequence read back: its path and arrays (keys as in CONTRACT)."""
+
+    def __init__(self, path, data: dict):
+        from pathlib import Path
+
+        self.path = Path(path)
+        self.data = data
+
+    @classmethod
+    def load(cls, path):
+        """Read ``path`` without pickle and check it (raises the first SchemaError)."""
+        data, errors = CONTRACT.load(path)
+        errors = errors or CONTRACT.validate(data, str(path))
+        if errors:
+            raise errors[0]
+        return cls(path, data)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key]
+
+    @property
+    def name(self) -> str:
+        return str(self.data["sequence_id"])
+
+    @property
+    def frames(self) -> int:
+        return int(self.data["joints"].shape[0])
+
+    @property
+    def fps(self) -> float:
+        return float(self.data["fps"])
