@@ -1,7 +1,9 @@
 """Scoring speed: a submission of 30 sequences x 1000 frames (poses included, so the
-collision metric runs on the prediction and on the ground truth), and the same
-collision metric done naively (every vertex, every frame, trimesh signed
-distance) on a few frames, as a per-frame ratio. Target: under 10 s on one core."""
+collision metric runs), cut evenly from every sample sequence (a representative
+mix of walking and interaction) and, separately, from six contact-heavy ones;
+and the same collision metric done naively (every vertex, every frame, trimesh
+signed distance) on a few frames, as a per-frame ratio. Target: under 10 s on
+one core."""
 
 import json
 import os
@@ -23,7 +25,7 @@ def _source_dataset(tmp: Path) -> Path:
     from processing.import_force import ImportForceConfig
 
     if (FORCE_SAMPLE / "force_npz").is_dir():
-        release, only = FORCE_SAMPLE, SOURCES
+        release, only = FORCE_SAMPLE, None
     else:
         from tests.processing.release_builder import synthetic_sequence, write_release
 
@@ -36,13 +38,13 @@ def _source_dataset(tmp: Path) -> Path:
     return out
 
 
-def _crop_dataset(src: Path, dst: Path) -> list[str]:
+def _crop_dataset(src: Path, dst: Path, only: list[str] | None = None) -> list[str]:
     """30 processed sequences of 1000 frames cut from the source sequences."""
     from core.atomic_io import atomic_save_npz
 
     shutil.copytree(src / "objects", dst / "objects")
     (dst / "sequences").mkdir(parents=True)
-    files = sorted((src / "sequences").glob("*.npz"))
+    files = sorted(p for p in (src / "sequences").glob("*.npz") if only is None or p.stem in only)
     names = []
     for i in range(SEQS):
         z = dict(np.load(files[i % len(files)], allow_pickle=False))
@@ -67,22 +69,24 @@ def run():
     from core.atomic_io import atomic_save_npz
 
     tmp = Path(tempfile.mkdtemp())
-    names = _crop_dataset(_source_dataset(tmp), tmp / "bench")
-    ds = Dataset(tmp / "bench")
-    sub = run_protocol(GroundTruthReplay(ds), [offline_episode(s) for s in ds.sequences("test")],
-                       "offline")
-    rng = np.random.default_rng(0)
-    for k in [k for k in sub if k.endswith(("/joints", "/poses"))]:
-        sub[k] = (sub[k] + rng.normal(scale=0.01, size=sub[k].shape)).astype(np.float32)
-    path = atomic_save_npz(tmp / "sub.npz", sub)
-    for o in {str(ds.sequence(n)["obj_id"]) for n in names}:
-        ds.distance_field(o)  # built once per object; timed separately below
-    t = time.perf_counter()
-    score(path, tmp / "bench")  # cold: also measures the ground truth's own figures
-    cold = time.perf_counter() - t
-    t = time.perf_counter()
-    res = score(path, tmp / "bench")  # warm: ground-truth figures cached, as on a server
-    total = time.perf_counter() - t
+    source = _source_dataset(tmp)
+    timings = {}
+    for label, only in (("all", None), ("heavy", SOURCES)):
+        names = _crop_dataset(source, tmp / label, only if (FORCE_SAMPLE / "force_npz").is_dir()
+                              else None)
+        ds = Dataset(tmp / label)
+        sub = run_protocol(GroundTruthReplay(ds),
+                           [offline_episode(s) for s in ds.sequences("test")], "offline")
+        rng = np.random.default_rng(0)
+        for k in [k for k in sub if k.endswith(("/joints", "/poses"))]:
+            sub[k] = (sub[k] + rng.normal(scale=0.01, size=sub[k].shape)).astype(np.float32)
+        path = atomic_save_npz(tmp / f"sub_{label}.npz", sub)
+        t = time.perf_counter()
+        score(path, tmp / label)  # cold: also measures the ground truth's own figures
+        cold = time.perf_counter() - t
+        t = time.perf_counter()
+        res = score(path, tmp / label)  # warm: ground-truth figures cached, as on a server
+        timings[label] = (time.perf_counter() - t, cold)
     # the collision metric alone, culled, on every frame of the prediction
     seq = ds.sequence(names[0])
     model = ds.body_model(str(seq["body_model"]), str(seq["gender"]))
@@ -107,11 +111,15 @@ def run():
     build_distance_field(mesh)
     field_s = time.perf_counter() - t
     return [
-        {"figure": f"score {SEQS} sequences x {FRAMES} frames (offline, collision included; "
-                   "ground-truth figures cached)", "value": round(total, 2), "unit": "s",
+        {"figure": f"score {SEQS} sequences x {FRAMES} frames cut from every sample sequence "
+                   "(offline, collision included; ground-truth figures cached)",
+         "value": round(timings["all"][0], 2), "unit": "s", "target": "< 10 s"},
+        {"figure": "the same, cold (the ground truth's collision measured too)",
+         "value": round(timings["all"][1], 2), "unit": "s"},
+        {"figure": f"score {SEQS} x {FRAMES} frames cut from 6 contact-heavy sequences "
+                   "(warm / cold)", "value": f"{timings['heavy'][0]:.2f} / "
+                                              f"{timings['heavy'][1]:.2f}", "unit": "s",
          "target": "< 10 s"},
-        {"figure": "the same, cold (ground truth's collision measured too)",
-         "value": round(cold, 2), "unit": "s"},
         {"figure": "collision metric, culled + distance field", "value": round(1e3 * culled, 3),
          "unit": "ms/frame"},
         {"figure": f"collision metric, naive trimesh (all vertices, {NAIVE_FRAMES} frames)",
