@@ -19,7 +19,6 @@ from benchmark.checker import check_submission
 from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import TrialSet, make_trials
 from core.atomic_io import atomic_write_json
-from core.errors import SchemaError
 from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
 from core.stage import STAMP_DIR
@@ -215,6 +214,8 @@ def _rest_height(dataset: Dataset, obj: str) -> float:
 
 
 def _any_model(dataset: Dataset) -> tuple[str, str]:
+    """The dataset's body model (id, gender), read from its first test sequence: online
+    poses are evaluated with the model the dataset was made with."""
     seq = dataset.sequence(dataset.split("test")[0])
     return str(seq["body_model"]), str(seq["gender"])
 
@@ -260,5 +261,3 @@ def score(path: str | Path, data_root: str | Path, split: str = "test",
             "submission": str(path), "meta": meta, "tolerance_m": tolerance_m,
             "sequences": len(rows), **res, "seconds": round(time.perf_counter() - start, 3)}
 
-
-__all__ = ["SchemaError", "score"]

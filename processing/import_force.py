@@ -32,6 +32,7 @@ from core.body import BodyModel, load_body_model
 from core.config import option
 from core.errors import SchemaError
 from core.hashing import sha256_file
+from core.optional import require
 from core.provenance import code_version
 from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from core.stage import STAMP_DIR, WorkItem
@@ -40,6 +41,7 @@ from processing.actions import ActionConfig, hard_labels, object_interaction, so
 from processing.contacts import ContactConfig, hand_contacts, hand_vertex_ids
 from processing.force_release import (
     Annotation,
+    ReleaseIndex,
     read_betas,
     read_sequence,
     scan_release,
@@ -87,7 +89,7 @@ class ImportForceConfig:
 class ImportPlan:
     """What the import will do (from the release index and the object table)."""
 
-    index: object
+    index: ReleaseIndex
     table: ObjectTable
     sequences: list[str]
     skipped: dict[str, str] = field(default_factory=dict)
@@ -122,7 +124,9 @@ def plan_import(cfg: ImportForceConfig) -> ImportPlan:
     return plan
 
 
-def _model_and_betas(cfg: ImportForceConfig) -> tuple[BodyModel, np.ndarray | None]:
+def resolve_body_model(cfg: ImportForceConfig) -> tuple[BodyModel, np.ndarray | None]:
+    """The body model of the import and the subject's betas (None for the stand-in,
+    whose shape space is not SMPL's): SMPL-H with ``assets/betas.pkl`` when found."""
     model = load_body_model(cfg.model, "neutral")
     if model.kind == "standin":
         return model, None
@@ -165,7 +169,7 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     info = item.params["object"]
     seq = read_sequence(item.inputs[0])
     mesh = ObjectMesh.load(item.inputs[1], info["name"])
-    model, betas = _model_and_betas(cfg)
+    model, betas = resolve_body_model(cfg)
     rest_v, rest_j = model.shaped(np.zeros((1, 0)) if betas is None else betas[None])
     j0 = rest_j[0, 0]
     trans = smpl_trans_from_pelvis(seq.pelvis, j0)
@@ -315,7 +319,7 @@ def class_maxima(analyses: dict[str, Path], plan: ImportPlan) -> dict[str, float
 
 def write_objects(plan: ImportPlan, cfg: ImportForceConfig) -> list[Path]:
     """Centred meshes (PLY) and the object table under ``<out>/objects/``."""
-    trimesh = __import__("trimesh")
+    trimesh = require("trimesh", "writing object meshes")
     folder = Path(cfg.out) / dataset.OBJECTS
     used = {plan.index.annotations[n].object_index for n in plan.sequences}
     written = []

@@ -12,9 +12,9 @@ from processing.import_force import (
     AnalyseStage,
     AssembleStage,
     ImportForceConfig,
-    _model_and_betas,
     class_maxima,
     plan_import,
+    resolve_body_model,
     write_objects,
     write_report,
 )
@@ -23,7 +23,7 @@ from processing.import_force import (
 def import_force(cfg: ImportForceConfig) -> dict:
     """Run the whole import; returns a summary (counts, paths, failures)."""
     plan = plan_import(cfg)
-    model, _ = _model_and_betas(cfg)
+    model, _ = resolve_body_model(cfg)
     failures: dict[str, str] = {}
     opts = {"workers": cfg.workers, "force": cfg.rerun, "progress": cfg.progress}
     try:
