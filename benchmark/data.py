@@ -13,15 +13,20 @@ from pathlib import Path
 
 import numpy as np
 
+from core.atomic_io import atomic_save_npz
 from core.body import BodyModel
 from core.body.loaders import load_body_model_by_id
 from core.errors import ConfigError, SchemaError
+from core.hashing import sha256_file
 from core.mesh import ObjectMesh
 from core.rotations import axis_angle_to_matrix
 from core.sdf import DistanceField, build_distance_field
+from core.stage import STAMP_DIR
 from schemas.processed import ProcessedSequence
 
 ACTIONS = ("carry", "push", "pull")
+FIELD_VERSION = 1
+"""Bump when core.sdf's construction changes (invalidates cached fields)."""
 
 
 class TestSequence(ProcessedSequence):
@@ -78,7 +83,18 @@ class Dataset:
 
     @functools.lru_cache(maxsize=32)  # noqa: B019
     def distance_field(self, name: str) -> DistanceField:
-        return build_distance_field(self.object_mesh(name))
+        """The object's distance field, built once per mesh and cached on disk in
+        ``<data>/.forcekit/benchmark/`` (keyed by the mesh file's hash)."""
+        mesh_path = self.root / "objects" / f"{name}.ply"
+        cache = (self.root / STAMP_DIR / "benchmark" /
+                 f"field.{name}.{sha256_file(mesh_path)[:16]}.v{FIELD_VERSION}.npz")
+        if cache.exists():
+            with np.load(cache, allow_pickle=False) as z:
+                return DistanceField(z["origin"], float(z["voxel"]), z["sdf"])
+        field = build_distance_field(self.object_mesh(name))
+        atomic_save_npz(cache, {"origin": field.origin, "voxel": np.float64(field.voxel),
+                                "sdf": field.sdf})
+        return field
 
     def object_table(self) -> dict:
         return json.loads((self.root / "objects" / "objects.json").read_text())

@@ -44,6 +44,7 @@ CoM-resistance correlation, new
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,6 +159,54 @@ class Penetration:
         return float(CM * self.depth.mean()) if self.depth.size else 0.0
 
 
+@dataclass(frozen=True)
+class SkinClusters:
+    """A body model's skin split into clusters (see :class:`CollisionTester`); ragged
+    arrays: cluster c holds ``flat[start[c]:start[c] + count[c]]``, clusters of joint j
+    are ``joint_start[j]`` .. ``+ joint_count[j]``."""
+
+    reach: np.ndarray
+    joint: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+    count: np.ndarray
+    start: np.ndarray
+    flat: np.ndarray
+    joint_count: np.ndarray
+    joint_start: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def skin_clusters(model: BodyModel, cell_m: float) -> SkinClusters:
+    """Cluster the rest skin of ``model`` (cached: once per model and cell size)."""
+    dom = np.argmax(model.weights, axis=1)
+    rest_v = model.v_template
+    rest_j = model.J_regressor @ rest_v
+    carried = [np.flatnonzero(dom == j) for j in range(model.num_joints)]
+    reach = np.array([np.linalg.norm(rest_v[c] - rest_j[j], axis=1).max()
+                      if c.size else 0.0 for j, c in enumerate(carried)])
+    joint, centre, radius, members = [], [], [], []
+    for j, ids in enumerate(carried):
+        if not ids.size:
+            continue
+        cells = np.floor(rest_v[ids] / cell_m).astype(np.int64)
+        _, inverse = np.unique(cells, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        for c in range(inverse.max() + 1):
+            mid = ids[inverse == c]
+            ctr = rest_v[mid].mean(axis=0)
+            joint.append(j)
+            centre.append(ctr)
+            radius.append(np.linalg.norm(rest_v[mid] - ctr, axis=1).max())
+            members.append(mid)
+    joint = np.array(joint)
+    count = np.array([m.size for m in members])
+    joint_count = np.bincount(joint, minlength=model.num_joints)
+    return SkinClusters(reach, joint, np.array(centre), np.array(radius), count,
+                        np.concatenate([[0], np.cumsum(count)[:-1]]), np.concatenate(members),
+                        joint_count, np.concatenate([[0], np.cumsum(joint_count)[:-1]]))
+
+
 def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Concatenated ranges ``[s, s + c)`` for each start / count pair."""
     total = int(counts.sum())
@@ -189,35 +238,11 @@ class CollisionTester:
         self.model = model
         self.field = field
         self.tolerance = tolerance_m
-        dom = np.argmax(model.weights, axis=1)
-        rest_v = model.v_template
-        rest_j = model.J_regressor @ rest_v
-        carried = [np.flatnonzero(dom == j) for j in range(model.num_joints)]
-        self.reach = np.array([np.linalg.norm(rest_v[c] - rest_j[j], axis=1).max()
-                               if c.size else 0.0 for j, c in enumerate(carried)])
-        joint, centre, radius, members = [], [], [], []
-        for j, ids in enumerate(carried):
-            if not ids.size:
-                continue
-            cells = np.floor(rest_v[ids] / self.CELL_M).astype(np.int64)
-            _, inverse = np.unique(cells, axis=0, return_inverse=True)
-            for c in range(inverse.max() + 1):
-                mid = ids[inverse.ravel() == c]
-                ctr = rest_v[mid].mean(axis=0)
-                joint.append(j)
-                centre.append(ctr)
-                radius.append(np.linalg.norm(rest_v[mid] - ctr, axis=1).max())
-                members.append(mid)
-        order = np.argsort(joint, kind="stable")  # clusters grouped by joint
-        self.cl_joint = np.array(joint)[order]
-        self.cl_centre = np.array(centre)[order]
-        self.cl_radius = np.array(radius)[order]
-        members = [members[i] for i in order]
-        self.cl_count = np.array([m.size for m in members])
-        self.cl_start = np.concatenate([[0], np.cumsum(self.cl_count)[:-1]])
-        self.cl_flat = np.concatenate(members)
-        self.jc_count = np.bincount(self.cl_joint, minlength=model.num_joints)
-        self.jc_start = np.concatenate([[0], np.cumsum(self.jc_count)[:-1]])
+        c = skin_clusters(model, self.CELL_M)
+        self.reach, self.cl_joint, self.cl_centre, self.cl_radius = (
+            c.reach, c.joint, c.centre, c.radius)
+        self.cl_count, self.cl_start, self.cl_flat = c.count, c.start, c.flat
+        self.jc_count, self.jc_start = c.joint_count, c.joint_start
         lo, hi = field.bounds
         self.centre = 0.5 * (lo + hi)
         self.radius = 0.5 * float(np.linalg.norm(hi - lo))
