@@ -51,6 +51,7 @@ import numpy as np
 
 from core.body import BodyModel
 from core.body.anthropometry import DE_LEVA_MALE
+from core.runs import true_runs
 from core.sdf import DistanceField
 
 METRICS_VERSION = 1
@@ -90,11 +91,6 @@ def foot_contacts(joints: np.ndarray, fps: float, height_m: float = 0.03,
     return (h < base + height_m) & (np.abs(vy) < vspeed_m_s)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
-
-
 def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.03,
                vspeed_m_s: float = 0.1) -> tuple[float, int]:
     """Mean horizontal foot travel per ground-contact step (cm) and the number of steps.
@@ -106,7 +102,7 @@ def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.03,
     slides = []
     for k, foot in enumerate((LEFT_FOOT, RIGHT_FOOT)):
         xz = j[:, foot][:, [0, 2]]
-        for s, e in _runs(contact[:, k]):
+        for s, e in true_runs(contact[:, k]):
             slides.append(np.linalg.norm(np.diff(xz[s:e], axis=0), axis=1).sum())
     if not slides:
         return 0.0, 0

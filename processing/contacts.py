@@ -22,6 +22,7 @@ import numpy as np
 
 from core.body import BodyModel
 from core.config import option
+from core.runs import true_runs
 from processing.objects import ObjectMesh
 
 LEFT_HAND_JOINTS = (20, *range(22, 37))
@@ -54,12 +55,6 @@ def hand_vertex_ids(model: BodyModel, per_hand: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) of each run of True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
-
-
 def hysteresis(dist: np.ndarray, on: float, off: float, min_frames: int) -> np.ndarray:
     """(T,) distances -> (T,) bool: on below ``on``, held until above ``off``."""
     out = np.zeros(dist.shape[0], dtype=bool)
@@ -67,7 +62,7 @@ def hysteresis(dist: np.ndarray, on: float, off: float, min_frames: int) -> np.n
     for t, d in enumerate(dist):
         state = d < on if not state else d <= off
         out[t] = state
-    for s, e in _runs(out):
+    for s, e in true_runs(out):
         if e - s < min_frames:
             out[s:e] = False
     return out

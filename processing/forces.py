@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.config import option
-from processing.contacts import _runs
+from core.runs import true_runs
 from processing.kinematics import butterworth_derivatives, horizontal
 
 
@@ -67,7 +67,7 @@ def fill_static(force: np.ndarray, contact: np.ndarray, moving: np.ndarray) -> n
     force : (T, 3); contact, moving : (T,) bool  ->  (T, 3)
     """
     out = np.zeros_like(force)
-    for s, e in _runs(contact):
+    for s, e in true_runs(contact):
         idx = np.arange(s, e)
         mov = idx[moving[s:e]]
         if mov.size == 0:

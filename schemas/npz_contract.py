@@ -18,7 +18,6 @@ import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -248,8 +247,3 @@ class NpzContract:
             rows.append(f"| `{f.key}` | {_shape_text(f.shape)} | {f.dtype} | {f.units} | "
                         f"{f.frame} | {'yes' if f.required else 'no'} | {f.doc} |")
         return "\n".join(rows)
-
-
-def scalar_text(data: Mapping[str, Any], key: str, default: str = "") -> str:
-    """A 0-d string array as ``str`` (``default`` when absent)."""
-    return str(np.asarray(data[key])) if key in data else default
