@@ -1,0 +1,155 @@
+"""Simulated RGB-D cameras with Azure-Kinect-like models, and the lab rig.
+
+Camera frames follow OpenCV: x right, y down, z forward (metres). Intrinsics
+use OpenCV's rational Brown-Conrady model (k1..k6, p1, p2), as the Azure
+Kinect's calibration does. ``world_from_color`` maps colour-camera points to
+the world (+y up, floor y = 0); ``depth_to_color`` maps depth-camera points
+to the colour camera, as the Kinect's extrinsic does.
+
+Defaults (full scale): colour 1280 x 720 (720p, fx = fy = 605 px), depth
+640 x 576 (NFOV unbinned, fx = fy = 504 px); 4 cameras on a 2.8 m circle around a
+4 x 4 m capture area, 2.0 m high, looking at the area's centre at 0.9 m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole + rational Brown-Conrady distortion (OpenCV order k1 k2 p1 p2 k3 k4 k5 k6)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    k: tuple[float, ...] = (0.0,) * 6
+    p: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+    @property
+    def dist(self) -> np.ndarray:
+        """(8,) OpenCV distortion vector."""
+        k = self.k
+        return np.array([k[0], k[1], self.p[0], self.p[1], k[2], k[3], k[4], k[5]])
+
+    def scaled(self, s: float) -> Intrinsics:
+        """The same lens at ``s`` times the resolution (pixel-centre convention)."""
+        w, h = max(2, int(round(self.width * s))), max(2, int(round(self.height * s)))
+        sx, sy = w / self.width, h / self.height
+        return Intrinsics(w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
+                          (self.cy + 0.5) * sy - 0.5, self.k, self.p)
+
+    def to_json(self) -> dict:
+        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
+                "cx": self.cx, "cy": self.cy,
+                "distortion": {"model": "brown_conrady", "k": list(self.k), "p": list(self.p)}}
+
+    def pixel_rays(self) -> np.ndarray:
+        """(H, W, 3) unit ray directions (camera frame) through every pixel centre,
+        undistorted with the lens model."""
+        import cv2
+
+        u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
+        pts = np.stack([u, v], axis=-1).reshape(-1, 1, 2).astype(np.float64)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+        und = cv2.undistortPoints(pts, self.matrix, self.dist, None, None, None,
+                                  crit).reshape(-1, 2)
+        rays = np.concatenate([und, np.ones((und.shape[0], 1))], axis=1)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        return rays.reshape(self.height, self.width, 3)
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """(N, 3) camera-frame points -> (N, 2) distorted pixel coordinates."""
+        import cv2
+
+        px, _ = cv2.projectPoints(np.asarray(points_cam, np.float64).reshape(-1, 1, 3),
+                                  np.zeros(3), np.zeros(3), self.matrix, self.dist)
+        return px.reshape(-1, 2)
+
+
+COLOR_720P = Intrinsics(1280, 720, 605.0, 605.0, 639.5, 364.5,
+                        (0.35, -2.5, 1.5, 0.2, -2.3, 1.4), (0.0005, -0.0003))
+DEPTH_NFOV = Intrinsics(640, 576, 504.0, 504.0, 319.5, 331.5,
+                        (0.6, 0.15, 0.0, 0.95, 0.3, 0.02), (0.0001, -0.0002))
+DEPTH_TO_COLOR_T = np.array([-0.032, -0.002, 0.004])
+DEPTH_TO_COLOR_TILT_DEG = 6.0
+
+
+@dataclass(frozen=True)
+class SimCamera:
+    """One RGB-D device of the rig."""
+
+    serial: str
+    color: Intrinsics
+    depth: Intrinsics
+    world_from_color: np.ndarray   # (4, 4)
+    depth_to_color: np.ndarray     # (4, 4)
+
+    @property
+    def world_from_depth(self) -> np.ndarray:
+        return self.world_from_color @ self.depth_to_color
+
+    def to_json(self) -> dict:
+        def pose(m):
+            return {"R": m[:3, :3].tolist(), "t": m[:3, 3].tolist()}
+
+        return {"serial": self.serial, "model": "sim", "color": self.color.to_json(),
+                "depth": self.depth.to_json(), "depth_scale_m": 0.001,
+                "depth_to_color": pose(self.depth_to_color),
+                "world_from_camera": pose(self.world_from_color)}
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """(4, 4) world_from_camera for an OpenCV camera at ``eye`` looking at ``target``."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))  # image right
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)                      # image down
+    m = np.eye(4)
+    m[:3, :3] = np.stack([x, y, z], axis=1)
+    m[:3, 3] = eye
+    return m
+
+
+def _depth_to_color() -> np.ndarray:
+    a = np.radians(DEPTH_TO_COLOR_TILT_DEG)
+    m = np.eye(4)
+    m[:3, :3] = [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
+    m[:3, 3] = DEPTH_TO_COLOR_T
+    return m
+
+
+def lab_rig(num_cameras: int = 4, radius: float = 2.8, height: float = 2.0,
+            target=(0.0, 0.9, 0.0), scale: float = 1.0, seed: int = 0) -> list[SimCamera]:
+    """Cameras evenly around the capture area (a small seeded jitter on each pose)."""
+    rng = np.random.default_rng(seed)
+    cams = []
+    for i in range(num_cameras):
+        a = 2 * np.pi * i / num_cameras + np.pi / 4 + rng.normal(scale=0.03)
+        eye = np.array([radius * np.sin(a), height + rng.normal(scale=0.03),
+                        radius * np.cos(a)])
+        serial = f"{int(rng.integers(10**11, 10**12)):012d}"
+        cams.append(SimCamera(serial, COLOR_720P.scaled(scale), DEPTH_NFOV.scaled(scale),
+                              look_at(eye, np.asarray(target) + rng.normal(scale=0.02, size=3)),
+                              _depth_to_color()))
+    return cams
+
+
+def rig_document(cameras: list[SimCamera], rig_id: str = "sim-rig", fps: float = 30.0) -> dict:
+    """The rig.json content (``forcekit.rig/1``) of simulated cameras."""
+    return {"schema_version": "forcekit.rig/1", "rig_id": rig_id, "calibrated": True,
+            "world_frame": {"up": "+y", "units": "m", "floor_height": 0.0,
+                            "origin": "centre of the capture area, on the floor"},
+            "cameras": [c.to_json() for c in cameras],
+            "imu_suit": {"kind": "xsens_mvn", "segments": 23, "sensors": 17, "frame_rate": 60},
+            "sync": {"clock": "hardware", "master": cameras[0].serial, "frame_rate": fps}}

@@ -1,0 +1,81 @@
+"""Kinect-like depth rendering with open3d's ``RaycastingScene``.
+
+Depth is the z coordinate in the depth camera's frame (what a Kinect stores),
+in millimetres as uint16, 0 for invalid pixels. Artefacts, all seeded:
+
+- noise: Gaussian with sigma = 1.0 mm + 1.5 mm x z^2 (z in metres);
+- invalid pixels at depth edges (a neighbour more than 5 cm nearer or farther)
+  and at grazing angles (incidence cosine below 0.15);
+- random dropout of 0.5 % of pixels; beyond 5.46 m (NFOV range) invalid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from capture.sim.cameras import Intrinsics
+from core.optional import require
+
+MAX_RANGE_M = 5.46
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """Noise model parameters (see the module text)."""
+
+    sigma0_mm: float = 1.0
+    sigma2_mm_per_m2: float = 1.5
+    edge_m: float = 0.05
+    grazing_cos: float = 0.15
+    dropout: float = 0.005
+
+    def sigma_mm(self, z_m: np.ndarray) -> np.ndarray:
+        return self.sigma0_mm + self.sigma2_mm_per_m2 * z_m ** 2
+
+
+def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
+                 meshes: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
+                 noise: DepthNoise | None = DepthNoise()) -> tuple[np.ndarray, np.ndarray]:
+    """Render (H, W) uint16 depth (mm) and the noise-free (H, W) float z (m, NaN: no hit).
+
+    meshes : [(vertices (V, 3) metres world, faces (F, 3))]
+    """
+    o3d = require("open3d", "depth rendering", "open3d-cpu")
+    scene = o3d.t.geometry.RaycastingScene()
+    for v, f in meshes:
+        scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
+                            o3d.core.Tensor(np.asarray(f, np.uint32)))
+    rays_c = intr.pixel_rays()
+    r, t = world_from_depth[:3, :3], world_from_depth[:3, 3]
+    dirs = rays_c @ r.T
+    rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], axis=-1).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    rng_m = hit["t_hit"].numpy().astype(np.float64)
+    normal = hit["primitive_normals"].numpy().astype(np.float64)
+    z = rng_m * rays_c[..., 2]  # range along the unit ray -> camera z
+    z[~np.isfinite(z) | (z > MAX_RANGE_M)] = np.nan
+    clean = z.copy()
+    if noise is None:
+        return _to_mm(clean), clean
+    valid = np.isfinite(z)
+    cos = np.abs(np.einsum("hwc,hwc->hw", normal, dirs))
+    valid &= cos >= noise.grazing_cos
+    zz = np.where(np.isfinite(z), z, 0.0)
+    pad = np.pad(zz, 1, mode="edge")
+    edge = np.zeros_like(valid)
+    for du in (-1, 0, 1):
+        for dv in (-1, 0, 1):
+            nb = pad[1 + dv: 1 + dv + z.shape[0], 1 + du: 1 + du + z.shape[1]]
+            edge |= np.abs(nb - zz) > noise.edge_m
+    valid &= ~edge
+    valid &= rng.random(z.shape) >= noise.dropout
+    noisy = zz + rng.normal(size=z.shape) * noise.sigma_mm(zz) / 1000.0
+    noisy[~valid] = np.nan
+    return _to_mm(noisy), clean
+
+
+def _to_mm(z: np.ndarray) -> np.ndarray:
+    mm = np.where(np.isfinite(z), np.round(z * 1000.0), 0.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)

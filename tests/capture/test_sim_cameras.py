@@ -1,0 +1,79 @@
+"""Simulated rig: lens model, ChArUco rendering and depth against known geometry."""
+
+import cv2
+import numpy as np
+import pytest
+
+from capture.sim import charuco
+from capture.sim.cameras import COLOR_720P, DEPTH_NFOV, lab_rig, rig_document
+from capture.sim.depth import DepthNoise, render_depth
+from schemas import rig
+
+
+def test_rig_document_is_a_valid_rig():
+    cams = lab_rig(scale=0.5, seed=3)
+    assert rig.CONTRACT.validate(rig_document(cams)) == []
+    assert len({c.serial for c in cams}) == 4
+    assert cams[0].color.width == 640 and cams[0].depth.width == 320
+    assert lab_rig(seed=3)[0].serial == cams[0].serial != lab_rig(seed=4)[0].serial
+
+
+@pytest.mark.parametrize("intr", [COLOR_720P, DEPTH_NFOV, COLOR_720P.scaled(0.5)])
+def test_pixel_rays_invert_the_lens_model(intr):
+    rays = intr.pixel_rays()
+    u, v = np.meshgrid(np.arange(intr.width), np.arange(intr.height))
+    pix = np.stack([u, v], axis=-1).reshape(-1, 2)[::53]
+    back = intr.project(rays.reshape(-1, 3)[::53] * 2.5)
+    np.testing.assert_allclose(back, pix, atol=1e-6)
+    assert abs(np.linalg.norm(rays, axis=-1) - 1).max() < 1e-12
+
+
+def test_rendered_board_is_detected_where_the_ground_truth_projects():
+    """OpenCV's ChArUco detector finds the corners within 1 px of the projection of
+    the known 3D corners, in at least two cameras for every pose."""
+    cams = lab_rig(scale=1.0, seed=0)
+    poses = charuco.board_poses(4, seed=2, camera_positions=np.array(
+        [c.world_from_color[:3, 3] for c in cams]))
+    det = cv2.aruco.CharucoDetector(charuco.opencv_board())
+    corners = charuco.board_corners()
+    for pose in poses:
+        seen = 0
+        for c in cams:
+            img, mask = charuco.render_board(c, pose)
+            cc, ids, _, _ = det.detectBoard(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
+            if ids is None or len(ids) < 6:
+                continue
+            pw = corners[ids.ravel()] @ pose[:3, :3].T + pose[:3, 3]
+            cw = np.linalg.inv(c.world_from_color)
+            px = c.color.project(pw @ cw[:3, :3].T + cw[:3, 3])
+            assert np.linalg.norm(px - cc.reshape(-1, 2), axis=1).max() < 1.0
+            seen += 1
+        assert seen >= 2
+
+
+def test_depth_pixels_are_the_distance_to_the_known_floor():
+    """A floor at y = 0 seen by a rig camera: every valid depth pixel is the z of the
+    ray's floor hit, within 4 sigma of the noise model; invalid pixels are 0."""
+    cam = lab_rig(scale=0.5, seed=1)[0]
+    floor_v = np.array([[-10, 0, -10], [10, 0, -10], [10, 0, 10], [-10, 0, 10.0]])
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])
+    rng = np.random.default_rng(0)
+    noise = DepthNoise()
+    depth, clean = render_depth(cam.depth, cam.world_from_depth, [(floor_v, floor_f)], rng,
+                                noise)
+    rays = cam.depth.pixel_rays() @ cam.world_from_depth[:3, :3].T
+    origin = cam.world_from_depth[:3, 3]
+    t = -origin[1] / rays[..., 1]
+    z_true = np.where(t > 0, t * cam.depth.pixel_rays()[..., 2], np.nan)
+    z_true[z_true > 5.46] = np.nan
+    ok = np.isfinite(clean)
+    np.testing.assert_allclose(clean[ok], z_true[ok], atol=1e-4)
+    valid = depth > 0
+    assert valid.mean() > 0.2  # the floor within range fills the lower part of the view
+    err_mm = depth[valid] - 1000 * z_true[valid]
+    sigma = noise.sigma_mm(z_true[valid])
+    assert np.all(np.abs(err_mm) < 4 * sigma + 0.5)
+    assert 0.5 < np.std(err_mm / sigma) < 1.5  # the noise is there, at its stated size
+    again, _ = render_depth(cam.depth, cam.world_from_depth, [(floor_v, floor_f)],
+                            np.random.default_rng(0), noise)
+    np.testing.assert_array_equal(depth, again)  # seeded
