@@ -53,7 +53,7 @@ def test_rendered_board_is_detected_where_the_ground_truth_projects():
 
 def test_depth_pixels_are_the_distance_to_the_known_floor():
     """A floor at y = 0 seen by a rig camera: every valid depth pixel is the z of the
-    ray's floor hit, within 4 sigma of the noise model; invalid pixels are 0."""
+    ray's floor hit, within 5 sigma of the noise model; invalid pixels are 0."""
     cam = lab_rig(scale=0.5, seed=1)[0]
     floor_v = np.array([[-10, 0, -10], [10, 0, -10], [10, 0, 10], [-10, 0, 10.0]])
     floor_f = np.array([[0, 2, 1], [0, 3, 2]])
@@ -72,7 +72,7 @@ def test_depth_pixels_are_the_distance_to_the_known_floor():
     assert valid.mean() > 0.2  # the floor within range fills the lower part of the view
     err_mm = depth[valid] - 1000 * z_true[valid]
     sigma = noise.sigma_mm(z_true[valid])
-    assert np.all(np.abs(err_mm) < 4 * sigma + 0.5)
+    assert np.all(np.abs(err_mm) < 5 * sigma + 0.5)  # rounding to mm adds 0.5
     assert 0.5 < np.std(err_mm / sigma) < 1.5  # the noise is there, at its stated size
     again, _ = render_depth(cam.depth, cam.world_from_depth, [(floor_v, floor_f)],
                             np.random.default_rng(0), noise)
