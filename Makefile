@@ -22,7 +22,7 @@ SCORES ?= scores
 PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
-        import-force splits export plot render check-submission score trials reference clean help
+        import-force splits export plot render check-submission score trials reference sim clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -34,6 +34,7 @@ help:
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
+	@echo "make sim SESSION=dir DATA=dir [TAKES=2] [SECONDS=2] [SCALE=0.5] [SEED=0]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -113,6 +114,11 @@ trials: setup
 reference: setup
 	$(FK) benchmark reference $(or $(METHOD),gt-replay) --data $(DATA) --protocol $(PROTOCOL) \
 	  --split $(SPLIT) --out $(or $(FILE),submission.npz)
+
+sim: setup
+	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir DATA=processed-dir" >&2; exit 2; }
+	$(FK) sim --out $(SESSION) --motion $(DATA) --takes $(or $(TAKES),2) \
+	  --seconds $(or $(SECONDS),2) --scale $(or $(SCALE),0.5) --seed $(SEED)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

@@ -38,11 +38,13 @@ def all_commands() -> list[Command]:
         export,
         import_force,
         plot_render,
+        sim,
         validate,
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
-            *plot_render.COMMANDS, *benchmark.COMMANDS, *validate.COMMANDS, *demo.COMMANDS]
+            *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *validate.COMMANDS,
+            *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

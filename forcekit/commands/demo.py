@@ -128,8 +128,8 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"[5/5] done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<38} {where}")
-    print("      Not in the demo yet (later issues): simulated rig, calibration, sync, "
-          "tracking, augmentation, trained baselines, the server.")
+    print("      Not in the demo yet (later issues): procedural motion, Xsens and MKV in the "
+          "simulator, calibration, sync, tracking, augmentation, trained baselines, the server.")
     return 0 if ok else 1
 
 
@@ -169,6 +169,14 @@ def _force_pipeline(cfg: DemoConfig, names: list[str], out: Path,
     steps += [("video", str(video)), ("contact sheet", str(sheet))]
     print("      exports, plots and a rendered video written")
     _benchmark(data, out, steps)
+    from capture.sim.session import SimConfig, simulate
+
+    session = simulate(SimConfig(out=out / "sim_session", motion=[first], seconds=1.0,
+                                 scale=0.5, calibration_poses=20, seed=0))
+    errors = validate_path(session)[1]
+    print(f"      simulated session (replay of {first.stem}): "
+          f"{'valid' if not errors else errors[0].message()}")
+    steps.append(("simulated raw session", str(session)))
     return not res["failures"]
 
 
