@@ -83,7 +83,7 @@ def board_poses(count: int, seed: int, camera_positions: np.ndarray | None = Non
         pair = 0.5 * (cams[k] + cams[(k + 1) % len(cams)])
         toward = pair - np.array([0.0, pair[1], 0.0])
         toward /= np.linalg.norm(toward)
-        centre = toward * rng.uniform(0.6, 1.4) + np.array([0.0, rng.uniform(1.0, 1.6), 0.0])
+        centre = toward * rng.uniform(0.3, 1.2) + np.array([0.0, rng.uniform(1.0, 1.6), 0.0])
         centre[[0, 2]] += rng.normal(scale=0.2, size=2)
         n = pair - centre
         n[1] = 0.0
