@@ -5,7 +5,8 @@ What exists so far (the rest of the simulator is still to come, see
 several cameras at once, empty-room depth backgrounds, and takes that replay
 a processed sequence (body and object motion, e.g. from the FORCE import) as
 hardware-synced 30 fps RGB-D image sequences with per-frame device
-timestamps; ``ground_truth/`` holds the cameras and each take's source motion.
+timestamps plus the Xsens suit's MVNX on its own drifting clock;
+``ground_truth/`` holds the cameras, the suit's clock and each take's source.
 
 Everything is seeded: the same seed and inputs give byte-identical files
 (PNG encoding is deterministic; timestamps are integers).
@@ -18,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.sim import charuco
+from capture.sim import charuco, xsens
 from capture.sim.cameras import SimCamera, lab_rig, rig_document
 from capture.sim.depth import DepthNoise, render_depth
+from capture.sim.xsens import SuitClock
 from core.atomic_io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from core.body import BodyModel
 from core.body.loaders import load_body_model_by_id
@@ -29,6 +31,9 @@ from core.optional import require
 from core.rotations import axis_angle_to_matrix
 
 FPS = 30.0
+EPOCH_MS = 1_700_000_000_000
+"""Absolute time of the session's clock zero (the MVNX ``ms`` attribute), fixed for
+byte-identical output."""
 FLOOR = (np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]]),
          np.array([[0, 2, 1], [0, 3, 2]]))
 
@@ -106,8 +111,30 @@ def replay_shift(seq: dict, idx: np.ndarray) -> np.ndarray:
     return shift
 
 
+def write_suit(take: Path, seq: dict, model: BodyModel, cfg: SimConfig, clock: SuitClock,
+               rng: np.random.Generator, start_s: float) -> dict:
+    """The take's MVNX: 60 ticks per second of the suit's own clock over the take."""
+    frames = int(round(cfg.seconds * xsens.FPS))
+    t_suit = clock.to_xsens(start_s) + np.arange(frames) / xsens.FPS
+    t_kinect = (t_suit - clock.offset_s) / (1.0 + 1e-6 * clock.drift_ppm)
+    src = np.minimum(((t_kinect - start_s) * float(seq["fps"])).round().astype(int),
+                     seq["poses"].shape[0] - 1)
+    src = np.maximum(src, 0)
+    idx = np.minimum((np.arange(int(round(cfg.seconds * FPS))) * float(seq["fps"]) / FPS)
+                     .round().astype(int), seq["poses"].shape[0] - 1)
+    betas = np.asarray(seq["betas"], np.float64)
+    kin = model.kinematics(np.asarray(seq["poses"], np.float64)[src],
+                           betas if betas.size else None,
+                           np.asarray(seq["trans"], np.float64)[src] + replay_shift(seq, idx))
+    data = xsens.suit_frames(kin.transforms[..., :3, 3], kin.transforms[..., :3, :3],
+                             xsens.FPS, xsens.SuitNoise(), rng)
+    keep = rng.random(frames) >= xsens.SuitNoise().drop_rate
+    xsens.write_mvnx(take / "xsens" / "take.mvnx", data, t_suit, EPOCH_MS, keep)
+    return {"frames": frames, "first_time_s": float(t_suit[0])}
+
+
 def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cfg: SimConfig,
-               rng: np.random.Generator, start_us: int) -> dict:
+               rng: np.random.Generator, start_us: int, clock: SuitClock) -> dict:
     with np.load(source, allow_pickle=False) as z:
         seq = {k: z[k] for k in z.files}
     model = load_body_model_by_id(str(seq["body_model"]), str(seq["gender"]), source)
@@ -133,6 +160,8 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
                         "color": f"kinect/{c.serial}/color", "depth": f"kinect/{c.serial}/depth",
                         "timestamps": f"kinect/{c.serial}/timestamps.csv", "frames": frames,
                         "fps": FPS})
+    suit = write_suit(take, seq, model, cfg, clock, rng, start_us / 1e6)
+    streams.append({"kind": "mvnx", "path": "xsens/take.mvnx", "fps": xsens.FPS})
     atomic_write_json(take / "take.json", {
         "schema_version": "forcekit.take/1", "take_id": take_id, "object_id": str(seq["obj_id"]),
         "added_mass_kg": float(seq["added_mass_kg"]), "streams": streams,
@@ -140,7 +169,8 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
     idx = np.minimum((np.arange(frames) * float(seq["fps"]) / FPS).round().astype(int),
                      seq["poses"].shape[0] - 1)
     return {"take_id": take_id, "source": source.name, "frames": frames, "start_us": start_us,
-            "source_frames": idx.tolist(), "world_shift_m": replay_shift(seq, idx).tolist()}
+            "source_frames": idx.tolist(), "world_shift_m": replay_shift(seq, idx).tolist(),
+            "suit": suit}
 
 
 def simulate(cfg: SimConfig) -> Path:
@@ -151,16 +181,21 @@ def simulate(cfg: SimConfig) -> Path:
     poses = write_calibration(root, cams, cfg)
     write_background(root, cams, cfg)
     rng = np.random.default_rng(cfg.seed + 2)
+    clock = SuitClock(offset_s=float(rng.uniform(-5.0, 5.0)),
+                      drift_ppm=float(rng.uniform(-50.0, 50.0)))
     takes, truth = [], []
     for i, src in enumerate(cfg.motion):
         tid = f"take_{i:03d}"
         truth.append(write_take(root, tid, cams, Path(src), cfg, rng,
-                                start_us=1_000_000 + i * 180_000_000))
+                                start_us=1_000_000 + i * 180_000_000, clock=clock))
         takes.append({"take_id": tid, "path": f"takes/{tid}"})
     atomic_write_json(root / "ground_truth" / "truth.json", {
         "cameras": [c.to_json() for c in cams],
         "board_poses": [p.tolist() for p in poses], "board": charuco.BoardSpec().to_json(),
-        "takes": truth, "seed": cfg.seed})
+        "takes": truth, "seed": cfg.seed,
+        "suit_clock": {"offset_s": clock.offset_s, "drift_ppm": clock.drift_ppm,
+                       "epoch_ms": EPOCH_MS,
+                       "model": "t_xsens = offset_s + (1 + drift_ppm 1e-6) t_kinect"}})
     atomic_write_json(root / "session.json", {
         "schema_version": "forcekit.raw_session/1", "session_id": f"sim-{cfg.seed}",
         "source": "sim", "rig": "rig.json",
