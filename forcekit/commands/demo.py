@@ -128,7 +128,7 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"[5/5] done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<38} {where}")
-    print("      Not in the demo yet (later issues): procedural motion, Xsens and MKV in the "
+    print("      Not in the demo yet (later issues): procedural motion and MKV in the "
           "simulator, calibration, sync, tracking, augmentation, trained baselines, the server.")
     return 0 if ok else 1
 
