@@ -79,3 +79,33 @@ def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
 def _to_mm(z: np.ndarray) -> np.ndarray:
     mm = np.where(np.isfinite(z), np.round(z * 1000.0), 0.0)
     return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+GEOMETRY_COLOURS = ((0.72, 0.72, 0.70), (0.85, 0.68, 0.58), (0.45, 0.55, 0.75))
+"""RGB of the floor, the body and the object in rendered colour frames."""
+
+
+def render_color(intr: Intrinsics, world_from_color: np.ndarray,
+                 meshes: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
+                 noise_std: float = 2.0) -> np.ndarray:
+    """(H, W, 3) uint8 RGB colour frame of the same scene, through the colour lens:
+    Lambert shading from a head light, each mesh in its ``GEOMETRY_COLOURS`` entry,
+    a light sensor noise (``noise_std`` grey levels); background: a dim wall grey."""
+    o3d = require("open3d", "colour rendering", "open3d-cpu")
+    scene = o3d.t.geometry.RaycastingScene()
+    ids = []
+    for v, f in meshes:
+        ids.append(scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
+                                       o3d.core.Tensor(np.asarray(f, np.uint32))))
+    dirs = intr.pixel_rays() @ world_from_color[:3, :3].T
+    rays = np.concatenate([np.broadcast_to(world_from_color[:3, 3], dirs.shape), dirs],
+                          axis=-1).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    geom = hit["geometry_ids"].numpy()
+    shade = np.abs(np.einsum("hwc,hwc->hw", hit["primitive_normals"].numpy(), dirs))
+    img = np.full(geom.shape + (3,), 0.35)
+    for k, gid in enumerate(ids):
+        m = geom == gid
+        img[m] = np.asarray(GEOMETRY_COLOURS[min(k, 2)]) * (0.3 + 0.7 * shade[m, None])
+    img = img * 255.0 + rng.normal(scale=noise_std, size=img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)

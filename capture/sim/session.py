@@ -4,7 +4,8 @@ What exists so far (the rest of the simulator is still to come, see
 ``capture/sim/__init__.py``): the rig, ChArUco calibration captures seen by
 several cameras at once, empty-room depth backgrounds, and takes that replay
 a processed sequence (body and object motion, e.g. from the FORCE import) as
-hardware-synced 30 fps RGB-D image sequences with per-frame device
+hardware-synced 30 fps RGB-D image sequences (16-bit PNG depth, JPEG colour
+shaded from the same scene through the colour lens) with per-frame device
 timestamps plus the Xsens suit's MVNX on its own drifting clock;
 ``ground_truth/`` holds the cameras, the suit's clock and each take's source.
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from capture.sim import charuco, xsens
 from capture.sim.cameras import SimCamera, lab_rig, rig_document
-from capture.sim.depth import DepthNoise, render_depth
+from capture.sim.depth import DepthNoise, render_color, render_depth
 from capture.sim.xsens import SuitClock
 from core.atomic_io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from core.body import BodyModel
@@ -60,11 +61,12 @@ def _png(path: Path, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
-def _shade(depth_mm: np.ndarray) -> np.ndarray:
-    """A grey colour image from depth (nearer is brighter), for the colour stream."""
-    z = depth_mm.astype(np.float32) / 1000.0
-    g = np.where(depth_mm > 0, np.clip(255 - 40 * z, 30, 255), 200).astype(np.uint8)
-    return np.repeat(g[..., None], 3, axis=2)
+def _jpeg(path: Path, rgb: np.ndarray) -> None:
+    cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+    if not ok:
+        raise OSError(f"could not encode {path}")
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list[np.ndarray]:
@@ -150,7 +152,8 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
                                     DepthNoise())
             base = take / "kinect" / c.serial
             _png(base / "depth" / f"{k:06d}.png", depth)
-            _png(base / "color" / f"{k:06d}.png", _shade(depth))
+            _jpeg(base / "color" / f"{k:06d}.jpg",
+                  render_color(c.color, c.world_from_color, [FLOOR, body, obj], rng))
             stamps[c.serial].append(t_us)
     for c in cams:
         rows = "".join(f"{i},{t}\n" for i, t in enumerate(stamps[c.serial]))
