@@ -13,6 +13,7 @@ Defaults (full scale): colour 1280 x 720 (720p, fx = fy = 605 px), depth
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,17 +56,9 @@ class Intrinsics:
 
     def pixel_rays(self) -> np.ndarray:
         """(H, W, 3) unit ray directions (camera frame) through every pixel centre,
-        undistorted with the lens model."""
-        import cv2
+        undistorted with the lens model (computed once per lens; read-only)."""
+        return _pixel_rays(self)
 
-        u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
-        pts = np.stack([u, v], axis=-1).reshape(-1, 1, 2).astype(np.float64)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-        und = cv2.undistortPoints(pts, self.matrix, self.dist, None, None, None,
-                                  crit).reshape(-1, 2)
-        rays = np.concatenate([und, np.ones((und.shape[0], 1))], axis=1)
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-        return rays.reshape(self.height, self.width, 3)
 
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """(N, 3) camera-frame points -> (N, 2) distorted pixel coordinates."""
@@ -74,6 +67,23 @@ class Intrinsics:
         px, _ = cv2.projectPoints(np.asarray(points_cam, np.float64).reshape(-1, 1, 3),
                                   np.zeros(3), np.zeros(3), self.matrix, self.dist)
         return px.reshape(-1, 2)
+
+
+@functools.lru_cache(maxsize=32)
+def _pixel_rays(intr: Intrinsics) -> np.ndarray:
+    """Per-pixel unit rays of ``intr`` (see :meth:`Intrinsics.pixel_rays`)."""
+    import cv2
+
+    u, v = np.meshgrid(np.arange(intr.width), np.arange(intr.height))
+    pts = np.stack([u, v], axis=-1).reshape(-1, 1, 2).astype(np.float64)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    und = cv2.undistortPoints(pts, intr.matrix, intr.dist, None, None, None,
+                              crit).reshape(-1, 2)
+    rays = np.concatenate([und, np.ones((und.shape[0], 1))], axis=1)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    rays = rays.reshape(intr.height, intr.width, 3)
+    rays.flags.writeable = False
+    return rays
 
 
 COLOR_720P = Intrinsics(1280, 720, 605.0, 605.0, 639.5, 364.5,

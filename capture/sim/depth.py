@@ -35,23 +35,42 @@ class DepthNoise:
         return self.sigma0_mm + self.sigma2_mm_per_m2 * z_m ** 2
 
 
+@dataclass
+class Scene:
+    """Meshes in an open3d ``RaycastingScene``, built once and cast into by every camera.
+
+    meshes : [(vertices (V, 3) metres world, faces (F, 3))]; ``ids[k]`` is mesh k's id.
+    """
+
+    raycasting: object
+    ids: list[int]
+
+    @classmethod
+    def of(cls, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Scene:
+        o3d = require("open3d", "rendering", "open3d-cpu")
+        scene = o3d.t.geometry.RaycastingScene()
+        ids = [scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
+                                   o3d.core.Tensor(np.asarray(f, np.uint32))) for v, f in meshes]
+        return cls(scene, ids)
+
+    def cast(self, rays: np.ndarray) -> dict:
+        o3d = require("open3d", "rendering", "open3d-cpu")
+        return self.raycasting.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+
+
 def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
-                 meshes: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
+                 meshes: list[tuple[np.ndarray, np.ndarray]] | Scene, rng: np.random.Generator,
                  noise: DepthNoise | None = DepthNoise()) -> tuple[np.ndarray, np.ndarray]:
     """Render (H, W) uint16 depth (mm) and the noise-free (H, W) float z (m, NaN: no hit).
 
-    meshes : [(vertices (V, 3) metres world, faces (F, 3))]
+    meshes : [(vertices (V, 3) metres world, faces (F, 3))] or a prebuilt :class:`Scene`
     """
-    o3d = require("open3d", "depth rendering", "open3d-cpu")
-    scene = o3d.t.geometry.RaycastingScene()
-    for v, f in meshes:
-        scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
-                            o3d.core.Tensor(np.asarray(f, np.uint32)))
+    scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     rays_c = intr.pixel_rays()
     r, t = world_from_depth[:3, :3], world_from_depth[:3, 3]
     dirs = rays_c @ r.T
-    rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], axis=-1).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], axis=-1)
+    hit = scene.cast(rays)
     rng_m = hit["t_hit"].numpy().astype(np.float64)
     normal = hit["primitive_normals"].numpy().astype(np.float64)
     z = rng_m * rays_c[..., 2]  # range along the unit ray -> camera z
@@ -86,26 +105,25 @@ GEOMETRY_COLOURS = ((0.72, 0.72, 0.70), (0.85, 0.68, 0.58), (0.45, 0.55, 0.75))
 
 
 def render_color(intr: Intrinsics, world_from_color: np.ndarray,
-                 meshes: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator,
+                 meshes: list[tuple[np.ndarray, np.ndarray]] | Scene, rng: np.random.Generator,
                  noise_std: float = 2.0) -> np.ndarray:
     """(H, W, 3) uint8 RGB colour frame of the same scene, through the colour lens:
     Lambert shading from a head light, each mesh in its ``GEOMETRY_COLOURS`` entry,
     a light sensor noise (``noise_std`` grey levels); background: a dim wall grey."""
-    o3d = require("open3d", "colour rendering", "open3d-cpu")
-    scene = o3d.t.geometry.RaycastingScene()
-    ids = []
-    for v, f in meshes:
-        ids.append(scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
-                                       o3d.core.Tensor(np.asarray(f, np.uint32))))
+    scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
+    ids = scene.ids
     dirs = intr.pixel_rays() @ world_from_color[:3, :3].T
-    rays = np.concatenate([np.broadcast_to(world_from_color[:3, 3], dirs.shape), dirs],
-                          axis=-1).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    rays = np.concatenate([np.broadcast_to(world_from_color[:3, 3], dirs.shape), dirs], axis=-1)
+    hit = scene.cast(rays)
     geom = hit["geometry_ids"].numpy()
-    shade = np.abs(np.einsum("hwc,hwc->hw", hit["primitive_normals"].numpy(), dirs))
-    img = np.full(geom.shape + (3,), 0.35)
+    normals = hit["primitive_normals"].numpy()
+    shade = np.abs((normals * dirs.astype(np.float32)).sum(axis=-1))
+    palette = np.full((max(ids, default=0) + 2, 3), 0.35, np.float32)  # last row: background
     for k, gid in enumerate(ids):
-        m = geom == gid
-        img[m] = np.asarray(GEOMETRY_COLOURS[min(k, 2)]) * (0.3 + 0.7 * shade[m, None])
-    img = img * 255.0 + rng.normal(scale=noise_std, size=img.shape)
+        palette[gid] = GEOMETRY_COLOURS[min(k, 2)]
+    hit_any = geom < len(palette) - 1
+    index = np.where(hit_any, geom, len(palette) - 1)
+    light = np.where(hit_any, 0.3 + 0.7 * shade, 1.0).astype(np.float32)
+    img = palette[index] * (255.0 * light)[..., None]
+    img += noise_std * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(img, 0, 255).astype(np.uint8)

@@ -22,7 +22,7 @@ import numpy as np
 
 from capture.sim import charuco, xsens
 from capture.sim.cameras import SimCamera, lab_rig, rig_document
-from capture.sim.depth import DepthNoise, render_color, render_depth
+from capture.sim.depth import DepthNoise, Scene, render_color, render_depth
 from capture.sim.xsens import SuitClock
 from core.atomic_io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from core.body import BodyModel
@@ -147,13 +147,13 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
     stamps = {c.serial: [] for c in cams}
     for k, (body, obj) in enumerate(_replay_frames(seq, model, mesh, frames)):
         t_us = start_us + int(round(k * 1e6 / FPS))
+        scene = Scene.of([FLOOR, body, obj])  # one scene per frame, cast by every camera
         for c in cams:
-            depth, _ = render_depth(c.depth, c.world_from_depth, [FLOOR, body, obj], rng,
-                                    DepthNoise())
+            depth, _ = render_depth(c.depth, c.world_from_depth, scene, rng, DepthNoise())
             base = take / "kinect" / c.serial
             _png(base / "depth" / f"{k:06d}.png", depth)
             _jpeg(base / "color" / f"{k:06d}.jpg",
-                  render_color(c.color, c.world_from_color, [FLOOR, body, obj], rng))
+                  render_color(c.color, c.world_from_color, scene, rng))
             stamps[c.serial].append(t_us)
     for c in cams:
         rows = "".join(f"{i},{t}\n" for i, t in enumerate(stamps[c.serial]))
