@@ -16,19 +16,24 @@ def submission_names(data: dict[str, np.ndarray]) -> list[str]:
                    and not k.startswith(submission.META)})
 
 
-def check_submission(path: str | Path, expected: dict[str, int] | None = None,
-                     protocol: str | None = None) -> tuple[dict[str, np.ndarray],
-                                                         list[SchemaError]]:
-    """Load ``path`` without pickle and list every problem.
-
-    expected : name -> frame count of the split or trial set (None: contract only)
-    protocol : the protocol the scores are for (None: whatever the file says)
-    """
-    path = Path(path)
+def load_submission(path: str | Path) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
+    """Load ``path`` without pickle and check it against the submission contract."""
     data, errors = submission.CONTRACT.load(path)
     if errors and not data:
         return data, errors
-    errors += submission.CONTRACT.validate(data, str(path))
+    return data, errors + submission.CONTRACT.validate(data, str(path))
+
+
+def check_against(data: dict[str, np.ndarray], path: str | Path,
+                  expected: dict[str, int] | None = None,
+                  protocol: str | None = None) -> list[SchemaError]:
+    """Problems of loaded submission ``data`` against a split or trial set.
+
+    expected : name -> frame count of the split or trial set (None: no check)
+    protocol : the protocol the scores are for (None: whatever the file says)
+    """
+    path = Path(path)
+    errors = []
     if "meta/protocol" in data and protocol is not None and \
             str(data["meta/protocol"]) != protocol:
         errors.append(SchemaError(path, "meta/protocol", f"'{protocol}'",
@@ -47,4 +52,14 @@ def check_submission(path: str | Path, expected: dict[str, int] | None = None,
             if frames != expected[name]:
                 errors.append(SchemaError(path, f"{name}/joints", f"{expected[name]} frames "
                                           "(as the ground truth)", f"{frames} frames"))
-    return data, errors
+    return errors
+
+
+def check_submission(path: str | Path, expected: dict[str, int] | None = None,
+                     protocol: str | None = None) -> tuple[dict[str, np.ndarray],
+                                                         list[SchemaError]]:
+    """Load ``path`` without pickle and list every problem (contract, then split)."""
+    data, errors = load_submission(path)
+    if errors and not data:
+        return data, errors
+    return data, errors + check_against(data, path, expected, protocol)

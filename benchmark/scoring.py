@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark import metrics
-from benchmark.checker import check_submission
+from benchmark.checker import check_against, load_submission
 from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import TrialSet, make_trials
 from core.atomic_io import atomic_write_json
@@ -229,29 +229,35 @@ def breakdown(rows: list[dict], key: str, fields: list[str]) -> dict[str, dict]:
     return out
 
 
+def protocol_targets(dataset: Dataset, protocol: str, split: str = "test"
+                     ) -> tuple[list[TestSequence] | TrialSet, dict[str, int]]:
+    """What a protocol scores against (the split's sequences, or the online trials) and
+    the frame count expected for each name."""
+    if protocol == "offline":
+        seqs = dataset.sequences(split)
+        return seqs, {s.name: s.frames for s in seqs}
+    trials = online_trials(dataset)
+    return trials, {t.trial_id: t.frames for t in trials.trials}
+
+
 def score(path: str | Path, data_root: str | Path, split: str = "test",
           tolerance_m: float = 0.02) -> dict:
     """Check and score a submission; raises the first SchemaError of an invalid one."""
     start = time.perf_counter()
     dataset = Dataset(data_root)
-    raw, errors = check_submission(path)
+    data, errors = load_submission(path)
     if errors:
         raise errors[0]
-    protocol = str(raw["meta/protocol"])
-    if protocol == "offline":
-        seqs = dataset.sequences(split)
-        expected = {s.name: s.frames for s in seqs}
-    else:
-        trials = online_trials(dataset)
-        expected = {t.trial_id: t.frames for t in trials.trials}
-    data, errors = check_submission(path, expected, protocol)
+    protocol = str(data["meta/protocol"])
+    targets, expected = protocol_targets(dataset, protocol, split)
+    errors = check_against(data, path, expected, protocol)
     if errors:
         raise errors[0]
     if protocol == "offline":
-        res = score_offline(data, dataset, seqs, tolerance_m)
+        res = score_offline(data, dataset, targets, tolerance_m)
         fields = ["mpjpe_cm", "mpjpe_root_relative_cm", "foot_slide_cm", "non_collision_pct"]
     else:
-        res = score_online(data, dataset, trials, tolerance_m)
+        res = score_online(data, dataset, targets, tolerance_m)
         fields = ["success", "execution_time_s", "foot_slide_cm", "non_collision_pct"]
     rows = res["per_sequence"]
     res["per_action"] = breakdown(rows, "action", fields)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from benchmark.checker import check_submission
+from benchmark.checker import check_against, load_submission
 from benchmark.controller import (
     ConstantVelocity,
     GroundTruthReplay,
@@ -18,7 +18,7 @@ from benchmark.controller import (
 from benchmark.data import Dataset
 from benchmark.protocols import write_trials
 from benchmark.report import write_reports
-from benchmark.scoring import online_trials, score
+from benchmark.scoring import online_trials, protocol_targets, score
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.config import option
 from forcekit.cli import Command
@@ -35,17 +35,11 @@ class CheckConfig:
 
 
 def run_check(cfg: CheckConfig) -> int:
-    expected = protocol = None
-    if cfg.data is not None:
-        raw, errors = check_submission(cfg.file)
-        if not errors:
-            protocol = str(raw["meta/protocol"])
-            ds = Dataset(cfg.data)
-            if protocol == "offline":
-                expected = {s.name: s.frames for s in ds.sequences(cfg.split)}
-            else:
-                expected = {t.trial_id: t.frames for t in online_trials(ds).trials}
-    _, errors = check_submission(cfg.file, expected, protocol)
+    data, errors = load_submission(cfg.file)
+    if cfg.data is not None and not errors:
+        protocol = str(data["meta/protocol"])
+        _, expected = protocol_targets(Dataset(cfg.data), protocol, cfg.split)
+        errors = check_against(data, cfg.file, expected, protocol)
     for e in errors:
         print(f"problem: {e.message()}")
     print(f"{cfg.file}: " + (f"{len(errors)} problem(s)" if errors else "valid submission"))
