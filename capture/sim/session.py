@@ -53,20 +53,22 @@ class SimConfig:
     seed: int = 0
 
 
-def _png(path: Path, img: np.ndarray) -> None:
+def _image(path: Path, img: np.ndarray, params: tuple[int, ...] = ()) -> None:
+    """Encode ``img`` (OpenCV channel order) by ``path``'s suffix and write it atomically."""
     cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
-    ok, buf = cv2.imencode(".png", img)
+    ok, buf = cv2.imencode(path.suffix, img, list(params))
     if not ok:
         raise OSError(f"could not encode {path}")
     atomic_write_bytes(path, buf.tobytes())
+
+
+def _png(path: Path, img: np.ndarray) -> None:
+    _image(path, img)
 
 
 def _jpeg(path: Path, rgb: np.ndarray) -> None:
     cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
-    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    atomic_write_bytes(path, buf.tobytes())
+    _image(path, rgb[..., ::-1], (cv2.IMWRITE_JPEG_QUALITY, 90))
 
 
 def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list[np.ndarray]:
@@ -87,18 +89,21 @@ def write_background(root: Path, cams: list[SimCamera], cfg: SimConfig) -> None:
             _png(root / "background" / c.serial / "depth" / f"{i:06d}.png", depth)
 
 
-def _replay_frames(seq: dict, model: BodyModel, mesh: ObjectMesh, frames: int):
-    """World meshes per take frame (30 fps) from a processed sequence."""
-    src_fps = float(seq["fps"])
-    idx = np.minimum((np.arange(frames) * src_fps / FPS).round().astype(int),
-                     seq["poses"].shape[0] - 1)
+def take_frames(seq: dict, frames: int) -> np.ndarray:
+    """(frames,) source frame of each 30 fps take frame (nearest, clamped to the end)."""
+    return np.minimum((np.arange(frames) * float(seq["fps"]) / FPS).round().astype(int),
+                      seq["poses"].shape[0] - 1)
+
+
+def _replay_frames(seq: dict, model: BodyModel, mesh: ObjectMesh, idx: np.ndarray,
+                   shift: np.ndarray):
+    """World meshes per take frame (source frames ``idx``, moved by ``shift``)."""
     betas = np.asarray(seq["betas"], np.float64)
-    shift = replay_shift(seq, idx)
     out = model.forward(np.asarray(seq["poses"], np.float64)[idx],
                         betas if betas.size else None,
                         np.asarray(seq["trans"], np.float64)[idx] + shift)
     rot = axis_angle_to_matrix(np.asarray(seq["obj_rot"], np.float64)[idx])
-    for k in range(frames):
+    for k in range(idx.size):
         obj_v = mesh.vertices @ rot[k].T + seq["obj_trans"][idx[k]] + shift
         yield (out.vertices[k], model.faces), (obj_v, mesh.faces)
 
@@ -114,7 +119,7 @@ def replay_shift(seq: dict, idx: np.ndarray) -> np.ndarray:
 
 
 def write_suit(take: Path, seq: dict, model: BodyModel, cfg: SimConfig, clock: SuitClock,
-               rng: np.random.Generator, start_s: float) -> dict:
+               rng: np.random.Generator, start_s: float, shift: np.ndarray) -> dict:
     """The take's MVNX: 60 ticks per second of the suit's own clock over the take."""
     frames = int(round(cfg.seconds * xsens.FPS))
     t_suit = clock.to_xsens(start_s) + np.arange(frames) / xsens.FPS
@@ -122,12 +127,10 @@ def write_suit(take: Path, seq: dict, model: BodyModel, cfg: SimConfig, clock: S
     src = np.minimum(((t_kinect - start_s) * float(seq["fps"])).round().astype(int),
                      seq["poses"].shape[0] - 1)
     src = np.maximum(src, 0)
-    idx = np.minimum((np.arange(int(round(cfg.seconds * FPS))) * float(seq["fps"]) / FPS)
-                     .round().astype(int), seq["poses"].shape[0] - 1)
     betas = np.asarray(seq["betas"], np.float64)
     kin = model.kinematics(np.asarray(seq["poses"], np.float64)[src],
                            betas if betas.size else None,
-                           np.asarray(seq["trans"], np.float64)[src] + replay_shift(seq, idx))
+                           np.asarray(seq["trans"], np.float64)[src] + shift)
     data = xsens.suit_frames(kin.transforms[..., :3, 3], kin.transforms[..., :3, :3],
                              xsens.FPS, xsens.SuitNoise(), rng)
     keep = rng.random(frames) >= xsens.SuitNoise().drop_rate
@@ -142,10 +145,12 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
     model = load_body_model_by_id(str(seq["body_model"]), str(seq["gender"]), source)
     mesh = ObjectMesh.load(source.parent.parent / "objects" / f"{seq['obj_id']}.ply")
     frames = int(round(cfg.seconds * FPS))
+    idx = take_frames(seq, frames)
+    shift = replay_shift(seq, idx)
     take = root / "takes" / take_id
     streams = []
     stamps = {c.serial: [] for c in cams}
-    for k, (body, obj) in enumerate(_replay_frames(seq, model, mesh, frames)):
+    for k, (body, obj) in enumerate(_replay_frames(seq, model, mesh, idx, shift)):
         t_us = start_us + int(round(k * 1e6 / FPS))
         scene = Scene.of([FLOOR, body, obj])  # one scene per frame, cast by every camera
         for c in cams:
@@ -163,16 +168,14 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cf
                         "color": f"kinect/{c.serial}/color", "depth": f"kinect/{c.serial}/depth",
                         "timestamps": f"kinect/{c.serial}/timestamps.csv", "frames": frames,
                         "fps": FPS})
-    suit = write_suit(take, seq, model, cfg, clock, rng, start_us / 1e6)
+    suit = write_suit(take, seq, model, cfg, clock, rng, start_us / 1e6, shift)
     streams.append({"kind": "mvnx", "path": "xsens/take.mvnx", "fps": xsens.FPS})
     atomic_write_json(take / "take.json", {
         "schema_version": "forcekit.take/1", "take_id": take_id, "object_id": str(seq["obj_id"]),
         "added_mass_kg": float(seq["added_mass_kg"]), "streams": streams,
         "notes": f"replay of {source.name}"})
-    idx = np.minimum((np.arange(frames) * float(seq["fps"]) / FPS).round().astype(int),
-                     seq["poses"].shape[0] - 1)
     return {"take_id": take_id, "source": source.name, "frames": frames, "start_us": start_us,
-            "source_frames": idx.tolist(), "world_shift_m": replay_shift(seq, idx).tolist(),
+            "source_frames": idx.tolist(), "world_shift_m": shift.tolist(),
             "suit": suit}
 
 
