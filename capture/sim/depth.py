@@ -11,6 +11,7 @@ in millimetres as uint16, 0 for invalid pixels. Artefacts, all seeded:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,8 @@ from capture.sim.cameras import Intrinsics
 from core.optional import require
 
 MAX_RANGE_M = 5.46
+IR_GAIN = 4000.0
+"""Active-IR amplitude of a surface facing the camera 1 m away."""
 
 
 @dataclass(frozen=True)
@@ -57,42 +60,66 @@ class Scene:
         o3d = require("open3d", "rendering", "open3d-cpu")
         return self.raycasting.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
 
+    def cast_camera(self, intr: Intrinsics, world_from_camera: np.ndarray
+                    ) -> tuple[dict, np.ndarray]:
+        """Cast every pixel of a camera; returns the hits and the (H, W, 3) float32 world
+        ray directions (the rays of a static camera are built once and reused)."""
+        tensor, dirs = _world_rays(intr, np.asarray(world_from_camera, np.float64).tobytes())
+        return self.raycasting.cast_rays(tensor), dirs
+
+
+@functools.lru_cache(maxsize=64)
+def _world_rays(intr: Intrinsics, pose_bytes: bytes):
+    o3d = require("open3d", "rendering", "open3d-cpu")
+    pose = np.frombuffer(pose_bytes, np.float64).reshape(4, 4)
+    dirs = intr.pixel_rays() @ pose[:3, :3].T
+    rays = np.concatenate([np.broadcast_to(pose[:3, 3], dirs.shape), dirs], axis=-1)
+    dirs = dirs.astype(np.float32)
+    dirs.flags.writeable = False
+    return o3d.core.Tensor(rays.astype(np.float32)), dirs
+
 
 def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
                  meshes: list[tuple[np.ndarray, np.ndarray]] | Scene, rng: np.random.Generator,
-                 noise: DepthNoise | None = DepthNoise()) -> tuple[np.ndarray, np.ndarray]:
+                 noise: DepthNoise | None = DepthNoise(), ir: bool = False):
     """Render (H, W) uint16 depth (mm) and the noise-free (H, W) float z (m, NaN: no hit).
 
     meshes : [(vertices (V, 3) metres world, faces (F, 3))] or a prebuilt :class:`Scene`
+    ir : also return a third image, (H, W) uint16 active-IR amplitude: the Kinect's own
+        illumination falling off with the squared range, times the cosine of incidence,
+        with shot noise (0 where nothing is hit)
     """
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     rays_c = intr.pixel_rays()
-    r, t = world_from_depth[:3, :3], world_from_depth[:3, 3]
-    dirs = rays_c @ r.T
-    rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], axis=-1)
-    hit = scene.cast(rays)
+    hit, dirs = scene.cast_camera(intr, world_from_depth)
     rng_m = hit["t_hit"].numpy().astype(np.float64)
-    normal = hit["primitive_normals"].numpy().astype(np.float64)
+    normal = hit["primitive_normals"].numpy()
     z = rng_m * rays_c[..., 2]  # range along the unit ray -> camera z
     z[~np.isfinite(z) | (z > MAX_RANGE_M)] = np.nan
     clean = z.copy()
+    cos = np.abs(np.einsum("hwc,hwc->hw", normal, dirs)).astype(np.float64)
+    amp = None
+    if ir:
+        hit_any = np.isfinite(rng_m)
+        a = np.where(hit_any, IR_GAIN * cos / np.where(hit_any, rng_m, 1.0) ** 2, 0.0)
+        a = a + rng.normal(size=a.shape) * np.sqrt(a + 1.0)
+        amp = np.clip(np.rint(np.where(hit_any, a, 0.0)), 0, 65535).astype(np.uint16)
     if noise is None:
-        return _to_mm(clean), clean
+        return (_to_mm(clean), clean) + ((amp,) if ir else ())
     valid = np.isfinite(z)
-    cos = np.abs(np.einsum("hwc,hwc->hw", normal, dirs))
     valid &= cos >= noise.grazing_cos
     zz = np.where(np.isfinite(z), z, 0.0)
-    pad = np.pad(zz, 1, mode="edge")
-    edge = np.zeros_like(valid)
-    for du in (-1, 0, 1):
-        for dv in (-1, 0, 1):
-            nb = pad[1 + dv: 1 + dv + z.shape[0], 1 + du: 1 + du + z.shape[1]]
-            edge |= np.abs(nb - zz) > noise.edge_m
+    # depth edges: a 3 x 3 neighbour more than edge_m nearer or farther (replicated border)
+    cv2 = require("cv2", "rendering depth", "opencv-contrib-python-headless")
+    z32 = zz.astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    edge = ((cv2.dilate(z32, kernel, borderType=cv2.BORDER_REPLICATE) - z32 > noise.edge_m)
+            | (z32 - cv2.erode(z32, kernel, borderType=cv2.BORDER_REPLICATE) > noise.edge_m))
     valid &= ~edge
     valid &= rng.random(z.shape) >= noise.dropout
     noisy = zz + rng.normal(size=z.shape) * noise.sigma_mm(zz) / 1000.0
     noisy[~valid] = np.nan
-    return _to_mm(noisy), clean
+    return (_to_mm(noisy), clean) + ((amp,) if ir else ())
 
 
 def _to_mm(z: np.ndarray) -> np.ndarray:
@@ -109,21 +136,22 @@ def render_color(intr: Intrinsics, world_from_color: np.ndarray,
                  noise_std: float = 2.0) -> np.ndarray:
     """(H, W, 3) uint8 RGB colour frame of the same scene, through the colour lens:
     Lambert shading from a head light, each mesh in its ``GEOMETRY_COLOURS`` entry,
-    a light sensor noise (``noise_std`` grey levels); background: a dim wall grey."""
+    a light sensor noise (about ``noise_std`` grey levels); background: a dim wall grey."""
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     ids = scene.ids
-    dirs = intr.pixel_rays() @ world_from_color[:3, :3].T
-    rays = np.concatenate([np.broadcast_to(world_from_color[:3, 3], dirs.shape), dirs], axis=-1)
-    hit = scene.cast(rays)
+    hit, dirs = scene.cast_camera(intr, world_from_color)
     geom = hit["geometry_ids"].numpy()
     normals = hit["primitive_normals"].numpy()
-    shade = np.abs((normals * dirs.astype(np.float32)).sum(axis=-1))
-    palette = np.full((max(ids, default=0) + 2, 3), 0.35, np.float32)  # last row: background
+    shade = np.abs(np.einsum("hwc,hwc->hw", normals, dirs))
+    palette = np.full((max(ids, default=0) + 2, 3), 0.35 * 255.0, np.float32)  # last: background
     for k, gid in enumerate(ids):
-        palette[gid] = GEOMETRY_COLOURS[min(k, 2)]
+        palette[gid] = 255.0 * np.asarray(GEOMETRY_COLOURS[min(k, 2)])
     hit_any = geom < len(palette) - 1
     index = np.where(hit_any, geom, len(palette) - 1)
     light = np.where(hit_any, 0.3 + 0.7 * shade, 1.0).astype(np.float32)
-    img = palette[index] * (255.0 * light)[..., None]
-    img += noise_std * rng.standard_normal(img.shape, dtype=np.float32)
+    img = np.take(palette, index, axis=0)
+    img *= light[..., None]
+    # sensor noise: uniform integer steps shared by the three channels (std noise_std)
+    half = max(1, int(round(noise_std * np.sqrt(3.0))))
+    img += rng.integers(-half, half + 1, light.shape, dtype=np.int8)[..., None]
     return np.clip(img, 0, 255).astype(np.uint8)

@@ -1,0 +1,216 @@
+"""Azure-Kinect-style Matroska recordings written with PyAV (FORMATS.md).
+
+One file per device and take, laid out as the Azure Kinect recorder does:
+
+- track ``COLOR``: MJPEG, the very JPEG bytes of the image sequence
+  (``K4A_COLOR_MODE`` = ``MJPG_720P``);
+- track ``DEPTH``: raw 16-bit big-endian grey, millimetres, codec tag ``b16g``
+  (``V_MS/VFW/FOURCC``; ``K4A_DEPTH_MODE`` = ``NFOV_UNBINNED``);
+- track ``IR``: raw 16-bit active-IR amplitude, the same codec (``K4A_IR_MODE`` = ``ACTIVE``);
+- track ``IMU``: one block per frame of accelerometer + gyro samples, each
+  :data:`IMU_SAMPLE` (``<u8 acc_timestamp_ns, 3 x <f4 acc m/s^2, <u8 gyro_timestamp_ns,
+  3 x <f4 gyro rad/s``, 40 bytes; the Azure Kinect's sample layout). FFmpeg cannot mux
+  the recorder's ``S_K4A/IMU`` codec id, so the track is declared as a subtitle
+  (``S_TEXT/UTF8``) carrying these binary blocks; readers take the raw packets;
+- attachment ``calibration.json`` (:func:`calibration_json`);
+- container tags ``K4A_DEVICE_SERIAL_NUMBER``, ``K4A_WIRED_SYNC_MODE``,
+  ``K4A_START_OFFSET_NS``, ``K4A_DEPTH_DELAY_NS``, ``K4A_SUBORDINATE_DELAY_NS``
+  (subordinates).
+
+Block timestamps are relative to ``K4A_START_OFFSET_NS`` (device time of the
+first frame). FFmpeg's Matroska muxer stores them in milliseconds, so a block
+time is the device time rounded to 1 ms; the image sequence's
+``timestamps.csv`` and the IMU samples keep exact device times.
+
+Intrinsics in ``calibration.json`` are for the native sensors (colour
+4096 x 3072, depth 1024 x 1024), normalised by the sensor size, with the
+principal point in the pixel-corner convention; a mode's intrinsics are the
+native ones cropped by :data:`MODES`' offset and scaled (then 0.5 px shifted to
+OpenCV's pixel-centre convention). Simulated sessions at ``--scale`` below 1
+store frames smaller than the mode: readers scale the mode's intrinsics to
+the frames' size the same way.
+"""
+
+from __future__ import annotations
+
+import fractions
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from capture.sim.cameras import Intrinsics, SimCamera
+from core.atomic_io import atomic_path
+from core.optional import require
+
+TIME_BASE = fractions.Fraction(1, 1_000_000)
+IMU_SAMPLE = np.dtype([("acc_timestamp_ns", "<u8"), ("acc", "<f4", 3),
+                       ("gyro_timestamp_ns", "<u8"), ("gyro", "<f4", 3)])
+IMU_RATE_HZ = 1600.0
+
+
+@dataclass(frozen=True)
+class Mode:
+    """A sensor mode: the native sensor, the crop offset (native pixels) and the scale."""
+
+    name: str
+    native: tuple[int, int]
+    crop: tuple[int, int]
+    scale: float
+    size: tuple[int, int]
+
+
+MODES = {
+    "MJPG_720P": Mode("MJPG_720P", (4096, 3072), (0, 384), 1280 / 4096, (1280, 720)),
+    "NFOV_UNBINNED": Mode("NFOV_UNBINNED", (1024, 1024), (192, 180), 1.0, (640, 576)),
+}
+COLOR_MODE, DEPTH_MODE = MODES["MJPG_720P"], MODES["NFOV_UNBINNED"]
+ACC_FROM_DEPTH = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+ACC_FROM_DEPTH_T = np.array([-0.0510, 0.0034, 0.0015])
+"""Accelerometer / gyro frame relative to the depth camera (rotation, metres)."""
+
+
+def native_parameters(intr: Intrinsics, mode: Mode) -> list[float]:
+    """The 14 ``ModelParameters`` of lens ``intr`` as recorded in ``mode`` at the frames'
+    own size (``intr`` may be ``mode`` scaled, as simulated sessions are)."""
+    k = intr.width / mode.size[0]
+    out = []
+    for c, crop, n in ((intr.cx, mode.crop[0], mode.native[0]),
+                       (intr.cy, mode.crop[1], mode.native[1])):
+        corner_mode = (c + 0.5) / k            # pixel-corner convention, mode size
+        out.append(((corner_mode / mode.scale) + crop) / n)
+    fx = intr.fx / k / mode.scale / mode.native[0]
+    fy = intr.fy / k / mode.scale / mode.native[1]
+    return [out[0], out[1], fx, fy, *intr.k, 0.0, 0.0, intr.p[1], intr.p[0]]
+
+
+def _rt(m: np.ndarray) -> dict:
+    return {"Rotation": [float(x) for x in m[:3, :3].ravel()],
+            "Translation": [float(x) for x in m[:3, 3]]}
+
+
+def calibration_json(cam: SimCamera) -> dict:
+    """The device's factory calibration as the Azure Kinect stores it."""
+    acc = np.eye(4)
+    acc[:3, :3], acc[:3, 3] = ACC_FROM_DEPTH, ACC_FROM_DEPTH_T
+
+    def camera(loc, purpose, intr, mode, rt):
+        return {"Location": loc, "Purpose": purpose, "MetricRadius": 1.7,
+                "SensorWidth": mode.native[0], "SensorHeight": mode.native[1],
+                "Intrinsics": {"ModelType": "CALIBRATION_LensDistortionModelBrownConrady",
+                               "ModelParameterCount": 14,
+                               "ModelParameters": native_parameters(intr, mode)},
+                "Rt": _rt(rt)}
+
+    return {"CalibrationInformation": {
+        "Cameras": [
+            camera("CALIBRATION_CameraLocationD0", "CALIBRATION_CameraPurposeDepth",
+                   cam.depth, DEPTH_MODE, np.eye(4)),
+            camera("CALIBRATION_CameraLocationPV0", "CALIBRATION_CameraPurposePhotoVideo",
+                   cam.color, COLOR_MODE, cam.depth_to_color)],
+        "InertialSensors": [
+            {"SensorType": "CALIBRATION_InertialSensorType_Gyro", "Rt": _rt(acc)},
+            {"SensorType": "CALIBRATION_InertialSensorType_Accelerometer", "Rt": _rt(acc)}],
+        "Metadata": {"SerialId": cam.serial, "FactoryCalDate": "2026-01-01",
+                     "Version": {"Major": 1, "Minor": 2}, "DeviceName": "AzureKinect-PV",
+                     "Notes": "forcekit simulated device"}}}
+
+
+def imu_samples(cam: SimCamera, t0_us: int, t1_us: int, rng: np.random.Generator,
+                acc_noise: float = 0.02, gyro_noise: float = 0.002,
+                acc_bias: float = 0.03) -> np.ndarray:
+    """Structured :data:`IMU_SAMPLE` array of a static device from device time ``t0_us``
+    to ``t1_us``: the accelerometer reads the specific force of gravity (+9.81 m/s^2
+    up, world) in its own frame plus bias and noise; the gyro reads noise."""
+    n = max(1, int((t1_us - t0_us) * 1e-6 * IMU_RATE_HZ))
+    t_ns = t0_us * 1000 + np.rint(np.arange(n) * 1e9 / IMU_RATE_HZ).astype(np.uint64)
+    world_from_depth = cam.world_from_depth[:3, :3]
+    up = ACC_FROM_DEPTH @ world_from_depth.T @ np.array([0.0, 9.81, 0.0])
+    bias = rng.normal(0, acc_bias, 3)
+    out = np.zeros(n, IMU_SAMPLE)
+    out["acc_timestamp_ns"] = t_ns
+    out["gyro_timestamp_ns"] = t_ns
+    out["acc"] = up + bias + rng.normal(0, acc_noise, (n, 3))
+    out["gyro"] = rng.normal(0, gyro_noise, (n, 3))
+    return out
+
+
+class KinectMkvWriter:
+    """Write one device's take; use as a context manager (the file appears, atomically,
+    when the block ends without an error)."""
+
+    def __init__(self, path: Path, cam: SimCamera, start_us: int, sync_mode: str,
+                 fps: float = 30.0):
+        self.path, self.cam, self.start_us, self.sync_mode = Path(path), cam, start_us, sync_mode
+        self.fps = fps
+
+    def __enter__(self) -> KinectMkvWriter:
+        av = require("av", "writing Azure Kinect MKV files", "av")
+        import json
+
+        self._av = av
+        self._atomic = atomic_path(self.path)
+        tmp = self._atomic.__enter__()
+        c = av.open(str(tmp), "w", format="matroska",
+                    options={"allow_raw_vfw": "1", "strict": "unofficial",
+                             "fflags": "+bitexact"})
+        self.container = c
+        c.metadata.update({"K4A_DEVICE_SERIAL_NUMBER": self.cam.serial,
+                           "K4A_WIRED_SYNC_MODE": self.sync_mode,
+                           "K4A_START_OFFSET_NS": str(self.start_us * 1000),
+                           "K4A_DEPTH_DELAY_NS": "0"})
+        if self.sync_mode == "SUBORDINATE":
+            c.metadata["K4A_SUBORDINATE_DELAY_NS"] = "0"
+        col = c.add_mux_stream("mjpeg", width=self.cam.color.width,
+                               height=self.cam.color.height, time_base=TIME_BASE)
+        col.metadata.update({"title": "COLOR", "K4A_COLOR_MODE": COLOR_MODE.name})
+        self.color = col
+        self.depth = self._raw("DEPTH", {"K4A_DEPTH_MODE": DEPTH_MODE.name})
+        self.ir = self._raw("IR", {"K4A_IR_MODE": "ACTIVE"})
+        self.imu = c.add_mux_stream("subrip", time_base=TIME_BASE)
+        self.imu.metadata["title"] = "IMU"
+        c.add_attachment("calibration.json", "application/octet-stream",
+                         json.dumps(calibration_json(self.cam), indent=1).encode())
+        return self
+
+    def _raw(self, title: str, tags: dict):
+        s = self.container.add_stream("rawvideo", rate=int(round(self.fps)))
+        s.width, s.height, s.pix_fmt = self.cam.depth.width, self.cam.depth.height, "gray16be"
+        s.codec_context.codec_tag = "b16g"
+        s.time_base = TIME_BASE
+        s.metadata.update({"title": title, **tags})
+        return s
+
+    def _packet(self, data: bytes, stream, t_us: int, duration_us: int = 0):
+        p = self._av.Packet(data)
+        p.stream, p.time_base = stream, TIME_BASE
+        p.pts = p.dts = t_us - self.start_us
+        if duration_us:
+            p.duration = duration_us
+        p.is_keyframe = True
+        self.container.mux(p)
+
+    def add(self, t_us: int, color_jpeg: bytes, depth_mm: np.ndarray, ir: np.ndarray,
+            imu: np.ndarray) -> None:
+        """One capture: colour JPEG bytes, (H, W) uint16 depth (mm) and IR at device time
+        ``t_us`` (microseconds), and the IMU samples since the previous capture."""
+        self._packet(color_jpeg, self.color, t_us)
+        for stream, img in ((self.depth, depth_mm), (self.ir, ir)):
+            frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(img, np.uint16),
+                                                     format="gray16be")
+            frame.pts, frame.time_base = t_us - self.start_us, TIME_BASE
+            for p in stream.encode(frame):
+                self.container.mux(p)
+        if imu.size:
+            first = int(imu["acc_timestamp_ns"][0]) // 1000
+            self._packet(imu.tobytes(), self.imu, first, int(round(1e6 / self.fps)))
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if exc_type is None:
+                for s in (self.depth, self.ir):
+                    for p in s.encode(None):
+                        self.container.mux(p)
+        finally:
+            self.container.close()
+        return self._atomic.__exit__(exc_type, exc, tb)
