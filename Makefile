@@ -34,7 +34,7 @@ help:
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
-	@echo "make sim SESSION=dir DATA=dir [TAKES=2] [SECONDS=2] [SCALE=0.5] [SEED=0]"
+	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -116,9 +116,10 @@ reference: setup
 	  --split $(SPLIT) --out $(or $(FILE),submission.npz)
 
 sim: setup
-	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir DATA=processed-dir" >&2; exit 2; }
-	$(FK) sim --out $(SESSION) --motion $(DATA) --takes $(or $(TAKES),2) \
-	  --seconds $(or $(SECONDS),2) --scale $(or $(SCALE),0.5) --seed $(SEED)
+	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR]" >&2; exit 2; }
+	$(FK) sim --out $(SESSION) --motion $(or $(MOTION),procedural) --takes $(or $(TAKES),2) \
+	  --seconds $(or $(SECONDS),6) --scale $(or $(SCALE),0.5) --seed $(SEED) \
+	  $(if $(filter 0 no false,$(MKV)),--no-mkv,)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

@@ -129,5 +129,6 @@ def plot_com_vs_resistance(rows: list[dict], out: str | Path) -> Path:
     ax.set_xlabel("resistance (N)")
     ax.set_ylabel("horizontal CoM shift towards the object (cm)")
     ax.set_title("Centre-of-mass shift against resistance (x: failed attempts)")
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
     return _save(fig, Path(out))

@@ -6,6 +6,7 @@ Layout (paths relative to the session folder)::
     rig.json                  forcekit.rig/1
     calibration/<serial>/     ChArUco captures, <frame:06d>.png        (optional)
     background/<serial>/depth empty-room depth frames                  (optional)
+    objects/objects.json      object templates (forcekit.objects/1) + meshes (optional)
     takes/<take_id>/take.json forcekit.take/1 (schemas/json/take.schema.json)
     takes/<take_id>/...       streams: rgbd folders + timestamps.csv, .mvnx, .bvh, .mkv
     ground_truth/             simulator only; no pipeline stage reads it
@@ -64,12 +65,44 @@ def _check_timestamps(path: Path, frames: int) -> list[SchemaError]:
     return []
 
 
-def validate_take(take_dir: Path, serials: set[str]) -> list[SchemaError]:
-    """Check a take folder: take.json and every stream it lists."""
+def _check_objects(folder: Path) -> tuple[set[str], list[SchemaError]]:
+    """The object names of ``folder/objects.json`` and problems with it or its meshes."""
+    import json
+
+    path = folder / "objects.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        return set(), [SchemaError(path, None, "an object table (forcekit.objects/1)",
+                                   f"unreadable ({exc})")]
+    rows = doc.get("objects") if isinstance(doc, dict) else None
+    if doc.get("schema_version") != "forcekit.objects/1" or not isinstance(rows, list):
+        return set(), [SchemaError(path, "schema_version", "forcekit.objects/1 with an "
+                                   "objects list", str(doc.get("schema_version")))]
+    names, errors = set(), []
+    for i, row in enumerate(rows):
+        if not isinstance(row, dict) or "name" not in row:
+            errors.append(SchemaError(path, f"objects[{i}]", "an object with a name", str(row)))
+            continue
+        names.add(row["name"])
+        mesh = row.get("mesh")
+        if mesh and not (folder / mesh).is_file():
+            errors.append(SchemaError(path, f"objects[{i}].mesh", "an existing mesh file",
+                                      f"no file {folder / mesh}"))
+    return names, errors
+
+
+def validate_take(take_dir: Path, serials: set[str],
+                  objects: set[str] | None = None) -> list[SchemaError]:
+    """Check a take folder: take.json and every stream it lists (and, given the
+    session's object names, that the take's object is one of them)."""
     path = take_dir / TAKE_FILE
     doc, errors = TAKE_CONTRACT.load(path)
     if errors:
         return errors
+    if objects is not None and doc["object_id"] not in objects:
+        errors.append(SchemaError(path, "object_id", f"an object of the session's table "
+                                  f"{sorted(objects)}", f"'{doc['object_id']}'"))
     for i, stream in enumerate(doc["streams"]):
         key = f"streams[{i}]"
         if "serial" in stream and serials and stream["serial"] not in serials:
@@ -104,9 +137,13 @@ def validate_session(folder: str | Path) -> list[SchemaError]:
         return errors
     rig_doc, errors = rig_schema.CONTRACT.load(folder / doc["rig"])
     serials = {c["serial"] for c in rig_doc["cameras"]} if not errors else set()
-    for key in ("background", "ground_truth"):
+    for key in ("background", "ground_truth", "objects"):
         if key in doc and not (folder / doc[key]).is_dir():
             errors.append(SchemaError(path, key, "an existing folder", f"no folder {doc[key]}"))
+    objects = None
+    if "objects" in doc and (folder / doc["objects"]).is_dir():
+        objects, bad = _check_objects(folder / doc["objects"])
+        errors += bad
     if "calibration" in doc and not (folder / doc["calibration"]["path"]).is_dir():
         errors.append(SchemaError(path, "calibration.path", "an existing folder",
                                   f"no folder {doc['calibration']['path']}"))
@@ -121,5 +158,5 @@ def validate_session(folder: str | Path) -> list[SchemaError]:
             errors.append(SchemaError(path, f"takes[{i}].path", "an existing folder",
                                       f"no folder {take['path']}"))
             continue
-        errors += validate_take(take_dir, serials)
+        errors += validate_take(take_dir, serials, objects)
     return errors

@@ -1,74 +1,121 @@
 """Writing a simulated raw session (``schemas/raw_session.py`` layout).
 
-What exists so far (the rest of the simulator is still to come, see
-``capture/sim/__init__.py``): the rig, ChArUco calibration captures seen by
-several cameras at once, empty-room depth backgrounds, and takes that replay
-a processed sequence (body and object motion, e.g. from the FORCE import) as
-hardware-synced 30 fps RGB-D image sequences (16-bit PNG depth, JPEG colour
-shaded from the same scene through the colour lens) with per-frame device
-timestamps plus the Xsens suit's MVNX on its own drifting clock;
-``ground_truth/`` holds the cameras, the suit's clock and each take's source.
+``simulate`` writes what a real rig would: ``rig.json``; ChArUco calibration
+captures seen by several cameras at once; empty-room depth backgrounds; the
+object templates (``objects/objects.json`` + meshes); and per take the
+hardware-synced 30 fps RGB-D streams of every camera, both as image
+sequences (16-bit PNG depth in mm, JPEG colour shaded from the same scene,
+``timestamps.csv`` of device microseconds) and as an Azure-Kinect-style MKV
+(:mod:`capture.sim.mkv`), plus the Xsens suit's MVNX at 60 Hz on its own
+drifting clock. Takes start minutes apart on the session's clock, as on a
+capture day, so that the suit's clock drift is measurable.
 
+``ground_truth/`` (no pipeline stage reads it) holds ``truth.json`` (cameras,
+board poses, the suit's clock, per take its motion source, scenario, phases,
+outcome) and a processed dataset of the takes: ``ground_truth/sequences/<take>.npz``
+(the processed-sequence schema, sampled at the cameras' frame times: body
+parameters and joints, object pose, contacts, forces, resistance, actions,
+outcome) with ``ground_truth/objects/``.
+
+What a take shows comes from :mod:`capture.sim.procedural` (the default) or
+from a replayed processed sequence (``force:PATH``, :func:`capture.sim.motion.replay`).
 Everything is seeded: the same seed and inputs give byte-identical files
-(PNG encoding is deterministic; timestamps are integers).
+(PNG, JPEG and the bit-exact Matroska muxer are deterministic; times are integers).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from capture.sim import charuco, xsens
+from capture.sim import charuco, mkv, procedural, xsens
 from capture.sim.cameras import SimCamera, lab_rig, rig_document
 from capture.sim.depth import DepthNoise, Scene, render_color, render_depth
+from capture.sim.motion import Motion, replay
 from capture.sim.xsens import SuitClock
-from core.atomic_io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from core.body import BodyModel
-from core.body.loaders import load_body_model_by_id
+from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json, atomic_write_text
+from core.body.loaders import load_body_model
+from core.errors import ConfigError
 from core.mesh import ObjectMesh
 from core.optional import require
+from core.provenance import code_version
 from core.rotations import axis_angle_to_matrix
+from schemas import processed
 
 FPS = 30.0
 EPOCH_MS = 1_700_000_000_000
 """Absolute time of the session's clock zero (the MVNX ``ms`` attribute), fixed for
 byte-identical output."""
+TAKE_SPACING_US = 180_000_000
+"""Takes start three minutes apart on the session's clock."""
 FLOOR = (np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]]),
          np.array([[0, 2, 1], [0, 3, 2]]))
 
 
 @dataclass
 class SimConfig:
-    """What to simulate."""
+    """What to simulate.
+
+    motion : ``procedural`` (the default) or ``force:PATH`` with PATH a processed
+        sequence ``.npz`` or a processed dataset folder (e.g. from ``import-force``),
+        whose sequences are replayed in name order, one per take
+    scenarios : explicit procedural scenarios (one per take; default: drawn from the seed)
+    """
 
     out: Path
-    motion: list[Path]            # processed sequences to replay, one take each
-    seconds: float = 2.0
+    motion: str = "procedural"
+    takes: int = 2
+    seconds: float = 6.0
     scale: float = 0.5
     cameras: int = 4
     calibration_poses: int = 20
     background_frames: int = 3
     seed: int = 0
+    mkv: bool = True
+    suit_drop_rate: float = 0.0
+    scenarios: list[procedural.Scenario] | None = field(default=None)
 
 
-def _image(path: Path, img: np.ndarray, params: tuple[int, ...] = ()) -> None:
-    """Encode ``img`` (OpenCV channel order) by ``path``'s suffix and write it atomically."""
+def motion_sources(cfg: SimConfig) -> list[Path] | list[procedural.Scenario]:
+    """What each take shows: replayed sequence files or procedural scenarios."""
+    if cfg.takes < 1:
+        raise ConfigError(f"--takes must be at least 1, got {cfg.takes}")
+    if str(cfg.motion).startswith("force:"):
+        src = Path(str(cfg.motion)[len("force:"):])
+        files = [src] if src.is_file() else sorted((src / "sequences").glob("*.npz"))
+        if not files:
+            raise ConfigError(f"{src}: no processed sequences to replay "
+                              "(a sequence .npz or a folder with sequences/*.npz)")
+        return files[: cfg.takes]
+    if cfg.motion != "procedural":
+        raise ConfigError(f"--motion must be 'procedural' or 'force:PATH', got {cfg.motion!r}")
+    if cfg.scenarios is not None:
+        return list(cfg.scenarios)
+    return procedural.sample_scenarios(cfg.takes, np.random.default_rng([cfg.seed, 5]))
+
+
+def _image(path: Path, img: np.ndarray, params: tuple[int, ...] = ()) -> bytes:
+    """Encode ``img`` (OpenCV channel order) by ``path``'s suffix, write it atomically
+    and return the encoded bytes."""
     cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
     ok, buf = cv2.imencode(path.suffix, img, list(params))
     if not ok:
         raise OSError(f"could not encode {path}")
-    atomic_write_bytes(path, buf.tobytes())
+    data = buf.tobytes()
+    atomic_write_bytes(path, data)
+    return data
 
 
-def _png(path: Path, img: np.ndarray) -> None:
-    _image(path, img)
+def _png(path: Path, img: np.ndarray) -> bytes:
+    return _image(path, img)
 
 
-def _jpeg(path: Path, rgb: np.ndarray) -> None:
+def _jpeg(path: Path, rgb: np.ndarray) -> bytes:
     cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
-    _image(path, rgb[..., ::-1], (cv2.IMWRITE_JPEG_QUALITY, 90))
+    return _image(path, rgb[..., ::-1], (cv2.IMWRITE_JPEG_QUALITY, 90))
 
 
 def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list[np.ndarray]:
@@ -89,99 +136,168 @@ def write_background(root: Path, cams: list[SimCamera], cfg: SimConfig) -> None:
             _png(root / "background" / c.serial / "depth" / f"{i:06d}.png", depth)
 
 
-def take_frames(seq: dict, frames: int) -> np.ndarray:
-    """(frames,) source frame of each 30 fps take frame (nearest, clamped to the end)."""
-    return np.minimum((np.arange(frames) * float(seq["fps"]) / FPS).round().astype(int),
-                      seq["poses"].shape[0] - 1)
+def _ply(path: Path, mesh: ObjectMesh) -> None:
+    trimesh = require("trimesh", "writing object meshes")
+    data = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(file_type="ply")
+    atomic_write_bytes(path, data)
 
 
-def _replay_frames(seq: dict, model: BodyModel, mesh: ObjectMesh, idx: np.ndarray,
-                   shift: np.ndarray):
-    """World meshes per take frame (source frames ``idx``, moved by ``shift``)."""
-    betas = np.asarray(seq["betas"], np.float64)
-    out = model.forward(np.asarray(seq["poses"], np.float64)[idx],
-                        betas if betas.size else None,
-                        np.asarray(seq["trans"], np.float64)[idx] + shift)
-    rot = axis_angle_to_matrix(np.asarray(seq["obj_rot"], np.float64)[idx])
-    for k in range(idx.size):
-        obj_v = mesh.vertices @ rot[k].T + seq["obj_trans"][idx[k]] + shift
-        yield (out.vertices[k], model.faces), (obj_v, mesh.faces)
+def _motion(source, index: int, cfg: SimConfig, rng: np.random.Generator) -> Motion:
+    if isinstance(source, procedural.Scenario):
+        m = procedural.generate(source, cfg.seconds, load_body_model("standin"), rng)
+        m.meta["obj_id"] = f"{m.meta['obj_id']}_{index:03d}"
+        m.mesh.name = m.meta["obj_id"]
+        return m
+    return replay(Path(source), cfg.seconds)
 
 
-def replay_shift(seq: dict, idx: np.ndarray) -> np.ndarray:
-    """(3,) horizontal shift (metres) that centres a replayed take on the capture area:
-    the mean of its pelvis and object positions moves to the origin."""
-    pts = np.concatenate([np.asarray(seq["joints"], np.float64)[idx, 0],
-                          np.asarray(seq["obj_trans"], np.float64)[idx]])
-    shift = -pts.mean(axis=0)
-    shift[1] = 0.0
-    return shift
+def _object_row(motion: Motion, index: int) -> dict:
+    obj_id = str(motion.meta["obj_id"])
+    if "scenario" in motion.extra:
+        sc = motion.extra["scenario"]
+        return {"index": index, "name": obj_id, "mesh": f"{obj_id}.ply",
+                "centred_mesh": f"{obj_id}.ply", "category": motion.extra["object_category"],
+                "action": "carry" if sc["action"] == "carry" else "push_pull",
+                "own_mass_kg": sc["own_mass_kg"]}
+    row = {"index": index, "name": obj_id, "mesh": f"{obj_id}.ply",
+           "centred_mesh": f"{obj_id}.ply", "category": "unknown", "action": "carry",
+           "own_mass_kg": None}
+    table = Path(motion.mesh.source).parent / "objects.json"
+    if table.is_file():
+        for r in json.loads(table.read_text()).get("objects", []):
+            if r.get("name") == obj_id:
+                row.update({k: r[k] for k in ("category", "action", "own_mass_kg") if k in r})
+    return row
 
 
-def write_suit(take: Path, seq: dict, model: BodyModel, cfg: SimConfig, clock: SuitClock,
-               rng: np.random.Generator, start_s: float, shift: np.ndarray) -> dict:
+def _posed(motion: Motion, frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body vertices (N, V, 3), body joints (N, 22, 3) and object vertices (N, O, 3),
+    metres, world, of sampled frames."""
+    betas = motion.betas if motion.betas.size else None
+    out = motion.model.forward(frames["poses"], betas, frames["trans"])
+    rot = axis_angle_to_matrix(frames["obj_rot"])
+    obj = np.einsum("nij,vj->nvi", rot, motion.mesh.vertices) + frames["obj_trans"][:, None]
+    return out.vertices, out.body_joints, obj
+
+
+def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
+               rng: np.random.Generator, start_s: float, frames: int) -> dict:
     """The take's MVNX: 60 ticks per second of the suit's own clock over the take."""
-    frames = int(round(cfg.seconds * xsens.FPS))
-    t_suit = clock.to_xsens(start_s) + np.arange(frames) / xsens.FPS
-    t_kinect = (t_suit - clock.offset_s) / (1.0 + 1e-6 * clock.drift_ppm)
-    src = np.minimum(((t_kinect - start_s) * float(seq["fps"])).round().astype(int),
-                     seq["poses"].shape[0] - 1)
-    src = np.maximum(src, 0)
-    betas = np.asarray(seq["betas"], np.float64)
-    kin = model.kinematics(np.asarray(seq["poses"], np.float64)[src],
-                           betas if betas.size else None,
-                           np.asarray(seq["trans"], np.float64)[src] + shift)
+    ticks = int(round(frames / FPS * xsens.FPS))
+    t_suit = clock.to_xsens(start_s) + np.arange(ticks) / xsens.FPS
+    t_take = (t_suit - clock.offset_s) / (1.0 + 1e-6 * clock.drift_ppm) - start_s
+    sample = motion.sample(t_take)
+    betas = motion.betas if motion.betas.size else None
+    kin = motion.model.kinematics(sample["poses"], betas, sample["trans"])
+    noise = xsens.SuitNoise(drop_rate=cfg.suit_drop_rate)
     data = xsens.suit_frames(kin.transforms[..., :3, 3], kin.transforms[..., :3, :3],
-                             xsens.FPS, xsens.SuitNoise(), rng)
-    keep = rng.random(frames) >= xsens.SuitNoise().drop_rate
+                             xsens.FPS, noise, rng)
+    keep = rng.random(ticks) >= noise.drop_rate
+    keep[0] = True
     xsens.write_mvnx(take / "xsens" / "take.mvnx", data, t_suit, EPOCH_MS, keep)
-    return {"frames": frames, "first_time_s": float(t_suit[0])}
+    return {"frames": ticks, "written_frames": int(keep.sum()),
+            "dropped_frames": int((~keep).sum()), "first_time_s": float(t_suit[0])}
 
 
-def write_take(root: Path, take_id: str, cams: list[SimCamera], source: Path, cfg: SimConfig,
-               rng: np.random.Generator, start_us: int, clock: SuitClock) -> dict:
-    with np.load(source, allow_pickle=False) as z:
-        seq = {k: z[k] for k in z.files}
-    model = load_body_model_by_id(str(seq["body_model"]), str(seq["gender"]), source)
-    mesh = ObjectMesh.load(source.parent.parent / "objects" / f"{seq['obj_id']}.ply")
-    frames = int(round(cfg.seconds * FPS))
-    idx = take_frames(seq, frames)
-    shift = replay_shift(seq, idx)
+def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
+                       joints: np.ndarray, stamps_us: np.ndarray, cfg: SimConfig) -> Path:
+    """The take's truth as a processed sequence at the cameras' frame times."""
+    shift = np.asarray(motion.extra.get("world_shift_m", [0.0, 0.0, 0.0]))
+    w = np.eye(4)
+    w[:3, 3] = shift
+    meta = motion.meta
+    prov = {"made_by": "forcekit sim", "motion": motion.source, "seed": cfg.seed,
+            "code_version": code_version(), "take_id": take_id}
+    return atomic_save_npz(root / "ground_truth" / "sequences" / f"{take_id}.npz", {
+        "schema_version": processed.VERSION, "sequence_id": take_id, "fps": np.float64(FPS),
+        "body_model": str(meta["body_model"]), "gender": str(meta["gender"]),
+        "betas": motion.betas.astype(np.float32), "poses": frames["poses"].astype(np.float32),
+        "trans": frames["trans"].astype(np.float32), "joints": joints.astype(np.float32),
+        "obj_id": str(meta["obj_id"]), "obj_rot": frames["obj_rot"].astype(np.float32),
+        "obj_trans": frames["obj_trans"].astype(np.float32),
+        "contacts": frames["contacts"].astype(bool),
+        "contact_points": frames["contact_points"].astype(np.float32),
+        "actions": frames["actions"].astype(np.float32),
+        "human_force": frames["human_force"].astype(np.float32),
+        "resistance": frames["resistance"].astype(np.float32),
+        "added_mass_kg": np.float64(meta["added_mass_kg"]), "outcome": str(meta["outcome"]),
+        "hand_mode": str(meta["hand_mode"]), "world_frame": processed.WORLD_FRAME,
+        "world_from_source": w, "provenance": json.dumps(prov, sort_keys=True),
+        "extra/device_time_us": stamps_us.astype(np.int64),
+    })
+
+
+def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
+               cfg: SimConfig, rng: np.random.Generator, start_us: int,
+               clock: SuitClock) -> dict:
+    frames = min(int(round(cfg.seconds * FPS)), int(np.floor(motion.duration_s * FPS)) + 1)
+    t_take = np.arange(frames) / FPS
+    stamps = start_us + np.rint(t_take * 1e6).astype(np.int64)
+    sample = motion.sample(t_take)
+    body_v, joints, obj_v = _posed(motion, sample)
     take = root / "takes" / take_id
+    writers = {}
+    imu = {}
+    frame_us = int(round(1e6 / FPS))
+    for i, c in enumerate(cams):
+        if cfg.mkv:
+            writers[c.serial] = mkv.KinectMkvWriter(
+                take / "kinect" / f"{c.serial}.mkv", c, int(stamps[0]),
+                "MASTER" if i == 0 else "SUBORDINATE", FPS).__enter__()
+            imu[c.serial] = mkv.imu_samples(c, int(stamps[0]), int(stamps[-1]) + frame_us, rng)
+    try:
+        for k in range(frames):
+            scene = Scene.of([FLOOR, (body_v[k], motion.model.faces),
+                              (obj_v[k], motion.mesh.faces)])  # cast by every camera
+            for c in cams:
+                depth, _, ir = render_depth(c.depth, c.world_from_depth, scene, rng,
+                                            DepthNoise(), ir=True)
+                base = take / "kinect" / c.serial
+                _png(base / "depth" / f"{k:06d}.png", depth)
+                jpeg = _jpeg(base / "color" / f"{k:06d}.jpg",
+                             render_color(c.color, c.world_from_color, scene, rng))
+                if cfg.mkv:
+                    s = imu[c.serial]
+                    t_ns = s["acc_timestamp_ns"].astype(np.int64)
+                    chunk = s[(t_ns >= stamps[k] * 1000) & (t_ns < (stamps[k] + frame_us) * 1000)]
+                    writers[c.serial].add(int(stamps[k]), jpeg, depth, ir, chunk)
+    except BaseException as exc:
+        for w in writers.values():
+            w.__exit__(type(exc), exc, exc.__traceback__)
+        raise
+    for w in writers.values():
+        w.__exit__(None, None, None)
     streams = []
-    stamps = {c.serial: [] for c in cams}
-    for k, (body, obj) in enumerate(_replay_frames(seq, model, mesh, idx, shift)):
-        t_us = start_us + int(round(k * 1e6 / FPS))
-        scene = Scene.of([FLOOR, body, obj])  # one scene per frame, cast by every camera
-        for c in cams:
-            depth, _ = render_depth(c.depth, c.world_from_depth, scene, rng, DepthNoise())
-            base = take / "kinect" / c.serial
-            _png(base / "depth" / f"{k:06d}.png", depth)
-            _jpeg(base / "color" / f"{k:06d}.jpg",
-                  render_color(c.color, c.world_from_color, scene, rng))
-            stamps[c.serial].append(t_us)
     for c in cams:
-        rows = "".join(f"{i},{t}\n" for i, t in enumerate(stamps[c.serial]))
+        rows = "".join(f"{i},{t}\n" for i, t in enumerate(stamps.tolist()))
         atomic_write_text(take / "kinect" / c.serial / "timestamps.csv",
                           "frame,device_time_us\n" + rows)
         streams.append({"kind": "rgbd", "serial": c.serial,
                         "color": f"kinect/{c.serial}/color", "depth": f"kinect/{c.serial}/depth",
                         "timestamps": f"kinect/{c.serial}/timestamps.csv", "frames": frames,
                         "fps": FPS})
-    suit = write_suit(take, seq, model, cfg, clock, rng, start_us / 1e6, shift)
+        if cfg.mkv:
+            streams.append({"kind": "mkv", "serial": c.serial, "path": f"kinect/{c.serial}.mkv",
+                            "fps": FPS})
+    suit = write_suit(take, motion, cfg, clock, rng, start_us / 1e6, frames)
     streams.append({"kind": "mvnx", "path": "xsens/take.mvnx", "fps": xsens.FPS})
     atomic_write_json(take / "take.json", {
-        "schema_version": "forcekit.take/1", "take_id": take_id, "object_id": str(seq["obj_id"]),
-        "added_mass_kg": float(seq["added_mass_kg"]), "streams": streams,
-        "notes": f"replay of {source.name}"})
-    return {"take_id": take_id, "source": source.name, "frames": frames, "start_us": start_us,
-            "source_frames": idx.tolist(), "world_shift_m": shift.tolist(),
-            "suit": suit}
+        "schema_version": "forcekit.take/1", "take_id": take_id,
+        "object_id": str(motion.meta["obj_id"]),
+        "added_mass_kg": float(motion.meta["added_mass_kg"]), "streams": streams,
+        "notes": motion.source})
+    gt = write_ground_truth(root, take_id, motion, sample, joints, stamps, cfg)
+    return {"take_id": take_id, "motion": motion.source, "frames": frames,
+            "start_us": start_us, "outcome": str(motion.meta["outcome"]),
+            "object_id": str(motion.meta["obj_id"]),
+            "ground_truth": gt.relative_to(root).as_posix(), "suit": suit,
+            **{k: v for k, v in motion.extra.items()}}
 
 
 def simulate(cfg: SimConfig) -> Path:
     """Write the session folder ``cfg.out``; returns it."""
     root = Path(cfg.out)
+    sources = motion_sources(cfg)
     cams = lab_rig(cfg.cameras, scale=cfg.scale, seed=cfg.seed)
     atomic_write_json(root / "rig.json", rig_document(cams))
     poses = write_calibration(root, cams, cfg)
@@ -189,16 +305,28 @@ def simulate(cfg: SimConfig) -> Path:
     rng = np.random.default_rng(cfg.seed + 2)
     clock = SuitClock(offset_s=float(rng.uniform(-5.0, 5.0)),
                       drift_ppm=float(rng.uniform(-50.0, 50.0)))
-    takes, truth = [], []
-    for i, src in enumerate(cfg.motion):
+    takes, truth, objects = [], [], {}
+    for i, src in enumerate(sources):
         tid = f"take_{i:03d}"
-        truth.append(write_take(root, tid, cams, Path(src), cfg, rng,
-                                start_us=1_000_000 + i * 180_000_000, clock=clock))
+        motion = _motion(src, i, cfg, rng)
+        obj_id = str(motion.meta["obj_id"])
+        if obj_id not in objects:
+            objects[obj_id] = _object_row(motion, len(objects))
+            for folder in ("objects", "ground_truth/objects"):
+                _ply(root / folder / f"{obj_id}.ply", motion.mesh)
+        truth.append(write_take(root, tid, cams, motion, cfg, rng,
+                                start_us=1_000_000 + i * TAKE_SPACING_US, clock=clock))
         takes.append({"take_id": tid, "path": f"takes/{tid}"})
+    table = {"schema_version": "forcekit.objects/1",
+             "description": "Object templates of the simulated session: centred meshes "
+                            "(object frame: bounding-box centre, +y up) and masses.",
+             "objects": list(objects.values())}
+    for folder in ("objects", "ground_truth/objects"):
+        atomic_write_json(root / folder / "objects.json", table)
     atomic_write_json(root / "ground_truth" / "truth.json", {
         "cameras": [c.to_json() for c in cams],
         "board_poses": [p.tolist() for p in poses], "board": charuco.BoardSpec().to_json(),
-        "takes": truth, "seed": cfg.seed,
+        "takes": truth, "seed": cfg.seed, "world_frame": processed.WORLD_FRAME,
         "suit_clock": {"offset_s": clock.offset_s, "drift_ppm": clock.drift_ppm,
                        "epoch_ms": EPOCH_MS,
                        "model": "t_xsens = offset_s + (1 + drift_ppm 1e-6) t_kinect"}})
@@ -206,5 +334,6 @@ def simulate(cfg: SimConfig) -> Path:
         "schema_version": "forcekit.raw_session/1", "session_id": f"sim-{cfg.seed}",
         "source": "sim", "rig": "rig.json",
         "calibration": {"path": "calibration", "board": charuco.BoardSpec().to_json()},
-        "background": "background", "takes": takes, "ground_truth": "ground_truth"})
+        "background": "background", "objects": "objects", "takes": takes,
+        "ground_truth": "ground_truth"})
     return root

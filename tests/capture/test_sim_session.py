@@ -1,6 +1,8 @@
-"""A simulated raw session: schema-valid, seeded, byte-identical for the same seed."""
+"""A simulated raw session: schema-valid, seeded, byte-identical for the same seed;
+its MKV holds the image sequence's frames; its ground truth is a processed dataset."""
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -32,9 +34,9 @@ def _digest(root):
     return h.hexdigest()
 
 
-def _cfg(out, src, seed=0):
-    return SimConfig(out=out, motion=[src], seconds=0.3, scale=0.25, cameras=2,
-                     calibration_poses=3, background_frames=1, seed=seed)
+def _cfg(out, src, seed=0, **kw):
+    return SimConfig(out=out, motion=f"force:{src}", takes=1, seconds=0.3, scale=0.25,
+                     cameras=2, calibration_poses=3, background_frames=1, seed=seed, **kw)
 
 
 def test_simulated_session_validates_and_is_seeded(processed, tmp_path):
@@ -91,3 +93,122 @@ def test_mvnx_parses_and_its_counts_match_its_header(processed, tmp_path):
     assert abs(first_ms / 1000 - expected_first) < 1e-3
     q = np.array(normal[0].find("m:orientation", ns).text.split(), float).reshape(-1, 4)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-5)
+
+
+def _camera_streams(root, take="take_000"):
+    doc = json.loads((root / "takes" / take / "take.json").read_text())
+    return [s for s in doc["streams"] if s["kind"] in ("rgbd", "mkv")]
+
+
+def test_mkv_holds_the_image_sequence(processed, tmp_path):
+    import av
+    import cv2
+
+    from capture.sim import mkv
+
+    root = simulate(_cfg(tmp_path / "s", processed))
+    take = root / "takes" / "take_000"
+    rig = {c["serial"]: c for c in json.loads((root / "rig.json").read_text())["cameras"]}
+    files = sorted((take / "kinect").glob("*.mkv"))
+    assert len(files) == 2
+    modes = set()
+    for path in files:
+        serial = path.stem
+        base = take / "kinect" / serial
+        stamps = np.loadtxt(base / "timestamps.csv", delimiter=",", skiprows=1, dtype=np.int64)
+        with av.open(str(path)) as c:
+            tags = dict(c.metadata)
+            modes.add(tags["K4A_WIRED_SYNC_MODE"])
+            assert tags["K4A_DEVICE_SERIAL_NUMBER"] == serial
+            start_ns = int(tags["K4A_START_OFFSET_NS"])
+            assert start_ns == stamps[0, 1] * 1000
+            by_title = {s.metadata.get("title"): s for s in c.streams if s.type != "attachment"}
+            assert set(by_title) == {"COLOR", "DEPTH", "IR", "IMU"}
+            assert by_title["COLOR"].metadata["K4A_COLOR_MODE"] == "MJPG_720P"
+            assert by_title["DEPTH"].metadata["K4A_DEPTH_MODE"] == "NFOV_UNBINNED"
+            assert by_title["DEPTH"].codec_context.codec_tag == "b16g"
+            att = [s for s in c.streams if s.type == "attachment"]
+            assert [a.name for a in att] == ["calibration.json"]
+            calib = json.loads(bytes(att[0].data))["CalibrationInformation"]
+            depth = [f.to_ndarray() for f in c.decode(by_title["DEPTH"])]
+        with av.open(str(path)) as c:
+            colour = [(f.pts, f.to_ndarray(format="rgb24")) for f in c.decode(video=0)]
+        with av.open(str(path)) as c:
+            imu_stream = [s for s in c.streams if s.metadata.get("title") == "IMU"][0]
+            blocks = [bytes(p) for p in c.demux(imu_stream) if p.size]
+        assert len(depth) == len(colour) == len(stamps) == 9
+        for k, (pts, rgb) in enumerate(colour):
+            png = cv2.imread(str(base / "depth" / f"{k:06d}.png"), cv2.IMREAD_UNCHANGED)
+            np.testing.assert_array_equal(depth[k], png)              # depth exactly
+            jpg = cv2.imread(str(base / "color" / f"{k:06d}.jpg"))[..., ::-1]
+            assert np.abs(rgb.astype(int) - jpg).mean() < 1.5       # same JPEG, two decoders
+            # block times: device time relative to the start offset, in milliseconds
+            assert abs(pts * 1000 - (stamps[k, 1] - stamps[0, 1])) <= 500
+        samples = np.frombuffer(b"".join(blocks), dtype=mkv.IMU_SAMPLE)
+        assert samples.size == pytest.approx(0.3 * mkv.IMU_RATE_HZ, abs=2)
+        assert np.all(np.diff(samples["acc_timestamp_ns"].astype(np.int64)) > 0)
+        acc = samples["acc"].mean(axis=0)
+        assert np.linalg.norm(acc) == pytest.approx(9.81, abs=0.1)
+        # the accelerometer sees gravity where the rig's pose says "up" is
+        imu = [s for s in calib["InertialSensors"]
+               if s["SensorType"].endswith("Accelerometer")][0]
+        acc_from_depth = np.array(imu["Rt"]["Rotation"]).reshape(3, 3)
+        cam = rig[serial]
+        d2c = np.eye(4)
+        d2c[:3, :3], d2c[:3, 3] = cam["depth_to_color"]["R"], cam["depth_to_color"]["t"]
+        w2c = np.eye(4)
+        w2c[:3, :3] = cam["world_from_camera"]["R"]
+        world_from_depth = (w2c @ d2c)[:3, :3]
+        up = world_from_depth @ acc_from_depth.T @ (acc / np.linalg.norm(acc))
+        assert up[1] > 0.999
+        # calibration.json gives back the recorded lens, cropped and scaled to the frames
+        for loc, key, mode in (("D0", "depth", mkv.DEPTH_MODE), ("PV0", "color", mkv.COLOR_MODE)):
+            cal = [x for x in calib["Cameras"] if x["Location"].endswith(loc)][0]
+            assert (cal["SensorWidth"], cal["SensorHeight"]) == mode.native
+            p = cal["Intrinsics"]["ModelParameters"]
+            want = cam[key]
+            k = want["width"] / mode.size[0]
+            cx = ((p[0] * mode.native[0] - mode.crop[0]) * mode.scale) * k - 0.5
+            fy = p[3] * mode.native[1] * mode.scale * k
+            assert cx == pytest.approx(want["cx"], abs=1e-9)
+            assert fy == pytest.approx(want["fy"], rel=1e-12)
+            assert p[12:14] == [want["distortion"]["p"][1], want["distortion"]["p"][0]]
+    assert modes == {"MASTER", "SUBORDINATE"}
+
+
+def test_procedural_session_ground_truth_is_a_processed_dataset(tmp_path):
+    from capture.sim.procedural import Scenario
+
+    cfg = SimConfig(out=tmp_path / "p", takes=2, seconds=5.0, scale=0.2, cameras=1,
+                    calibration_poses=2, background_frames=1, mkv=False, suit_drop_rate=0.05,
+                    scenarios=[Scenario("carry", "left", 3.0),
+                               Scenario("pull", "both", 70.0, 6.0)])
+    root = simulate(cfg)
+    assert schemas.validate_path(root) == ("session", [])
+    truth = json.loads((root / "ground_truth" / "truth.json").read_text())
+    assert [t["outcome"] for t in truth["takes"]] == ["success", "failed"]
+    assert truth["takes"][1]["suit"]["dropped_frames"] > 0
+    table = json.loads((root / "objects" / "objects.json").read_text())
+    assert [o["name"] for o in table["objects"]] == ["sim_bag_000", "sim_crate_001"]
+    for t in truth["takes"]:
+        seq = root / t["ground_truth"]
+        assert schemas.validate_path(seq) == ("processed", [])
+        with np.load(seq) as z:
+            assert z["joints"].shape == (150, 22, 3) and float(z["fps"]) == 30.0
+            assert str(z["obj_id"]) == t["object_id"]
+            stamps = np.loadtxt(root / "takes" / t["take_id"] / "kinect" /
+                                truth["cameras"][0]["serial"] / "timestamps.csv",
+                                delimiter=",", skiprows=1, dtype=np.int64)[:, 1]
+            np.testing.assert_array_equal(z["extra/device_time_us"], stamps)
+            assert (root / "ground_truth" / "objects" / f"{z['obj_id']}.ply").is_file()
+            if t["outcome"] == "failed":
+                assert np.ptp(z["obj_trans"], axis=0).max() < 1e-6
+                assert z["contacts"].any() and str(z["outcome"]) == "failed"
+            else:
+                assert z["contacts"][:, 0].any() and not z["contacts"][:, 1].any()
+    doc = json.loads((root / "takes" / "take_000" / "take.json").read_text())
+    assert doc["object_id"] == "sim_bag_000"
+    doc["object_id"] = "nothing"
+    (root / "takes" / "take_000" / "take.json").write_text(json.dumps(doc))
+    errors = schemas.validate_path(root)[1]
+    assert any(e.key == "object_id" for e in errors)

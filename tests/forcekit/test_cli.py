@@ -107,3 +107,18 @@ def test_nested_config_dataclasses_get_prefixed_options():
     from core.config import to_dict
 
     assert to_dict(cfg) == {"name": "x", "inner": {"on_m": 0.1}}
+
+
+def test_sim_command_writes_a_valid_session_and_refuses_bad_motion(tmp_path, capsys):
+    out = tmp_path / "session"
+    assert main(["sim", "--out", str(out), "--takes", "1", "--seconds", "5", "--scale", "0.2",
+                 "--cameras", "1", "--calibration-poses", "2", "--no-mkv", "--seed", "7"]) == 0
+    text = capsys.readouterr().out
+    assert "take_000: procedural carry" in text and "valid session" in text
+    assert not list(out.rglob("*.mkv")) and (out / "ground_truth" / "truth.json").is_file()
+    assert main(["sim", "--out", str(tmp_path / "x"), "--motion", "dance"]) == 2
+    assert "'procedural' or 'force:PATH'" in capsys.readouterr().err
+    assert main(["sim", "--out", str(tmp_path / "y"), "--motion",
+                 f"force:{tmp_path / 'nothing'}"]) == 2
+    assert "no processed sequences to replay" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
