@@ -185,6 +185,8 @@ def test_procedural_session_ground_truth_is_a_processed_dataset(tmp_path):
                                Scenario("pull", "both", 70.0, 6.0)])
     root = simulate(cfg)
     assert schemas.validate_path(root) == ("session", [])
+    cfg.out = tmp_path / "again"
+    assert _digest(simulate(cfg)) == _digest(root)     # procedural takes are seeded too
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     assert [t["outcome"] for t in truth["takes"]] == ["success", "failed"]
     assert truth["takes"][1]["suit"]["dropped_frames"] > 0
