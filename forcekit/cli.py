@@ -37,14 +37,15 @@ def all_commands() -> list[Command]:
         demo,
         export,
         import_force,
+        inspect,
         plot_render,
         sim,
         validate,
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
-            *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *validate.COMMANDS,
-            *demo.COMMANDS]
+            *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *inspect.COMMANDS,
+            *validate.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

@@ -13,78 +13,11 @@ Defaults (full scale): colour 1280 x 720 (720p, fx = fy = 605 px), depth
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole + rational Brown-Conrady distortion (OpenCV order k1 k2 p1 p2 k3 k4 k5 k6)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    k: tuple[float, ...] = (0.0,) * 6
-    p: tuple[float, float] = (0.0, 0.0)
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
-
-    @property
-    def dist(self) -> np.ndarray:
-        """(8,) OpenCV distortion vector."""
-        k = self.k
-        return np.array([k[0], k[1], self.p[0], self.p[1], k[2], k[3], k[4], k[5]])
-
-    def scaled(self, s: float) -> Intrinsics:
-        """The same lens at ``s`` times the resolution (pixel-centre convention)."""
-        w, h = max(2, int(round(self.width * s))), max(2, int(round(self.height * s)))
-        sx, sy = w / self.width, h / self.height
-        return Intrinsics(w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                          (self.cy + 0.5) * sy - 0.5, self.k, self.p)
-
-    def to_json(self) -> dict:
-        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
-                "cx": self.cx, "cy": self.cy,
-                "distortion": {"model": "brown_conrady", "k": list(self.k), "p": list(self.p)}}
-
-    def pixel_rays(self) -> np.ndarray:
-        """(H, W, 3) unit ray directions (camera frame) through every pixel centre,
-        undistorted with the lens model (computed once per lens; read-only)."""
-        return _pixel_rays(self)
-
-
-    def project(self, points_cam: np.ndarray) -> np.ndarray:
-        """(N, 3) camera-frame points -> (N, 2) distorted pixel coordinates."""
-        import cv2
-
-        px, _ = cv2.projectPoints(np.asarray(points_cam, np.float64).reshape(-1, 1, 3),
-                                  np.zeros(3), np.zeros(3), self.matrix, self.dist)
-        return px.reshape(-1, 2)
-
-
-@functools.lru_cache(maxsize=32)
-def _pixel_rays(intr: Intrinsics) -> np.ndarray:
-    """Per-pixel unit rays of ``intr`` (see :meth:`Intrinsics.pixel_rays`)."""
-    import cv2
-
-    u, v = np.meshgrid(np.arange(intr.width), np.arange(intr.height))
-    pts = np.stack([u, v], axis=-1).reshape(-1, 1, 2).astype(np.float64)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-    und = cv2.undistortPoints(pts, intr.matrix, intr.dist, None, None, None,
-                              crit).reshape(-1, 2)
-    rays = np.concatenate([und, np.ones((und.shape[0], 1))], axis=1)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    rays = rays.reshape(intr.height, intr.width, 3)
-    rays.flags.writeable = False
-    return rays
-
+from capture.camera_model import Intrinsics
 
 COLOR_720P = Intrinsics(1280, 720, 605.0, 605.0, 639.5, 364.5,
                         (0.35, -2.5, 1.5, 0.2, -2.3, 1.4), (0.0005, -0.0003))

@@ -8,8 +8,7 @@ One file per device and take, laid out as the Azure Kinect recorder does:
   (``V_MS/VFW/FOURCC``; ``K4A_DEPTH_MODE`` = ``NFOV_UNBINNED``);
 - track ``IR``: raw 16-bit active-IR amplitude, the same codec (``K4A_IR_MODE`` = ``ACTIVE``);
 - track ``IMU``: one block per frame of accelerometer + gyro samples, each
-  :data:`IMU_SAMPLE` (``<u8 acc_timestamp_ns, 3 x <f4 acc m/s^2, <u8 gyro_timestamp_ns,
-  3 x <f4 gyro rad/s``, 40 bytes; the Azure Kinect's sample layout). FFmpeg cannot mux
+  :data:`capture.azure_kinect.IMU_SAMPLE` (40 bytes, the Azure Kinect's layout). FFmpeg cannot mux
   the recorder's ``S_K4A/IMU`` codec id, so the track is declared as a subtitle
   (``S_TEXT/UTF8``) carrying these binary blocks; readers take the raw packets;
 - attachment ``calibration.json`` (:func:`calibration_json`);
@@ -23,70 +22,38 @@ time is the device time rounded to 1 ms; the image sequence's
 ``timestamps.csv`` and the IMU samples keep exact device times.
 
 Intrinsics in ``calibration.json`` are for the native sensors (colour
-4096 x 3072, depth 1024 x 1024), normalised by the sensor size, with the
-principal point in the pixel-corner convention; a mode's intrinsics are the
-native ones cropped by :data:`MODES`' offset and scaled (then 0.5 px shifted to
-OpenCV's pixel-centre convention). Simulated sessions at ``--scale`` below 1
-store frames smaller than the mode: readers scale the mode's intrinsics to
-the frames' size the same way.
+4096 x 3072, depth 1024 x 1024), see :mod:`capture.azure_kinect`; simulated
+sessions at ``--scale`` below 1 store frames smaller than the mode, and
+readers scale the mode's intrinsics to the frames' size.
 """
 
 from __future__ import annotations
 
 import fractions
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from capture.sim.cameras import Intrinsics, SimCamera
+from capture.azure_kinect import (
+    COLOR_LOCATION,
+    COLOR_MODES,
+    DEPTH_LOCATION,
+    DEPTH_MODES,
+    IMU_SAMPLE,
+    native_parameters,
+    rt_json,
+)
+from capture.sim.cameras import SimCamera
 from core.atomic_io import atomic_path
 from core.optional import require
 
 TIME_BASE = fractions.Fraction(1, 1_000_000)
-IMU_SAMPLE = np.dtype([("acc_timestamp_ns", "<u8"), ("acc", "<f4", 3),
-                       ("gyro_timestamp_ns", "<u8"), ("gyro", "<f4", 3)])
 IMU_RATE_HZ = 1600.0
-
-
-@dataclass(frozen=True)
-class Mode:
-    """A sensor mode: the native sensor, the crop offset (native pixels) and the scale."""
-
-    name: str
-    native: tuple[int, int]
-    crop: tuple[int, int]
-    scale: float
-    size: tuple[int, int]
-
-
-MODES = {
-    "MJPG_720P": Mode("MJPG_720P", (4096, 3072), (0, 384), 1280 / 4096, (1280, 720)),
-    "NFOV_UNBINNED": Mode("NFOV_UNBINNED", (1024, 1024), (192, 180), 1.0, (640, 576)),
-}
-COLOR_MODE, DEPTH_MODE = MODES["MJPG_720P"], MODES["NFOV_UNBINNED"]
+COLOR_MODE, DEPTH_MODE = COLOR_MODES["720P"], DEPTH_MODES["NFOV_UNBINNED"]
+COLOR_MODE_TAG = "MJPG_720P"
 ACC_FROM_DEPTH = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 ACC_FROM_DEPTH_T = np.array([-0.0510, 0.0034, 0.0015])
 """Accelerometer / gyro frame relative to the depth camera (rotation, metres)."""
-
-
-def native_parameters(intr: Intrinsics, mode: Mode) -> list[float]:
-    """The 14 ``ModelParameters`` of lens ``intr`` as recorded in ``mode`` at the frames'
-    own size (``intr`` may be ``mode`` scaled, as simulated sessions are)."""
-    k = intr.width / mode.size[0]
-    out = []
-    for c, crop, n in ((intr.cx, mode.crop[0], mode.native[0]),
-                       (intr.cy, mode.crop[1], mode.native[1])):
-        corner_mode = (c + 0.5) / k            # pixel-corner convention, mode size
-        out.append(((corner_mode / mode.scale) + crop) / n)
-    fx = intr.fx / k / mode.scale / mode.native[0]
-    fy = intr.fy / k / mode.scale / mode.native[1]
-    return [out[0], out[1], fx, fy, *intr.k, 0.0, 0.0, intr.p[1], intr.p[0]]
-
-
-def _rt(m: np.ndarray) -> dict:
-    return {"Rotation": [float(x) for x in m[:3, :3].ravel()],
-            "Translation": [float(x) for x in m[:3, 3]]}
 
 
 def calibration_json(cam: SimCamera) -> dict:
@@ -100,17 +67,17 @@ def calibration_json(cam: SimCamera) -> dict:
                 "Intrinsics": {"ModelType": "CALIBRATION_LensDistortionModelBrownConrady",
                                "ModelParameterCount": 14,
                                "ModelParameters": native_parameters(intr, mode)},
-                "Rt": _rt(rt)}
+                "Rt": rt_json(rt)}
 
     return {"CalibrationInformation": {
         "Cameras": [
-            camera("CALIBRATION_CameraLocationD0", "CALIBRATION_CameraPurposeDepth",
+            camera(DEPTH_LOCATION, "CALIBRATION_CameraPurposeDepth",
                    cam.depth, DEPTH_MODE, np.eye(4)),
-            camera("CALIBRATION_CameraLocationPV0", "CALIBRATION_CameraPurposePhotoVideo",
+            camera(COLOR_LOCATION, "CALIBRATION_CameraPurposePhotoVideo",
                    cam.color, COLOR_MODE, cam.depth_to_color)],
         "InertialSensors": [
-            {"SensorType": "CALIBRATION_InertialSensorType_Gyro", "Rt": _rt(acc)},
-            {"SensorType": "CALIBRATION_InertialSensorType_Accelerometer", "Rt": _rt(acc)}],
+            {"SensorType": "CALIBRATION_InertialSensorType_Gyro", "Rt": rt_json(acc)},
+            {"SensorType": "CALIBRATION_InertialSensorType_Accelerometer", "Rt": rt_json(acc)}],
         "Metadata": {"SerialId": cam.serial, "FactoryCalDate": "2026-01-01",
                      "Version": {"Major": 1, "Minor": 2}, "DeviceName": "AzureKinect-PV",
                      "Notes": "forcekit simulated device"}}}
@@ -163,7 +130,7 @@ class KinectMkvWriter:
             c.metadata["K4A_SUBORDINATE_DELAY_NS"] = "0"
         col = c.add_mux_stream("mjpeg", width=self.cam.color.width,
                                height=self.cam.color.height, time_base=TIME_BASE)
-        col.metadata.update({"title": "COLOR", "K4A_COLOR_MODE": COLOR_MODE.name})
+        col.metadata.update({"title": "COLOR", "K4A_COLOR_MODE": COLOR_MODE_TAG})
         self.color = col
         self.depth = self._raw("DEPTH", {"K4A_DEPTH_MODE": DEPTH_MODE.name})
         self.ir = self._raw("IR", {"K4A_IR_MODE": "ACTIVE"})

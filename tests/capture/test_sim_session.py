@@ -11,20 +11,6 @@ import schemas
 from capture.sim.session import SimConfig, simulate
 
 
-@pytest.fixture(scope="module")
-def processed(tmp_path_factory):
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
-    from tests.processing.release_builder import synthetic_sequence, write_release
-
-    root = tmp_path_factory.mktemp("simsrc")
-    release = write_release(root / "release", {"s0": synthetic_sequence(frames=120)},
-                            [("s0", 1, "B", "F", 1, 5)])
-    out = root / "data"
-    import_force(ImportForceConfig(release=release, out=out, model="standin", progress=False))
-    return out / "sequences" / "s0.npz"
-
-
 def _digest(root):
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
