@@ -22,7 +22,8 @@ SCORES ?= scores
 PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
-        import-force splits export plot render check-submission score trials reference sim clean help
+        import-force splits export plot render check-submission score trials reference sim \
+        inspect calibrate calibrate-intrinsics evaluate-capture clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -35,6 +36,8 @@ help:
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
 	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
+	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
+	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -120,6 +123,22 @@ sim: setup
 	$(FK) sim --out $(SESSION) --motion $(or $(MOTION),procedural) --takes $(or $(TAKES),2) \
 	  --seconds $(or $(SECONDS),6) --scale $(or $(SCALE),0.5) --seed $(SEED) \
 	  $(if $(filter 0 no false,$(MKV)),--no-mkv,)
+
+inspect: setup
+	@test -n "$(FILE)" || { echo "usage: make inspect FILE=recording.mkv|.mvnx|.bvh|.yml|take-dir [JSON=1]" >&2; exit 2; }
+	$(FK) inspect $(FILE) $(if $(JSON),--json,)
+
+calibrate: setup
+	@test -n "$(SESSION)" || { echo "usage: make calibrate SESSION=dir [INTRINSICS=auto|charuco|factory]" >&2; exit 2; }
+	$(FK) calibrate --session $(SESSION) --intrinsics $(or $(INTRINSICS),auto) $(if $(OUTDIR),--out $(OUTDIR),)
+
+calibrate-intrinsics: setup
+	@test -n "$(IMAGES)" -a -n "$(BOARD)" || { echo "usage: make calibrate-intrinsics IMAGES=dir BOARD=charuco:7x5:0.12:0.09:DICT_5X5_100 [YAML=intri.yml] [NAME=cam]" >&2; exit 2; }
+	$(FK) calibrate-intrinsics --images $(IMAGES) --board $(BOARD) --out $(or $(YAML),intri.yml) --name $(or $(NAME),cam)
+
+evaluate-capture: setup
+	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }
+	$(FK) evaluate-capture --session $(SESSION) $(if $(JSON),--json,)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

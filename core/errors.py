@@ -81,3 +81,20 @@ class StageError(ForcekitError):
         self.item = item
         self.reason = reason
         super().__init__(f"stage '{stage}' failed on '{item}': {reason}")
+
+
+class CaptureError(ForcekitError):
+    """Recordings that cannot be calibrated or synchronised: names the camera (or
+    stream), the file or folder and the frame where it applies."""
+
+    def __init__(self, what: str, reason: str, camera: str | None = None,
+                 file: str | Path | None = None, frame: int | None = None):
+        self.what, self.reason, self.camera = what, reason, camera
+        self.file = str(file) if file is not None else None
+        self.frame = frame
+        where = [f"camera {camera}"] if camera else []
+        if self.file:
+            where.append(self.file)
+        if frame is not None:
+            where.append(f"frame {frame}")
+        super().__init__(f"{what}: {', '.join(where) + ': ' if where else ''}{reason}")

@@ -33,6 +33,7 @@ def all_commands() -> list[Command]:
     from forcekit.commands import (
         benchmark,
         body,
+        capture,
         dataset,
         demo,
         export,
@@ -45,6 +46,7 @@ def all_commands() -> list[Command]:
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
             *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *inspect.COMMANDS,
+            *capture.COMMANDS,
             *validate.COMMANDS, *demo.COMMANDS]
 
 

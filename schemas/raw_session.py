@@ -5,6 +5,7 @@ Layout (paths relative to the session folder)::
     session.json              forcekit.raw_session/1 (schemas/json/session.schema.json)
     rig.json                  forcekit.rig/1
     calibration/<serial>/     ChArUco captures, <frame:06d>.png        (optional)
+    calibration_intrinsics/<serial>/  close-up captures per camera      (optional)
     background/<serial>/depth empty-room depth frames                  (optional)
     objects/objects.json      object templates (forcekit.objects/1) + meshes (optional)
     takes/<take_id>/take.json forcekit.take/1 (schemas/json/take.schema.json)
@@ -144,9 +145,11 @@ def validate_session(folder: str | Path) -> list[SchemaError]:
     if "objects" in doc and (folder / doc["objects"]).is_dir():
         objects, bad = _check_objects(folder / doc["objects"])
         errors += bad
-    if "calibration" in doc and not (folder / doc["calibration"]["path"]).is_dir():
-        errors.append(SchemaError(path, "calibration.path", "an existing folder",
-                                  f"no folder {doc['calibration']['path']}"))
+    for key in ("path", "intrinsics"):
+        sub = doc.get("calibration", {}).get(key)
+        if sub is not None and not (folder / sub).is_dir():
+            errors.append(SchemaError(path, f"calibration.{key}", "an existing folder",
+                                      f"no folder {sub}"))
     ids = set()
     for i, take in enumerate(doc["takes"]):
         if take["take_id"] in ids:

@@ -89,10 +89,16 @@ def lab_rig(num_cameras: int = 4, radius: float = 2.8, height: float = 2.0,
 
 
 def rig_document(cameras: list[SimCamera], rig_id: str = "sim-rig", fps: float = 30.0) -> dict:
-    """The rig.json content (``forcekit.rig/1``) of simulated cameras."""
-    return {"schema_version": "forcekit.rig/1", "rig_id": rig_id, "calibrated": True,
-            "world_frame": {"up": "+y", "units": "m", "floor_height": 0.0,
-                            "origin": "centre of the capture area, on the floor"},
-            "cameras": [c.to_json() for c in cameras],
+    """The rig.json content (``forcekit.rig/1``) a rig has before calibration: each
+    device's factory intrinsics and depth-to-colour extrinsic, no world extrinsics
+    (those are for ``forcekit calibrate`` to find; the truth is in ``ground_truth/``)."""
+    cams = []
+    for c in cameras:
+        doc = c.to_json()
+        del doc["world_from_camera"]
+        cams.append(doc)
+    return {"schema_version": "forcekit.rig/1", "rig_id": rig_id, "calibrated": False,
+            "world_frame": {"up": "+y", "units": "m"},
+            "cameras": cams,
             "imu_suit": {"kind": "xsens_mvn", "segments": 23, "sensors": 17, "frame_rate": 60},
             "sync": {"clock": "hardware", "master": cameras[0].serial, "frame_rate": fps}}

@@ -104,6 +104,33 @@ def board_poses(count: int, seed: int, camera_positions: np.ndarray | None = Non
     return poses
 
 
+def closeup_poses(camera: SimCamera, count: int, rng: np.random.Generator
+                  ) -> list[np.ndarray]:
+    """``count`` world_from_board poses of the board held close in front of one camera
+    (0.9-1.5 m), its centre spread over the image (a 3 x 3 grid of targets, then random
+    ones), facing the camera with up to 40 degrees of tilt and 20 of roll: the views an
+    intrinsic calibration wants."""
+    from core.rotations import axis_angle_to_matrix
+
+    w, h = SQUARES[0] * SQUARE_M, SQUARES[1] * SQUARE_M
+    intr = camera.color
+    grid = [(u, v) for v in (0.3, 0.5, 0.7) for u in (0.3, 0.5, 0.7)]
+    poses = []
+    for i in range(count):
+        fu, fv = grid[i] if i < len(grid) else rng.uniform(0.3, 0.7, 2)
+        ray = np.array([(fu * intr.width - intr.cx) / intr.fx,
+                        (fv * intr.height - intr.cy) / intr.fy, 1.0])
+        centre_c = ray / np.linalg.norm(ray) * rng.uniform(0.9, 1.5)
+        tilt = axis_angle_to_matrix(np.array([rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7),
+                                              rng.uniform(-0.35, 0.35)]))
+        r_c = tilt                     # board axes in the camera frame: x right, y down,
+        m_c = np.eye(4)                # z away from the camera (printed side towards it)
+        m_c[:3, :3] = r_c
+        m_c[:3, 3] = centre_c - r_c @ np.array([w / 2, h / 2, 0.0])
+        poses.append(camera.world_from_color @ m_c)
+    return poses
+
+
 def render_board(camera: SimCamera, world_from_board: np.ndarray,
                  background: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Render the board into the colour camera.

@@ -49,6 +49,8 @@ FPS = 30.0
 EPOCH_MS = 1_700_000_000_000
 """Absolute time of the session's clock zero (the MVNX ``ms`` attribute), fixed for
 byte-identical output."""
+INTRINSICS_DIR = "calibration_intrinsics"
+"""Per-camera close-up board captures (intrinsics), beside the shared-view ``calibration/``."""
 TAKE_SPACING_US = 180_000_000
 """Takes start three minutes apart on the session's clock."""
 FLOOR = (np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]]),
@@ -63,6 +65,9 @@ class SimConfig:
         sequence ``.npz`` or a processed dataset folder (e.g. from ``import-force``),
         whose sequences are replayed in name order, one per take
     scenarios : explicit procedural scenarios (one per take; default: drawn from the seed)
+    calibration_scale : resolution of the ChArUco captures relative to the Azure Kinect
+        modes (default full resolution, as a rig records its calibration stills, whatever
+        ``scale`` the takes use; the board's markers need it)
     """
 
     out: Path
@@ -72,6 +77,8 @@ class SimConfig:
     scale: float = 0.5
     cameras: int = 4
     calibration_poses: int = 20
+    calibration_scale: float = 1.0
+    intrinsics_poses: int = 15
     background_frames: int = 3
     seed: int = 0
     mkv: bool = True
@@ -121,11 +128,19 @@ def _jpeg(path: Path, rgb: np.ndarray) -> bytes:
 def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list[np.ndarray]:
     poses = charuco.board_poses(cfg.calibration_poses, cfg.seed,
                                 np.array([c.world_from_color[:3, 3] for c in cams]))
+    if cfg.calibration_scale != cfg.scale:  # the same rig, captured at another resolution
+        cams = lab_rig(cfg.cameras, scale=cfg.calibration_scale, seed=cfg.seed)
+    rng = np.random.default_rng([cfg.seed, 7])
+    closeups = {}
     for c in cams:
         for i, pose in enumerate(poses):
             img, _ = charuco.render_board(c, pose)
             _png(root / "calibration" / c.serial / f"{i:06d}.png", img[..., ::-1])
-    return poses
+        closeups[c.serial] = charuco.closeup_poses(c, cfg.intrinsics_poses, rng)
+        for i, pose in enumerate(closeups[c.serial]):
+            img, _ = charuco.render_board(c, pose)
+            _png(root / INTRINSICS_DIR / c.serial / f"{i:06d}.png", img[..., ::-1])
+    return poses, closeups
 
 
 def write_background(root: Path, cams: list[SimCamera], cfg: SimConfig) -> None:
@@ -300,7 +315,7 @@ def simulate(cfg: SimConfig) -> Path:
     sources = motion_sources(cfg)
     cams = lab_rig(cfg.cameras, scale=cfg.scale, seed=cfg.seed)
     atomic_write_json(root / "rig.json", rig_document(cams))
-    poses = write_calibration(root, cams, cfg)
+    poses, closeups = write_calibration(root, cams, cfg)
     write_background(root, cams, cfg)
     rng = np.random.default_rng(cfg.seed + 2)
     clock = SuitClock(offset_s=float(rng.uniform(-5.0, 5.0)),
@@ -326,6 +341,7 @@ def simulate(cfg: SimConfig) -> Path:
     atomic_write_json(root / "ground_truth" / "truth.json", {
         "cameras": [c.to_json() for c in cams],
         "board_poses": [p.tolist() for p in poses], "board": charuco.BoardSpec().to_json(),
+        "intrinsics_board_poses": {k: [p.tolist() for p in v] for k, v in closeups.items()},
         "takes": truth, "seed": cfg.seed, "world_frame": processed.WORLD_FRAME,
         "suit_clock": {"offset_s": clock.offset_s, "drift_ppm": clock.drift_ppm,
                        "epoch_ms": EPOCH_MS,
@@ -333,7 +349,8 @@ def simulate(cfg: SimConfig) -> Path:
     atomic_write_json(root / "session.json", {
         "schema_version": "forcekit.raw_session/1", "session_id": f"sim-{cfg.seed}",
         "source": "sim", "rig": "rig.json",
-        "calibration": {"path": "calibration", "board": charuco.BoardSpec().to_json()},
+        "calibration": {"path": "calibration", "intrinsics": INTRINSICS_DIR,
+                        "board": charuco.BoardSpec().to_json()},
         "background": "background", "objects": "objects", "takes": takes,
         "ground_truth": "ground_truth"})
     return root

@@ -7,7 +7,8 @@ It grows with the toolkit. Today:
    and its rest mesh;
 2. a simulated raw session (``forcekit sim``: procedural takes of carrying,
    pushing and pulling, 4 RGB-D cameras as images and MKV, the Xsens MVNX,
-   ChArUco captures, ground truth);
+   ChArUco captures, ground truth), calibrated (``forcekit calibrate``) and
+   the calibration checked against the ground truth (``evaluate-capture``);
 3. the session's ground-truth sequences as a processed dataset (standing in
    for the tracking stages, which do not exist yet), split, exported to AMASS /
    USD / BVH, plotted and rendered;
@@ -73,7 +74,7 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): calibration, sync, tracking (the "
+    print("      Not in the demo yet (later issues): sync, tracking (the "
           "simulator's ground truth stands in for it), augmentation, trained baselines, "
           "the server.")
     return 0 if ok else 1
@@ -96,6 +97,17 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
         print(f"      {take['take_id']}: {take['motion']}, {take['outcome']}")
     steps += [("simulated raw session", str(session)),
               ("its ground truth", str(session / "ground_truth"))]
+    from capture.calibration.stage import CalibrateConfig, run_calibration
+    from capture.evaluate import evaluate_capture
+
+    cal = run_calibration(CalibrateConfig(session=session))
+    ev = evaluate_capture(session)
+    print(f"      calibration in {cal['summary']['seconds']:.1f} s: worst focal error "
+          f"{ev['focal_error_pct']:.3f} %, reprojection {ev['reprojection_rms_px']:.2f} px, "
+          f"camera position {ev['camera_position_error_mm']:.1f} mm, rotation "
+          f"{ev['camera_rotation_error_deg']:.3f} deg, up axis {ev['up_axis_error_deg']:.3f} deg "
+          "(against the ground truth)")
+    steps += [("calibrated rig + report + picture", str(cal["rig"].parent))]
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():

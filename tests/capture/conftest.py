@@ -25,3 +25,13 @@ def short_session(processed, tmp_path_factory):
     return simulate(SimConfig(out=tmp_path_factory.mktemp("short") / "session",
                               motion=f"force:{processed}", takes=1, seconds=0.3, scale=0.25,
                               cameras=2, calibration_poses=3, background_frames=1, seed=0))
+
+
+@pytest.fixture(scope="session")
+def rig_session(processed, tmp_path_factory):
+    """4 cameras, takes at --scale 0.5 (calibration stills at full resolution), MKV on."""
+    from capture.sim.session import SimConfig, simulate
+
+    return simulate(SimConfig(out=tmp_path_factory.mktemp("rig") / "session",
+                              motion=f"force:{processed}", takes=1, seconds=0.2, scale=0.5,
+                              cameras=4, calibration_poses=20, background_frames=1, seed=0))

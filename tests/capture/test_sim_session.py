@@ -94,7 +94,8 @@ def test_mkv_holds_the_image_sequence(processed, tmp_path):
 
     root = simulate(_cfg(tmp_path / "s", processed))
     take = root / "takes" / "take_000"
-    rig = {c["serial"]: c for c in json.loads((root / "rig.json").read_text())["cameras"]}
+    rig = {c["serial"]: c for c in
+           json.loads((root / "ground_truth" / "truth.json").read_text())["cameras"]}
     files = sorted((take / "kinect").glob("*.mkv"))
     assert len(files) == 2
     modes = set()

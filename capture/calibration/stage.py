@@ -1,0 +1,235 @@
+"""``forcekit calibrate``: a raw session's rig -> calibrated cameras in a
+gravity-aligned world frame.
+
+Inputs (raw-session layout): ``rig.json`` (serials, factory lenses and
+depth-to-colour extrinsics), ``calibration/<serial>/`` (the board seen by
+several cameras at once), optionally ``calibration_intrinsics/<serial>/``
+(close-up views per camera), ``background/<serial>/depth/`` (empty room) and,
+when the takes hold Azure Kinect MKV files, their factory calibration and
+accelerometers.
+
+Outputs in ``--out`` (default ``<session>/calibrated``): ``rig.json`` (the
+rig with calibrated intrinsics and ``world_from_camera``, ``calibrated: true``),
+``calibration_report.json`` (per camera: intrinsics source and RMS, views used
+and rejected with reasons, RMS reprojection before and after bundle
+adjustment, per-view residuals, accelerometer-vs-floor angle; the floor fit),
+``rig.png`` (camera frusta over the floor) and OpenCV ``intri.yml`` / ``extri.yml``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from capture.calibration import extrinsics as ext
+from capture.calibration import floor
+from capture.calibration.board import Board
+from capture.calibration.intrinsics import calibrate, detect_views, image_files
+from capture.camera_model import Intrinsics
+from core.atomic_io import atomic_write_json
+from core.config import option
+from core.errors import CaptureError, ConfigError
+from core.optional import require
+
+
+@dataclass
+class CalibrateConfig:
+    """Configuration of ``forcekit calibrate``."""
+
+    session: Path = option(help="raw session folder")
+    out: Path | None = option(None, "output folder (default: <session>/calibrated)")
+    intrinsics: str = option("auto", "colour intrinsics from 'charuco' close-ups, the "
+                             "'factory' calibration (rig.json / MKV), or 'auto' (close-ups "
+                             "when the session has them)")
+    max_view_rms_px: float = option(2.0, "reject a board view whose PnP reprojection error "
+                                    "exceeds this (px)")
+    floor_threshold_m: float = option(0.01, "RANSAC inlier distance of the floor plane (m)")
+    plot: bool = option(True, "write rig.png")
+
+
+def _load(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read ({exc})") from exc
+
+
+def _pose(doc: dict) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
+    return m
+
+
+def _pose_json(m: np.ndarray) -> dict:
+    return {"R": m[:3, :3].tolist(), "t": m[:3, 3].tolist()}
+
+
+def _mkv_files(session: Path, doc: dict) -> dict[str, Path]:
+    """serial -> an MKV of that device in the first take that has them."""
+    for take in doc.get("takes", []):
+        tdoc = session / take["path"] / "take.json"
+        if not tdoc.is_file():
+            continue
+        files = {s["serial"]: session / take["path"] / s["path"]
+                 for s in _load(tdoc).get("streams", []) if s["kind"] == "mkv" and "serial" in s}
+        if files:
+            return files
+    return {}
+
+
+def run_calibration(cfg: CalibrateConfig) -> dict:
+    """Calibrate; returns {"rig": path, "report": path, "plot": path | None, "yaml": [...],
+    "summary": report dict}."""
+    t0 = time.perf_counter()
+    session = Path(cfg.session)
+    if cfg.intrinsics not in ("auto", "charuco", "factory"):
+        raise ConfigError(f"--intrinsics must be auto, charuco or factory, got {cfg.intrinsics!r}")
+    doc = _load(session / "session.json")
+    rig = _load(session / doc.get("rig", "rig.json"))
+    cal = doc.get("calibration")
+    if not cal or "board" not in cal:
+        raise ConfigError(f"{session / 'session.json'}: no calibration captures (calibration."
+                          "path and calibration.board)")
+    board = Board.from_json(cal["board"])
+    shared_dir = session / cal["path"]
+    closeup_dir = session / cal["intrinsics"] if cal.get("intrinsics") else None
+    out = Path(cfg.out) if cfg.out else session / "calibrated"
+    mkvs = _mkv_files(session, doc)
+    cameras = {c["serial"]: c for c in rig["cameras"]}
+    report: dict = {"session": str(session), "board": cal["board"], "cameras": {}}
+    views, intr_shared = {}, {}
+    stream_color = {}
+    for serial, cam in cameras.items():
+        entry: dict = {}
+        folder = shared_dir / serial
+        if not folder.is_dir():
+            raise CaptureError("calibration", "no calibration captures", serial, folder)
+        files = image_files(folder)
+        vs, rejected, size = detect_views(files, board, serial)
+        entry["shared_views_detected"] = len(vs)
+        entry["rejected"] = rejected
+        if not vs:
+            raise CaptureError("calibration", f"the board was detected in none of its "
+                               f"{len(files)} calibration images", serial, folder)
+        factory = Intrinsics.from_json(cam["color"])
+        stream_color[serial] = factory
+        source = cfg.intrinsics
+        cdir = closeup_dir / serial if closeup_dir else None
+        if source == "auto":
+            source = "charuco" if cdir is not None and cdir.is_dir() and image_files(cdir) \
+                else "factory"
+        if source == "charuco":
+            if cdir is None or not cdir.is_dir():
+                raise CaptureError("intrinsics", "no close-up captures for --intrinsics "
+                                   "charuco", serial, cdir)
+            cviews, crej, csize = detect_views(image_files(cdir), board, serial)
+            res = calibrate(cviews, csize, serial)
+            entry["intrinsics"] = {"source": "charuco", **res.to_json(),
+                                   "rejected": crej + res.rejected}
+            lens = res.intrinsics.scaled(size[0] / csize[0]) if csize != size else res.intrinsics
+        else:
+            if serial in mkvs:
+                from capture.readers.azure_mkv import AzureKinectMkv
+
+                factory = AzureKinectMkv(mkvs[serial]).color_intrinsics()
+            entry["intrinsics"] = {"source": "factory", "intrinsics": factory.to_json()}
+            lens = factory.scaled(size[0] / factory.width)
+        intr_shared[serial] = lens
+        views[serial] = {v.name: v for v in vs}
+        report["cameras"][serial] = entry
+    res = ext.calibrate_extrinsics(views, intr_shared, cfg.max_view_rms_px,
+                                   {s: str(shared_dir / s) for s in cameras})
+    report["reference_camera"] = res.reference
+    report["bundle_adjustment_evaluations"] = res.iterations
+    for r in res.rejected:
+        report["cameras"][r["camera"]]["rejected"].append({"view": r["view"],
+                                                           "reason": r["reason"]})
+    for serial in cameras:
+        e = report["cameras"][serial]
+        e["extrinsics_rms_px"] = round(res.rms_px[serial], 4)
+        e["extrinsics_rms_px_before_adjustment"] = round(res.initial_rms_px[serial], 4)
+        e["views_used"] = len(res.view_rms_px[serial])
+        e["view_rms_px"] = {k: round(v, 4) for k, v in res.view_rms_px[serial].items()}
+
+    # floor and world frame
+    depth_to_color = {s: _pose(c["depth_to_color"]) for s, c in cameras.items()}
+    if mkvs:
+        from capture.readers.azure_mkv import AzureKinectMkv
+
+        for s, p in mkvs.items():
+            if s in depth_to_color:
+                depth_to_color[s] = AzureKinectMkv(p).depth_to_color()
+    cv2 = require("cv2", "calibration", "opencv-contrib-python-headless")
+    pts = []
+    bg_root = session / doc["background"] if doc.get("background") else None
+    for s, cam in cameras.items():
+        frames = sorted((bg_root / s / "depth").glob("*.png")) if bg_root else []
+        if not frames:
+            raise CaptureError("world frame", "no empty-room depth frames to find the floor",
+                               s, bg_root / s / "depth" if bg_root else None)
+        depth = cv2.imread(str(frames[0]), cv2.IMREAD_UNCHANGED)
+        p = floor.depth_points(depth, Intrinsics.from_json(cam["depth"]))
+        m = res.ref_from_cam[s] @ depth_to_color[s]
+        pts.append(p @ m[:3, :3].T + m[:3, 3])
+    centres = np.stack([res.ref_from_cam[s][:3, 3] for s in cameras])
+    normal, d, inliers = floor.fit_floor(np.concatenate(pts), centres, cfg.floor_threshold_m)
+    first = next(iter(cameras))
+    world_from_ref = floor.world_from_reference(normal, d, centres, res.ref_from_cam[first][:3, 3])
+    report["floor"] = {"normal_in_reference": normal.tolist(), "offset_m": d,
+                       "inliers": inliers, "points": int(sum(len(p) for p in pts))}
+    world_from_cam = {s: world_from_ref @ res.ref_from_cam[s] for s in cameras}
+    if mkvs:
+        from capture.readers.azure_mkv import AzureKinectMkv
+
+        for s, p in mkvs.items():
+            if s not in cameras:
+                continue
+            mkv = AzureKinectMkv(p)
+            imu = mkv.imu()
+            if not imu.size:
+                continue
+            up_depth = floor.accelerometer_up(imu["acc"][:400], mkv.accel_from_depth())
+            up_world = (world_from_cam[s] @ depth_to_color[s])[:3, :3] @ up_depth
+            angle = float(np.degrees(np.arccos(np.clip(up_world[1], -1, 1))))
+            report["cameras"][s]["accelerometer_vs_floor_deg"] = round(angle, 4)
+
+    # outputs
+    calibrated = dict(rig)
+    calibrated["calibrated"] = True
+    calibrated["world_frame"] = {"up": "+y", "units": "m", "floor_height": 0.0,
+                                 "origin": "on the floor below the centroid of the cameras; "
+                                           "+z towards the first camera"}
+    cams_out = []
+    yaml_cams = {}
+    from capture.readers.opencv_yaml import CameraYaml, write_cameras
+
+    for s, cam in cameras.items():
+        c = dict(cam)
+        stream = stream_color[s]
+        lens = intr_shared[s].scaled(stream.width / intr_shared[s].width) \
+            if intr_shared[s].width != stream.width else intr_shared[s]
+        c["color"] = lens.to_json()
+        c["depth_to_color"] = _pose_json(depth_to_color[s])
+        c["world_from_camera"] = _pose_json(world_from_cam[s])
+        cams_out.append(c)
+        cam_from_world = np.linalg.inv(world_from_cam[s])
+        yaml_cams[s] = CameraYaml(lens.matrix, lens.dist.reshape(1, -1), cam_from_world[:3, :3],
+                                  cam_from_world[:3, 3])
+    calibrated["cameras"] = cams_out
+    report["seconds"] = round(time.perf_counter() - t0, 3)
+    rig_path = atomic_write_json(out / "rig.json", calibrated)
+    yaml = write_cameras(yaml_cams, out / "intri.yml", out / "extri.yml")
+    plot_path = None
+    if cfg.plot:
+        from capture.calibration.plot import plot_rig
+
+        plot_path = plot_rig(calibrated, {v: world_from_ref @ m
+                                          for v, m in res.board_poses.items()}, board,
+                             out / "rig.png")
+    report_path = atomic_write_json(out / "calibration_report.json", report)
+    return {"rig": rig_path, "report": report_path, "plot": plot_path, "yaml": yaml,
+            "summary": report}

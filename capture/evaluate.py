@@ -1,0 +1,98 @@
+"""Compare what the capture stages found with a simulated session's ``ground_truth/``
+(``forcekit evaluate-capture``): how a rig setup is validated in simulation before
+a real capture day. Only this module reads the ground truth.
+
+Extrinsics are compared after the one alignment the world frame leaves free:
+a rotation about the vertical and a translation (the calibrated world's heading
+and origin are conventions; its up axis and floor are not), fitted to the
+camera centres. The up axis is compared without any alignment.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from core.errors import ConfigError
+
+KEYS = ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
+        "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",
+        "sync_drift_error_ppm")
+
+
+def _pose(doc: dict) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
+    return m
+
+
+def align_yaw(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """(4, 4) rotation about +y and translation taking points ``src`` (N, 3) onto
+    ``dst`` in the least-squares sense."""
+    a, b = src - src.mean(axis=0), dst - dst.mean(axis=0)
+    # maximise sum over points of (R a) . b with R about y: angle from the xz cross terms
+    s = np.sum(a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2])
+    c = np.sum(a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2])
+    t = np.arctan2(s, c)
+    r = np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = dst.mean(axis=0) - r @ src.mean(axis=0)
+    return m
+
+
+def evaluate_calibration(session: Path, calibrated: Path | None = None) -> dict:
+    """Calibration errors per camera and the worst of each (the JSON keys of
+    :data:`KEYS`)."""
+    session = Path(session)
+    truth_path = session / "ground_truth" / "truth.json"
+    if not truth_path.is_file():
+        raise ConfigError(f"{session}: no ground_truth/truth.json (only simulated sessions "
+                          "can be evaluated)")
+    calibrated = Path(calibrated) if calibrated else session / "calibrated"
+    if not (calibrated / "rig.json").is_file():
+        raise ConfigError(f"{calibrated}: no calibrated rig.json; run forcekit calibrate "
+                          f"--session {session} first")
+    truth = {c["serial"]: c for c in json.loads(truth_path.read_text())["cameras"]}
+    rig = {c["serial"]: c for c in json.loads((calibrated / "rig.json").read_text())["cameras"]}
+    report = json.loads((calibrated / "calibration_report.json").read_text())
+    serials = [s for s in rig if s in truth]
+    est = {s: _pose(rig[s]["world_from_camera"]) for s in serials}
+    tru = {s: _pose(truth[s]["world_from_camera"]) for s in serials}
+    align = align_yaw(np.stack([est[s][:3, 3] for s in serials]),
+                      np.stack([tru[s][:3, 3] for s in serials]))
+    per = {}
+    for s in serials:
+        e, t = rig[s]["color"], truth[s]["color"]
+        focal = 100 * max(abs(e["fx"] - t["fx"]) / t["fx"], abs(e["fy"] - t["fy"]) / t["fy"])
+        a = align @ est[s]
+        pos = 1000 * float(np.linalg.norm(a[:3, 3] - tru[s][:3, 3]))
+        dr = a[:3, :3].T @ tru[s][:3, :3]
+        rot = float(np.degrees(np.arccos(np.clip((np.trace(dr) - 1) / 2, -1, 1))))
+        up_e, up_t = est[s][1, :3], tru[s][1, :3]  # world +y in the camera frame
+        up = float(np.degrees(np.arccos(np.clip(up_e @ up_t, -1, 1))))
+        cam = report["cameras"].get(s, {})
+        per[s] = {"focal_error_pct": focal, "principal_point_error_px": float(np.hypot(
+            e["cx"] - t["cx"], e["cy"] - t["cy"])),
+            "reprojection_rms_px": cam.get("extrinsics_rms_px"),
+            "intrinsics_rms_px": cam.get("intrinsics", {}).get("rms_px"),
+            "camera_position_error_mm": pos, "camera_rotation_error_deg": rot,
+            "up_axis_error_deg": up, "views_used": cam.get("views_used"),
+            "accelerometer_vs_floor_deg": cam.get("accelerometer_vs_floor_deg")}
+    out = {}
+    for key in KEYS[:5]:
+        vals = [v[key] for v in per.values() if v[key] is not None]
+        out[key] = round(float(max(vals)), 4) if vals else None
+    out["cameras"] = {s: {k: (round(v, 4) if isinstance(v, float) else v)
+                          for k, v in d.items()} for s, d in per.items()}
+    return out
+
+
+def evaluate_capture(session: Path) -> dict:
+    """Every evaluation that the session's outputs allow; keys without a result are
+    null (sync: until ``forcekit sync`` has run)."""
+    out = {k: None for k in KEYS}
+    out.update(evaluate_calibration(session))
+    return out

@@ -1,0 +1,131 @@
+"""Rig calibration on a simulated session, against its ground truth (tolerances of
+issue 6: focal < 0.5 %, RMS < 0.5 px, position < 5 mm, rotation < 0.2 deg, up < 0.5 deg)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from capture.calibration.board import Board
+from capture.calibration.stage import CalibrateConfig, run_calibration
+from capture.evaluate import evaluate_capture
+from capture.readers.opencv_yaml import read_cameras
+from core.errors import CaptureError, ConfigError
+
+
+@pytest.fixture(scope="module")
+def calibrated(rig_session):
+    run_calibration(CalibrateConfig(session=rig_session))
+    return rig_session
+
+
+def test_calibration_meets_its_targets(calibrated):
+    res = evaluate_capture(calibrated)
+    assert res["focal_error_pct"] < 0.5
+    assert res["reprojection_rms_px"] < 0.5
+    assert res["camera_position_error_mm"] < 5.0
+    assert res["camera_rotation_error_deg"] < 0.2
+    assert res["up_axis_error_deg"] < 0.5
+    assert res["sync_offset_error_ms"] is None            # no sync run yet
+    report = json.loads((calibrated / "calibrated" / "calibration_report.json").read_text())
+    for serial, cam in report["cameras"].items():
+        assert cam["intrinsics"]["source"] == "charuco"
+        assert cam["extrinsics_rms_px"] <= cam["extrinsics_rms_px_before_adjustment"] + 1e-9
+        assert cam["views_used"] >= 3 and cam["view_rms_px"]
+        assert all("reason" in r for r in cam["rejected"])
+        assert cam["accelerometer_vs_floor_deg"] < 1.0, serial   # gravity agrees with floor
+    assert (calibrated / "calibrated" / "rig.png").stat().st_size > 10_000
+
+
+def test_calibrated_rig_and_opencv_files_agree(calibrated):
+    import schemas
+
+    out = calibrated / "calibrated"
+    assert schemas.validate_path(out / "rig.json") == ("rig", [])
+    rig = json.loads((out / "rig.json").read_text())
+    assert rig["calibrated"] is True
+    cams = read_cameras(out / "intri.yml", out / "extri.yml")
+    for cam in rig["cameras"]:
+        w = np.eye(4)
+        w[:3, :3], w[:3, 3] = cam["world_from_camera"]["R"], cam["world_from_camera"]["t"]
+        inv = np.linalg.inv(w)
+        y = cams[cam["serial"]]
+        np.testing.assert_allclose(y.R, inv[:3, :3], atol=1e-9)
+        np.testing.assert_allclose(y.T, inv[:3, 3], atol=1e-9)
+        assert y.K[0, 0] == pytest.approx(cam["color"]["fx"])
+        assert cam["color"]["width"] == 640                      # the takes' resolution
+        assert 1.9 < cam["world_from_camera"]["t"][1] < 2.1      # cameras about 2 m up
+
+
+def test_factory_intrinsics_path(rig_session, tmp_path):
+    run_calibration(CalibrateConfig(session=rig_session, out=tmp_path / "f", intrinsics="factory",
+                                    plot=False))
+    rig = json.loads((tmp_path / "f" / "rig.json").read_text())
+    report = json.loads((tmp_path / "f" / "calibration_report.json").read_text())
+    assert {c["intrinsics"]["source"] for c in report["cameras"].values()} == {"factory"}
+    assert not (tmp_path / "f" / "rig.png").exists()
+    truth = {c["serial"]: c for c in
+             json.loads((rig_session / "ground_truth" / "truth.json").read_text())["cameras"]}
+    for cam in rig["cameras"]:
+        assert cam["color"]["fx"] == pytest.approx(truth[cam["serial"]]["color"]["fx"])
+
+
+def test_a_camera_that_never_sees_the_board_is_named(rig_session, tmp_path):
+    import cv2
+
+    copy = tmp_path / "s"
+    shutil.copytree(rig_session, copy, ignore=shutil.ignore_patterns("takes", "calibrated"))
+    doc = json.loads((copy / "session.json").read_text())
+    doc["takes"] = [{"take_id": "x", "path": "takes/x"}]
+    (copy / "session.json").write_text(json.dumps(doc))
+    serial = sorted(p.name for p in (copy / "calibration").iterdir())[1]
+    for f in (copy / "calibration" / serial).glob("*.png"):
+        cv2.imwrite(str(f), np.full((720, 1280), 128, np.uint8))
+    with pytest.raises(CaptureError) as err:
+        run_calibration(CalibrateConfig(session=copy, plot=False))
+    e = err.value
+    assert e.camera == serial and serial in str(e.file) and "none of its" in e.reason
+    with pytest.raises(ConfigError, match="intrinsics"):
+        run_calibration(CalibrateConfig(session=copy, intrinsics="magic"))
+
+
+def test_calibrate_intrinsics_command_writes_opencv_yaml(rig_session, tmp_path, capsys):
+    from forcekit.cli import main
+
+    serial = sorted(p.name for p in (rig_session / "calibration_intrinsics").iterdir())[0]
+    out = tmp_path / "intri.yml"
+    assert main(["calibrate-intrinsics", "--images",
+                 str(rig_session / "calibration_intrinsics" / serial), "--board",
+                 "charuco:7x5:0.12:0.09:DICT_5X5_100", "--out", str(out), "--name", serial]) == 0
+    cam = read_cameras(out)[serial]
+    truth = {c["serial"]: c for c in
+             json.loads((rig_session / "ground_truth" / "truth.json").read_text())["cameras"]}
+    # the stills are full resolution: twice the takes' focal length
+    assert cam.K[0, 0] == pytest.approx(2 * truth[serial]["color"]["fx"], rel=5e-3)
+    assert "RMS" in capsys.readouterr().out
+    assert main(["calibrate-intrinsics", "--images", str(tmp_path), "--board", "circles"]) == 2
+
+
+def test_board_specs():
+    b = Board.parse("charuco:7x5:0.12:0.09:DICT_5X5_100")
+    assert (b.kind, b.squares, b.square_m, b.marker_m) == ("charuco", (7, 5), 0.12, 0.09)
+    c = Board.parse("chessboard:9x6:0.025")
+    assert (c.kind, c.squares) == ("chessboard", (9, 6))
+    with pytest.raises(ConfigError, match="expected charuco"):
+        Board.parse("charuco:7x5")
+    with pytest.raises(ConfigError):
+        Board.parse("charuco:7xfive:0.1:0.08:DICT_5X5_100")
+
+
+def test_evaluate_capture_command(calibrated, tmp_path, capsys):
+    from forcekit.cli import main
+
+    assert main(["evaluate-capture", "--session", str(calibrated), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
+                "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",
+                "sync_drift_error_ppm"):
+        assert key in doc
+    assert main(["evaluate-capture", "--session", str(tmp_path)]) == 2
+    assert "ground_truth" in capsys.readouterr().err
