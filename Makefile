@@ -23,7 +23,7 @@ PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
         import-force splits export plot render check-submission score trials reference sim \
-        inspect calibrate calibrate-intrinsics evaluate-capture clean help
+        inspect calibrate calibrate-intrinsics sync evaluate-capture clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -36,7 +36,7 @@ help:
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
 	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
-	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
+	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
@@ -135,6 +135,10 @@ calibrate: setup
 calibrate-intrinsics: setup
 	@test -n "$(IMAGES)" -a -n "$(BOARD)" || { echo "usage: make calibrate-intrinsics IMAGES=dir BOARD=charuco:7x5:0.12:0.09:DICT_5X5_100 [YAML=intri.yml] [NAME=cam]" >&2; exit 2; }
 	$(FK) calibrate-intrinsics --images $(IMAGES) --board $(BOARD) --out $(or $(YAML),intri.yml) --name $(or $(NAME),cam)
+
+sync: setup
+	@test -n "$(SESSION)" || { echo "usage: make sync SESSION=dir (calibrated first) [EVENTS='take_000:30:1850']" >&2; exit 2; }
+	$(FK) sync --session $(SESSION) $(if $(EVENTS),--events $(EVENTS),)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }

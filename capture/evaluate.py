@@ -90,9 +90,33 @@ def evaluate_calibration(session: Path, calibrated: Path | None = None) -> dict:
     return out
 
 
+def evaluate_sync(session: Path, synced: Path | None = None) -> dict:
+    """Clock errors: per take, the fitted suit-minus-camera offset at the take's middle
+    against the simulated clock's; the drift against the simulated drift."""
+    session = Path(session)
+    synced = Path(synced) if synced else session / "synced"
+    truth = json.loads((session / "ground_truth" / "truth.json").read_text())["suit_clock"]
+    rep = json.loads((synced / "sync.json").read_text())
+    per = {}
+    for t in rep["takes"]:
+        mid = t["kinect_mid_s"]
+        true = truth["epoch_ms"] / 1000 + truth["offset_s"] + 1e-6 * truth["drift_ppm"] * mid
+        est = rep["offset_s"] + 1e-6 * rep["drift_ppm"] * mid if rep["drift_measured"] \
+            else t["lag_s"]
+        per[t["take_id"]] = {"offset_error_ms": round(1000 * abs(est - true), 4),
+                             "lag_error_ms": round(1000 * abs(t["lag_s"] - true), 4),
+                             "correlation": t["correlation"], "method": t["method"]}
+    return {"sync_offset_error_ms": max(v["offset_error_ms"] for v in per.values()),
+            "sync_drift_error_ppm": round(abs(rep["drift_ppm"] - truth["drift_ppm"]), 4)
+            if rep["drift_measured"] else None, "takes": per}
+
+
 def evaluate_capture(session: Path) -> dict:
     """Every evaluation that the session's outputs allow; keys without a result are
-    null (sync: until ``forcekit sync`` has run)."""
+    null (sync: until ``forcekit sync`` has run; drift: with takes less than a minute
+    apart)."""
     out = {k: None for k in KEYS}
     out.update(evaluate_calibration(session))
+    if (Path(session) / "synced" / "sync.json").is_file():
+        out.update(evaluate_sync(session))
     return out

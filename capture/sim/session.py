@@ -51,8 +51,10 @@ EPOCH_MS = 1_700_000_000_000
 byte-identical output."""
 INTRINSICS_DIR = "calibration_intrinsics"
 """Per-camera close-up board captures (intrinsics), beside the shared-view ``calibration/``."""
-TAKE_SPACING_US = 180_000_000
-"""Takes start three minutes apart on the session's clock."""
+TAKE_SPACING_US = 300_000_000
+"""Takes start five minutes apart on the session's clock (3 takes span 10 minutes)."""
+SUIT_START_S = 1.5
+"""The suit's recording of a take starts up to this long before or after the cameras'."""
 FLOOR = (np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]]),
          np.array([[0, 2, 1], [0, 3, 2]]))
 
@@ -197,9 +199,12 @@ def _posed(motion: Motion, frames: dict) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
                rng: np.random.Generator, start_s: float, frames: int) -> dict:
-    """The take's MVNX: 60 ticks per second of the suit's own clock over the take."""
+    """The take's MVNX: 60 ticks per second of the suit's own clock, for as long as the
+    cameras record, started a random moment (up to :data:`SUIT_START_S`) before or after
+    them, as an operator starting two recorders would."""
     ticks = int(round(frames / FPS * xsens.FPS))
-    t_suit = clock.to_xsens(start_s) + np.arange(ticks) / xsens.FPS
+    delay = float(rng.uniform(-SUIT_START_S, SUIT_START_S))
+    t_suit = clock.to_xsens(start_s + delay) + np.arange(ticks) / xsens.FPS
     t_take = (t_suit - clock.offset_s) / (1.0 + 1e-6 * clock.drift_ppm) - start_s
     sample = motion.sample(t_take)
     betas = motion.betas if motion.betas.size else None
@@ -211,7 +216,8 @@ def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
     keep[0] = True
     xsens.write_mvnx(take / "xsens" / "take.mvnx", data, t_suit, EPOCH_MS, keep)
     return {"frames": ticks, "written_frames": int(keep.sum()),
-            "dropped_frames": int((~keep).sum()), "first_time_s": float(t_suit[0])}
+            "dropped_frames": int((~keep).sum()), "first_time_s": float(t_suit[0]),
+            "start_delay_s": delay}
 
 
 def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,

@@ -1,4 +1,4 @@
-"""``forcekit calibrate``, ``forcekit calibrate-intrinsics`` and
+"""``forcekit calibrate``, ``forcekit calibrate-intrinsics``, ``forcekit sync`` and
 ``forcekit evaluate-capture``."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from capture.calibration.board import Board
 from capture.calibration.intrinsics import calibrate_folder
 from capture.calibration.stage import CalibrateConfig, run_calibration
 from capture.evaluate import evaluate_capture
+from capture.sync import SyncConfig, run_sync
 from core.atomic_io import atomic_write_json
 from core.config import option
 from forcekit.cli import Command
@@ -63,6 +64,19 @@ def run_intrinsics(cfg: IntrinsicsConfig) -> int:
     return 0
 
 
+def run_sync_command(cfg: SyncConfig) -> int:
+    res = run_sync(cfg)
+    rep = res["summary"]
+    drift = f"{rep['drift_ppm']:.2f} ppm" if rep["drift_measured"] else \
+        "not measurable (takes less than a minute apart)"
+    print(f"suit clock: offset {rep['offset_s']:.6f} s, drift {drift} ({rep['seconds']:.1f} s)")
+    for t in rep["takes"]:
+        print(f"  {t['take_id']}: by {t['method']}, correlation {t['correlation']:.3f}, residual "
+              f"{t['residual_ms']:+.2f} ms" + ("" if t["used_in_fit"] else " (weak: not used)"))
+    print(f"wrote {res['report']} and the suit's streams on the camera frame times beside it")
+    return 0
+
+
 @dataclass
 class EvaluateCaptureConfig:
     """Configuration of ``forcekit evaluate-capture``."""
@@ -77,7 +91,7 @@ def run_evaluate(cfg: EvaluateCaptureConfig) -> int:
         print(json.dumps(res, indent=2))
         return 0
     for k, v in res.items():
-        if k != "cameras":
+        if not isinstance(v, dict):
             print(f"{k:<28} {'not evaluated' if v is None else v}")
     return 0
 
@@ -88,6 +102,9 @@ COMMANDS = [
             "adjustment), gravity-aligned world frame, report and picture"),
     Command(("calibrate-intrinsics",), IntrinsicsConfig, run_intrinsics,
             "intrinsics of one camera from a folder of board photos, as OpenCV YAML"),
+    Command(("sync",), SyncConfig, run_sync_command,
+            "the Xsens clock against the Kinect clock (offset, drift) from the motion both "
+            "see; the suit's streams resampled onto the camera frames"),
     Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
             "compare calibration (and sync) of a simulated session with its ground truth"),
 ]

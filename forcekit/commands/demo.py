@@ -8,7 +8,8 @@ It grows with the toolkit. Today:
 2. a simulated raw session (``forcekit sim``: procedural takes of carrying,
    pushing and pulling, 4 RGB-D cameras as images and MKV, the Xsens MVNX,
    ChArUco captures, ground truth), calibrated (``forcekit calibrate``) and
-   the calibration checked against the ground truth (``evaluate-capture``);
+   synchronised (``forcekit sync``), and both checked against the ground truth
+   (``evaluate-capture``);
 3. the session's ground-truth sequences as a processed dataset (standing in
    for the tracking stages, which do not exist yet), split, exported to AMASS /
    USD / BVH, plotted and rendered;
@@ -74,7 +75,7 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): sync, tracking (the "
+    print("      Not in the demo yet (later issues): tracking (the "
           "simulator's ground truth stands in for it), augmentation, trained baselines, "
           "the server.")
     return 0 if ok else 1
@@ -108,6 +109,15 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
           f"{ev['camera_rotation_error_deg']:.3f} deg, up axis {ev['up_axis_error_deg']:.3f} deg "
           "(against the ground truth)")
     steps += [("calibrated rig + report + picture", str(cal["rig"].parent))]
+    from capture.sync import SyncConfig, run_sync
+
+    sync = run_sync(SyncConfig(session=session))
+    ev = evaluate_capture(session)
+    drift = (f"{ev['sync_drift_error_ppm']:.1f} ppm" if ev["sync_drift_error_ppm"] is not None
+             else "not measurable")
+    print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
+          f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
+    steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():

@@ -28,10 +28,11 @@ def short_session(processed, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def rig_session(processed, tmp_path_factory):
-    """4 cameras, takes at --scale 0.5 (calibration stills at full resolution), MKV on."""
+def rig_session(tmp_path_factory):
+    """4 cameras, 3 procedural takes of 5 s at --scale 0.5 (calibration stills at full
+    resolution), 5 minutes apart on the clock (10 minutes in all), MKV on."""
     from capture.sim.session import SimConfig, simulate
 
-    return simulate(SimConfig(out=tmp_path_factory.mktemp("rig") / "session",
-                              motion=f"force:{processed}", takes=1, seconds=0.2, scale=0.5,
-                              cameras=4, calibration_poses=20, background_frames=1, seed=0))
+    return simulate(SimConfig(out=tmp_path_factory.mktemp("rig") / "session", takes=3,
+                              seconds=5.0, scale=0.5, cameras=4, calibration_poses=20,
+                              background_frames=2, seed=0))

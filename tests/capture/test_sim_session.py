@@ -74,7 +74,9 @@ def test_mvnx_parses_and_its_counts_match_its_header(processed, tmp_path):
     clock = truth["suit_clock"]
     assert abs(clock["offset_s"]) <= 5 and abs(clock["drift_ppm"]) <= 50
     assert times[0] == 0  # ms since the recording started
-    expected_first = clock["offset_s"] + (1 + 1e-6 * clock["drift_ppm"]) * 1.0  # take at 1 s
+    delay = truth["takes"][0]["suit"]["start_delay_s"]          # the suit starts apart
+    assert abs(delay) <= 1.5
+    expected_first = clock["offset_s"] + (1 + 1e-6 * clock["drift_ppm"]) * (1.0 + delay)
     first_ms = int(normal[0].get("ms")) - clock["epoch_ms"]
     assert abs(first_ms / 1000 - expected_first) < 1e-3
     q = np.array(normal[0].find("m:orientation", ns).text.split(), float).reshape(-1, 4)
