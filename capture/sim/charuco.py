@@ -141,10 +141,31 @@ def render_board(camera: SimCamera, world_from_board: np.ndarray,
     import cv2
 
     intr = camera.color
-    rays_c = intr.pixel_rays()
     cam = camera.world_from_color
     board_from_world = np.linalg.inv(world_from_board)
     m = board_from_world @ cam
+    img = np.full((intr.height, intr.width, 3), 128, np.uint8) if background is None else \
+        background.copy()
+    full = np.zeros((intr.height, intr.width), bool)
+    # only the pixels around the board's projection are cast (the rest keep the background)
+    w, h = SQUARES[0] * SQUARE_M, SQUARES[1] * SQUARE_M
+    corners_b = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0.0]])
+    cam_from_board = np.linalg.inv(m)
+    corners_c = corners_b @ cam_from_board[:3, :3].T + cam_from_board[:3, 3]
+    edge = np.concatenate([corners_c + t * (np.roll(corners_c, -1, 0) - corners_c)
+                           for t in np.linspace(0, 1, 9)])
+    px = intr.project(edge) if np.all(corners_c[:, 2] > 0.05) else None
+    # a board reaching out of the view may fold back through the lens model: cast it all
+    if px is not None and np.all((px >= 0) & (px <= (intr.width - 1, intr.height - 1))):
+        u0, v0 = np.floor(px.min(axis=0)).astype(int) - 3
+        u1, v1 = np.ceil(px.max(axis=0)).astype(int) + 4
+        u0, v0 = max(u0, 0), max(v0, 0)
+        u1, v1 = min(u1, intr.width), min(v1, intr.height)
+        if u0 >= u1 or v0 >= v1:
+            return img, full
+    else:
+        u0, v0, u1, v1 = 0, 0, intr.width, intr.height
+    rays_c = intr.pixel_rays()[v0:v1, u0:u1]
     origin = m[:3, 3]
     dirs = rays_c @ m[:3, :3].T
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -165,8 +186,9 @@ def render_board(camera: SimCamera, world_from_board: np.ndarray,
                              (v + dv * scale).astype(np.float32), cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
     gray = acc / 9.0
-    img = np.full((intr.height, intr.width, 3), 128, np.uint8) if background is None else \
-        background.copy()
     shade = 0.35 + 0.6 * gray[mask] / 255.0  # paper under room light: not pure black/white
-    img[mask] = np.clip(shade * 255.0, 0, 255).astype(np.uint8)[:, None]
+    roi = img[v0:v1, u0:u1]
+    roi[mask] = np.clip(shade * 255.0, 0, 255).astype(np.uint8)[:, None]
+    full[v0:v1, u0:u1] = mask
+    mask = full
     return img, mask

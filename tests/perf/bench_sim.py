@@ -26,8 +26,9 @@ def run():
     mkv_size = sum(p.stat().st_size for p in files if p.suffix == ".mkv")
     plain, plain_size, _, _ = _session(tmp / "plain", mkv=False)
     return [
-        {"figure": "simulate 4 cameras x 2 takes x 5 s at --scale 0.5 (procedural, 20 "
-                   "calibration poses, images + MKV + MVNX + ground truth)",
+        {"figure": "simulate 4 cameras x 2 takes x 5 s at --scale 0.5 (procedural; 20 shared "
+                   "+ 15 close-up calibration stills per camera at full resolution; images "
+                   "+ MKV + MVNX + ground truth)",
          "value": round(seconds, 1), "unit": "s", "target": "< 60 s"},
         {"figure": "that session on disk", "value": round(size / 2**20, 1), "unit": "MiB"},
         {"figure": "of which MKV (raw 16-bit depth and IR, as the Azure Kinect records)",
