@@ -23,7 +23,7 @@ PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
         import-force splits export plot render check-submission score trials reference sim \
-        inspect calibrate calibrate-intrinsics sync evaluate-capture clean help
+        inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -38,6 +38,7 @@ help:
 	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
+	@echo "make record-oak SESSION=dir [SECONDS=10]   (connected OAK-D devices)"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -139,6 +140,10 @@ calibrate-intrinsics: setup
 sync: setup
 	@test -n "$(SESSION)" || { echo "usage: make sync SESSION=dir (calibrated first) [EVENTS='take_000:30:1850']" >&2; exit 2; }
 	$(FK) sync --session $(SESSION) $(if $(EVENTS),--events $(EVENTS),)
+
+record-oak: setup
+	@test -n "$(SESSION)" || { echo "usage: make record-oak SESSION=dir [SECONDS=10]" >&2; exit 2; }
+	$(FK) record oak --out $(SESSION) --seconds $(or $(SECONDS),10)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }

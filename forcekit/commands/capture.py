@@ -108,3 +108,22 @@ COMMANDS = [
     Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
             "compare calibration (and sync) of a simulated session with its ground truth"),
 ]
+
+
+def run_record_oak(cfg) -> int:
+    from capture.oak import record_oak
+
+    out = record_oak(cfg)
+    print(f"wrote {out}")
+    return 0
+
+
+def _record_commands():
+    from capture.oak import RecordOakConfig
+
+    return [Command(("record", "oak"), RecordOakConfig, run_record_oak,
+                    "record colour + stereo depth from the connected OAK devices into the "
+                    "raw-session layout")]
+
+
+COMMANDS += _record_commands()

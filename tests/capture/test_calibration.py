@@ -129,3 +129,35 @@ def test_evaluate_capture_command(calibrated, tmp_path, capsys):
         assert key in doc
     assert main(["evaluate-capture", "--session", str(tmp_path)]) == 2
     assert "ground_truth" in capsys.readouterr().err
+
+
+def test_chessboard_intrinsics_from_synthetic_photos(tmp_path):
+    """Photos of a 9 x 6 (inner corners) chessboard rendered through a known pinhole
+    camera at varied poses: calibrate-intrinsics recovers its focal length."""
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    from capture.calibration.intrinsics import calibrate_folder
+
+    sq, px_per_m = 0.03, 4000
+    tex = np.kron((np.indices((7, 10)).sum(axis=0) % 2) * 255,
+                  np.ones((int(sq * px_per_m),) * 2)).astype(np.uint8)
+    tex = cv2.copyMakeBorder(tex, 60, 60, 60, 60, cv2.BORDER_CONSTANT, value=255)
+    k = np.array([[800.0, 0, 639.5], [0, 800.0, 359.5], [0, 0, 1]])
+    rng = np.random.default_rng(3)
+    for i in range(12):
+        r = Rotation.from_rotvec(rng.uniform(-0.5, 0.5, 3)).as_matrix()
+        t = np.array([rng.uniform(-0.1, 0.05), rng.uniform(-0.08, 0.02), rng.uniform(0.5, 0.8)])
+        # texture pixel (u, v) -> board metres (u - 60) / px_per_m - sq (first inner corner at 0)
+        to_board = np.array([[1 / px_per_m, 0, -60 / px_per_m - sq],
+                             [0, 1 / px_per_m, -60 / px_per_m - sq], [0, 0, 1]])
+        hmat = k @ np.column_stack([r[:, 0], r[:, 1], t]) @ to_board
+        img = cv2.warpPerspective(tex, hmat, (1280, 720), flags=cv2.INTER_AREA,
+                                  borderValue=128)
+        cv2.imwrite(str(tmp_path / f"{i:02d}.png"), img)
+    res, rejected = calibrate_folder(tmp_path, Board.parse("chessboard:9x6:0.03"), "c",
+                                     rational=False)
+    assert len(res.view_rms_px) >= 8
+    assert res.intrinsics.fx == pytest.approx(800.0, rel=0.01)
+    assert res.intrinsics.cx == pytest.approx(639.5, abs=5)
+    assert res.rms_px < 0.5
