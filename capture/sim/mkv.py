@@ -107,9 +107,13 @@ class KinectMkvWriter:
     when the block ends without an error)."""
 
     def __init__(self, path: Path, cam: SimCamera, start_us: int, sync_mode: str,
-                 fps: float = 30.0):
+                 fps: float = 30.0, color_format: str = "MJPG"):
+        """color_format : ``MJPG`` (the JPEG bytes given to :meth:`add`) or ``BGRA``
+        (raw 32-bit frames, as the recorder's ``BGRA_720P`` mode stores them)."""
+        if color_format not in ("MJPG", "BGRA"):
+            raise ValueError(f"colour format must be MJPG or BGRA, got {color_format!r}")
         self.path, self.cam, self.start_us, self.sync_mode = Path(path), cam, start_us, sync_mode
-        self.fps = fps
+        self.fps, self.color_format = fps, color_format
 
     def __enter__(self) -> KinectMkvWriter:
         av = require("av", "writing Azure Kinect MKV files", "av")
@@ -128,9 +132,17 @@ class KinectMkvWriter:
                            "K4A_DEPTH_DELAY_NS": "0"})
         if self.sync_mode == "SUBORDINATE":
             c.metadata["K4A_SUBORDINATE_DELAY_NS"] = "0"
-        col = c.add_mux_stream("mjpeg", width=self.cam.color.width,
-                               height=self.cam.color.height, time_base=TIME_BASE)
-        col.metadata.update({"title": "COLOR", "K4A_COLOR_MODE": COLOR_MODE_TAG})
+        if self.color_format == "MJPG":
+            col = c.add_mux_stream("mjpeg", width=self.cam.color.width,
+                                   height=self.cam.color.height, time_base=TIME_BASE)
+        else:
+            col = c.add_stream("rawvideo", rate=int(round(self.fps)))
+            col.width, col.height, col.pix_fmt = self.cam.color.width, self.cam.color.height, \
+                "bgra"
+            col.codec_context.codec_tag = "BGRA"
+            col.time_base = TIME_BASE
+        col.metadata.update({"title": "COLOR", "K4A_COLOR_MODE":
+                             COLOR_MODE_TAG.replace("MJPG", self.color_format)})
         self.color = col
         self.depth = self._raw("DEPTH", {"K4A_DEPTH_MODE": DEPTH_MODE.name})
         self.ir = self._raw("IR", {"K4A_IR_MODE": "ACTIVE"})
@@ -157,11 +169,21 @@ class KinectMkvWriter:
         p.is_keyframe = True
         self.container.mux(p)
 
-    def add(self, t_us: int, color_jpeg: bytes, depth_mm: np.ndarray, ir: np.ndarray,
+    def add(self, t_us: int, color: bytes | np.ndarray, depth_mm: np.ndarray, ir: np.ndarray,
             imu: np.ndarray) -> None:
-        """One capture: colour JPEG bytes, (H, W) uint16 depth (mm) and IR at device time
-        ``t_us`` (microseconds), and the IMU samples since the previous capture."""
-        self._packet(color_jpeg, self.color, t_us)
+        """One capture: colour (JPEG bytes for MJPG, an (H, W, 3) uint8 RGB array for
+        BGRA), (H, W) uint16 depth (mm) and IR at device time ``t_us`` (microseconds), and
+        the IMU samples since the previous capture."""
+        if self.color_format == "MJPG":
+            self._packet(color, self.color, t_us)
+        else:
+            rgb = np.asarray(color, np.uint8)
+            bgra = np.concatenate([rgb[..., ::-1], np.full(rgb.shape[:2] + (1,), 255,
+                                                            np.uint8)], axis=-1)
+            frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(bgra), format="bgra")
+            frame.pts, frame.time_base = t_us - self.start_us, TIME_BASE
+            for p in self.color.encode(frame):
+                self.container.mux(p)
         for stream, img in ((self.depth, depth_mm), (self.ir, ir)):
             frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(img, np.uint16),
                                                      format="gray16be")
@@ -175,7 +197,9 @@ class KinectMkvWriter:
     def __exit__(self, exc_type, exc, tb):
         try:
             if exc_type is None:
-                for s in (self.depth, self.ir):
+                streams = (self.depth, self.ir) + ((self.color,) if self.color_format != "MJPG"
+                                                   else ())
+                for s in streams:
                     for p in s.encode(None):
                         self.container.mux(p)
         finally:

@@ -272,3 +272,28 @@ def test_inspect_json_for_every_format(short_session, tmp_path, capsys):
     odd.write_text("hello")
     assert main(["inspect", str(odd)]) == 2
     assert "not a format forcekit reads" in capsys.readouterr().err
+
+
+def test_mkv_raw_colour_mode_reads_back_exactly(tmp_path):
+    from capture.sim.cameras import lab_rig
+    from capture.sim.mkv import KinectMkvWriter, imu_samples
+
+    cam = lab_rig(1, scale=0.1, seed=4)[0]
+    rng = np.random.default_rng(0)
+    rgb = [rng.integers(0, 256, (cam.color.height, cam.color.width, 3), dtype=np.uint8)
+           for _ in range(3)]
+    depth = [rng.integers(0, 6000, (cam.depth.height, cam.depth.width), dtype=np.uint16)
+             for _ in range(3)]
+    path = tmp_path / "raw.mkv"
+    with KinectMkvWriter(path, cam, 2_000_000, "STANDALONE", color_format="BGRA") as w:
+        imu = imu_samples(cam, 2_000_000, 2_100_000, rng)
+        for k in range(3):
+            w.add(2_000_000 + k * 33_333, rgb[k], depth[k], depth[k], imu[k * 50:(k + 1) * 50])
+    mkv = AzureKinectMkv(path)
+    assert (mkv.color_format, mkv.sync_mode) == ("BGRA", "STANDALONE")
+    frames = list(mkv.captures())
+    assert len(frames) == 3
+    for k, f in enumerate(frames):
+        np.testing.assert_array_equal(f.color, rgb[k])             # raw: lossless
+        np.testing.assert_array_equal(f.depth, depth[k])
+    assert mkv.imu().size == 150
