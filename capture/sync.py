@@ -28,13 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.camera_model import Intrinsics
 from capture.readers.image_sequence import take_streams
 from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.config import option
 from core.errors import CaptureError, ConfigError
-from core.optional import require
 
 GRID_HZ = 240.0
 CHANNEL_WEIGHTS = np.array([1.0, 2.0])
@@ -59,12 +57,6 @@ class SyncConfig:
                                "TAKE:KINECT_FRAME:MVNX_INDEX (the same instant in both)")
 
 
-def _pose(doc: dict) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
-    return m
-
-
 def head_track(take_dir: Path, rig: dict, background: Path, foreground_m: float = 0.06,
                stride: int = 2, head_m: float = 0.22) -> tuple[np.ndarray, np.ndarray]:
     """(T,) camera device seconds and (T, 3) world track of the top of the person
@@ -72,7 +64,8 @@ def head_track(take_dir: Path, rig: dict, background: Path, foreground_m: float 
     (99th percentile, all cameras fused) and the horizontal centroid of those within
     ``head_m`` below it. The head is seldom hidden by an object and moves with the
     body (walking bob, squats), so it is what both the cameras and the suit see."""
-    cv2 = require("cv2", "synchronisation", "opencv-contrib-python-headless")
+    from capture.foreground import DepthCamera
+
     cams = {c["serial"]: c for c in rig["cameras"]}
     streams = take_streams(take_dir)
     if not streams:
@@ -82,37 +75,15 @@ def head_track(take_dir: Path, rig: dict, background: Path, foreground_m: float 
     for seq in streams:
         if seq.serial not in cams:
             raise CaptureError("sync", "not in the calibrated rig", seq.serial, take_dir)
-        cam = cams[seq.serial]
-        if "world_from_camera" not in cam:
-            raise CaptureError("sync", "the rig is not calibrated (no world_from_camera); "
-                               "run forcekit calibrate first", seq.serial)
         if len(seq) != len(times) or np.any(np.abs(seq.timestamps - times) > 2000):
             raise CaptureError("sync", "frames not hardware-synchronised with the first "
                                "camera's", seq.serial, seq.depth_dir)
-        bg_files = sorted((background / seq.serial / "depth").glob("*.png"))
-        if not bg_files:
-            raise CaptureError("sync", "no empty-room depth frames", seq.serial,
-                               background / seq.serial / "depth")
-        bg = np.median(np.stack([cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.float64)
-                                 for f in bg_files]), axis=0)[::stride, ::stride]
-        intr = Intrinsics.from_json(cam["depth"])
-        rays = intr.pixel_rays()[::stride, ::stride]
-        rays = rays / rays[..., 2:3]
-        m = _pose(cam["world_from_camera"]) @ _pose(cam["depth_to_color"])
+        cam = DepthCamera.from_rig(cams[seq.serial], background, stride)
         for k in range(len(seq)):
-            d = seq.depth(k)[::stride, ::stride].astype(np.float64)
-            fg = (d > 0) & ((bg == 0) | (d < bg - 1000 * foreground_m))
-            if not fg.any():
-                continue
-            p = rays[fg] * (d[fg] / 1000.0)[:, None]
-            w = p @ m[:3, :3].T + m[:3, 3]
-            per_frame[k].append(w[(w[:, 1] > 0.1) & (np.abs(w[:, 0]) < 4) &
-                                  (np.abs(w[:, 2]) < 4)])
+            per_frame[k].append(cam.foreground(seq.depth(k), foreground_m, floor_m=0.1))
     track = np.full((len(times), 3), np.nan)
     for k, parts in enumerate(per_frame):
-        if not parts:
-            continue
-        w = np.concatenate(parts)
+        w = np.concatenate(parts) if parts else np.zeros((0, 3))
         if len(w) < 50:
             continue
         top = np.percentile(w[:, 1], 99)
