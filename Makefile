@@ -23,7 +23,8 @@ PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
         import-force splits export plot render check-submission score trials reference sim \
-        inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak clean help
+        inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
+        clean help
 
 help:
 	@echo "make setup | test | demo | lint | perf"
@@ -39,6 +40,7 @@ help:
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 	@echo "make record-oak SESSION=dir [SECONDS=10]   (connected OAK-D devices)"
+	@echo "make track-objects SESSION=dir   (object poses per take, after calibrate)"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -144,6 +146,10 @@ sync: setup
 record-oak: setup
 	@test -n "$(SESSION)" || { echo "usage: make record-oak SESSION=dir [SECONDS=10]" >&2; exit 2; }
 	$(FK) record oak --out $(SESSION) --seconds $(or $(SECONDS),10)
+
+track-objects: setup
+	@test -n "$(SESSION)" || { echo "usage: make track-objects SESSION=dir (calibrated first)" >&2; exit 2; }
+	$(FK) track-objects --session $(SESSION)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }

@@ -19,7 +19,7 @@ from core.errors import ConfigError
 
 KEYS = ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
         "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",
-        "sync_drift_error_ppm")
+        "sync_drift_error_ppm", "object_translation_error_cm", "object_rotation_error_deg")
 
 
 def _pose(doc: dict) -> np.ndarray:
@@ -111,6 +111,76 @@ def evaluate_sync(session: Path, synced: Path | None = None) -> dict:
             if rep["drift_measured"] else None, "takes": per}
 
 
+def calibrated_to_truth(session: Path) -> np.ndarray:
+    """(4, 4) truth_world_from_calibrated_world (yaw + translation, from the cameras)."""
+    session = Path(session)
+    truth = {c["serial"]: c for c in
+             json.loads((session / "ground_truth" / "truth.json").read_text())["cameras"]}
+    rig = {c["serial"]: c for c in
+           json.loads((session / "calibrated" / "rig.json").read_text())["cameras"]}
+    serials = [s for s in rig if s in truth]
+    return align_yaw(np.stack([_pose(rig[s]["world_from_camera"])[:3, 3] for s in serials]),
+                     np.stack([_pose(truth[s]["world_from_camera"])[:3, 3] for s in serials]))
+
+
+def _symmetries(mesh_path: Path, tol_m: float = 0.003) -> list[np.ndarray]:
+    """Rotations by multiples of 90 degrees about the object axes that map the mesh
+    onto itself (its vertices land on its surface)."""
+    from core.mesh import ObjectMesh
+
+    mesh = ObjectMesh.load(mesh_path)
+    out = []
+    for axis in range(3):
+        for k in range(4):
+            a = k * np.pi / 2
+            r = np.eye(3)
+            i, j = [(1, 2), (2, 0), (0, 1)][axis]
+            r[i, i], r[i, j], r[j, i], r[j, j] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+            if mesh.closest(mesh.vertices @ r.T)[0].max() < tol_m and \
+                    not any(np.allclose(r, q) for q in out):
+                out.append(r)
+    return out
+
+
+def evaluate_objects(session: Path, tracked: Path | None = None) -> dict:
+    """Object pose errors of ``tracked/<take>/object_track.npz`` against the ground
+    truth, over the valid frames: translation (cm) and rotation (degrees, the smallest
+    over the object's symmetries), mean and worst per take; the keys take the worst
+    take's mean."""
+    from core.rotations import axis_angle_to_matrix
+
+    session = Path(session)
+    tracked = Path(tracked) if tracked else session / "tracked"
+    truth = json.loads((session / "ground_truth" / "truth.json").read_text())
+    align = calibrated_to_truth(session)
+    per = {}
+    for take in truth["takes"]:
+        path = tracked / take["take_id"] / "object_track.npz"
+        if not path.is_file():
+            continue
+        z = np.load(path)
+        with np.load(session / take["ground_truth"]) as gt:
+            r_t = axis_angle_to_matrix(gt["obj_rot"].astype(np.float64))
+            t_t = gt["obj_trans"].astype(np.float64)
+        v = z["valid"]
+        poses = np.einsum("ij,tjk->tik", align, z["world_from_object"][v])
+        sym = _symmetries(session / "ground_truth" / "objects" / f"{take['object_id']}.ply")
+        terr = 100 * np.linalg.norm(poses[:, :3, 3] - t_t[v], axis=1)
+        rerr = np.array([min(np.degrees(np.arccos(np.clip((np.trace(p[:3, :3] @ s @ r.T) - 1) / 2,
+                                                            -1, 1))) for s in sym)
+                         for p, r in zip(poses, r_t[v], strict=True)])
+        per[take["take_id"]] = {"valid_frames_pct": round(100 * float(v.mean()), 2),
+                                "translation_cm_mean": round(float(terr.mean()), 4),
+                                "translation_cm_max": round(float(terr.max()), 4),
+                                "rotation_deg_mean": round(float(rerr.mean()), 4),
+                                "rotation_deg_max": round(float(rerr.max()), 4)}
+    if not per:
+        return {}
+    return {"object_translation_error_cm": max(p["translation_cm_mean"] for p in per.values()),
+            "object_rotation_error_deg": max(p["rotation_deg_mean"] for p in per.values()),
+            "objects": per}
+
+
 def evaluate_capture(session: Path) -> dict:
     """Every evaluation that the session's outputs allow; keys without a result are
     null (sync: until ``forcekit sync`` has run; drift: with takes less than a minute
@@ -119,4 +189,6 @@ def evaluate_capture(session: Path) -> dict:
     out.update(evaluate_calibration(session))
     if (Path(session) / "synced" / "sync.json").is_file():
         out.update(evaluate_sync(session))
+    if (Path(session) / "tracked").is_dir():
+        out.update(evaluate_objects(session))
     return out

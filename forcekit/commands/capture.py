@@ -127,3 +127,30 @@ def _record_commands():
 
 
 COMMANDS += _record_commands()
+
+
+def run_track_objects_command(cfg) -> int:
+    from processing.tracking.stage import run_track_objects
+
+    res = run_track_objects(cfg)
+    for tid, t in res["summary"].items():
+        if "skipped" in t:
+            print(f"  {tid}: {t['skipped']}")
+            continue
+        print(f"  {tid}: {t['object_id']}, {t['valid']}/{t['frames']} frames tracked, "
+              f"fitness {t['mean_fitness']:.2f}, {len(t['reinitialised'])} (re)initialisation(s);"
+              f" segmentation {t['segmentation_fps']:.0f} fps, "
+              f"tracking {t['tracking_fps']:.0f} fps")
+    print(f"wrote {res['report']} and tracked/<take>/object_track.npz")
+    return 0
+
+
+def _track_commands():
+    from processing.tracking.stage import TrackObjectsConfig
+
+    return [Command(("track-objects",), TrackObjectsConfig, run_track_objects_command,
+                    "track each take's object against its template (fused depth, ICP, "
+                    "lost-track re-initialisation)")]
+
+
+COMMANDS += _track_commands()
