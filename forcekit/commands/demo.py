@@ -8,7 +8,8 @@ It grows with the toolkit. Today:
 2. a simulated raw session (``forcekit sim``: procedural takes of carrying,
    pushing and pulling, 4 RGB-D cameras as images and MKV, the Xsens MVNX,
    ChArUco captures, ground truth), calibrated (``forcekit calibrate``) and
-   synchronised (``forcekit sync``), and both checked against the ground truth
+   synchronised (``forcekit sync``), its objects tracked (``forcekit
+   track-objects``), and all three checked against the ground truth
    (``evaluate-capture``);
 3. the session's ground-truth sequences as a processed dataset (standing in
    for the tracking stages, which do not exist yet), split, exported to AMASS /
@@ -27,6 +28,8 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from core.atomic_io import atomic_save_npz
 from core.config import option
@@ -75,8 +78,8 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): tracking (the "
-          "simulator's ground truth stands in for it), augmentation, trained baselines, "
+    print("      Not in the demo yet (later issues): body fitting, IMU fusion and labels "
+          "(the simulator's ground truth stands in for them), augmentation, trained baselines, "
           "the server.")
     return 0 if ok else 1
 
@@ -118,6 +121,15 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
           f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
     steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
+    from processing.tracking.stage import TrackObjectsConfig, run_track_objects
+
+    tr = run_track_objects(TrackObjectsConfig(session=session))
+    ev = evaluate_capture(session)
+    fps = np.mean([t["tracking_fps"] for t in tr["summary"].values() if "tracking_fps" in t])
+    print(f"      objects tracked ({fps:.0f} fps): worst mean error "
+          f"{ev['object_translation_error_cm']:.2f} cm, "
+          f"{ev['object_rotation_error_deg']:.2f} deg (body tracking comes next)")
+    steps += [("object tracks", str(tr["report"].parent))]
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():

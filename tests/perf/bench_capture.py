@@ -1,5 +1,6 @@
 """Capture: calibration time for 4 cameras x 20 shared views (plus 15 close-ups each),
-and the readers' frames per second (Azure Kinect MKV, Xsens MVNX)."""
+segmentation and object tracking frames per second, and the readers' frames per
+second (Azure Kinect MKV, Xsens MVNX)."""
 
 import os
 import tempfile
@@ -24,6 +25,9 @@ def run():
     t = time.perf_counter()
     run_calibration(CalibrateConfig(session=session, plot=False))
     calib_s = time.perf_counter() - t
+    from processing.tracking.stage import TrackObjectsConfig, run_track_objects
+
+    track = run_track_objects(TrackObjectsConfig(session=session))["summary"]["take_000"]
     errors = evaluate_capture(session)
     mkv = sorted((session / "takes" / "take_000" / "kinect").glob("*.mkv"))[0]
     t = time.perf_counter()
@@ -51,6 +55,12 @@ def run():
          "value": errors["camera_position_error_mm"], "unit": "mm", "target": "< 5 mm"},
         {"figure": "that calibration: worst camera rotation error",
          "value": errors["camera_rotation_error_deg"], "unit": "deg", "target": "< 0.2 deg"},
+        {"figure": "segmentation: fused foreground cloud of 4 cameras at --scale 0.5",
+         "value": track["segmentation_fps"], "unit": "frames/s"},
+        {"figure": "object tracking (ICP against the template)", "value": track["tracking_fps"],
+         "unit": "frames/s"},
+        {"figure": "that tracking: mean object translation error",
+         "value": errors["object_translation_error_cm"], "unit": "cm", "target": "< 1.5 cm"},
         {"figure": "read an Azure Kinect MKV (colour MJPEG 640x360 + depth + IR 320x288, "
                    "decoded and matched)", "value": round(mkv_fps, 1), "unit": "frames/s"},
         {"figure": f"read a 10-minute MVNX ({path.stat().st_size / 2**20:.0f} MiB, 7 fields)",
