@@ -81,7 +81,7 @@ def run_sync_command(cfg: SyncConfig) -> int:
 class EvaluateCaptureConfig:
     """Configuration of ``forcekit evaluate-capture``."""
 
-    session: Path = option(help="a simulated session, calibrated (and synced)")
+    session: Path = option(help="a simulated session, calibrated (and synced, tracked)")
     json: bool = option(False, "print one JSON object")
 
 
@@ -106,7 +106,8 @@ COMMANDS = [
             "the Xsens clock against the Kinect clock (offset, drift) from the motion both "
             "see; the suit's streams resampled onto the camera frames"),
     Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
-            "compare calibration (and sync) of a simulated session with its ground truth"),
+            "compare calibration, sync and object tracking of a simulated session with its "
+            "ground truth"),
 ]
 
 
