@@ -6,7 +6,8 @@ calibration: ``p_mvn = MVN_FROM_WORLD @ p_world``. What is simulated:
 
 - per segment the position / orientation / velocity / acceleration / angular
   velocity that MVN's fusion outputs, with its slow position drift
-  (a random walk of ``position_drift_m_per_sqrt_s``);
+  (a random walk of ``position_drift_m_per_sqrt_s``), and orientations off by
+  the heading drift and a fixed per-segment error (``segment_orientation_deg``);
 - per sensor the orientation (segment orientation times a small fixed mounting
   rotation, with noise and a slow heading drift about the vertical) and the
   free acceleration (segment acceleration with bias and noise);
@@ -56,6 +57,7 @@ class SuitNoise:
     """IMU and fusion error model (defaults: consumer-grade MEMS IMUs)."""
 
     orientation_deg: float = 0.5
+    segment_orientation_deg: float = 1.0
     heading_drift_deg_per_min: float = 1.0
     acc_noise_m_s2: float = 0.05
     acc_bias_m_s2: float = 0.02
@@ -121,9 +123,14 @@ def suit_frames(joints: np.ndarray, rotations: np.ndarray, fps: float, noise: Su
     jitter = axis_angle_to_matrix(rng.normal(scale=np.radians(noise.orientation_deg),
                                              size=(t, len(SENSORS), 3)))
     sensor_r = heading @ r[:, sidx] @ mount[None] @ jitter
+    # MVN's fused segment orientations: the same heading drift, and a fixed per-segment
+    # error left by its segment calibration
+    seg_err = axis_angle_to_matrix(rng.normal(scale=np.radians(noise.segment_orientation_deg),
+                                              size=(len(SEGMENTS), 3)))
+    r_out = heading @ r @ seg_err[None]
     free = acc[:, sidx] + rng.normal(scale=noise.acc_bias_m_s2, size=(1, len(SENSORS), 3)) + \
         rng.normal(scale=noise.acc_noise_m_s2, size=(t, len(SENSORS), 3))
-    return {"orientation": matrix_to_quat(r), "position": p_out, "velocity": vel,
+    return {"orientation": matrix_to_quat(r_out), "position": p_out, "velocity": vel,
             "acceleration": acc, "angularVelocity": w,
             "sensorOrientation": matrix_to_quat(sensor_r), "sensorFreeAcceleration": free}
 
