@@ -101,3 +101,17 @@ def _pixel_rays(intr: Intrinsics) -> np.ndarray:
     rays = rays.reshape(intr.height, intr.width, 3)
     rays.flags.writeable = False
     return rays
+
+
+def pose_from_json(doc: dict) -> np.ndarray:
+    """(4, 4) from a rig.json pose ``{"R": 3 x 3, "t": 3}`` (p_target = R p_source + t, m)."""
+    from core.transforms import make_transform
+
+    return np.asarray(make_transform(np.asarray(doc["R"], np.float64),
+                                     np.asarray(doc["t"], np.float64)))
+
+
+def pose_to_json(m: np.ndarray) -> dict:
+    """Inverse of :func:`pose_from_json`."""
+    m = np.asarray(m)
+    return {"R": m[:3, :3].tolist(), "t": m[:3, 3].tolist()}

@@ -15,17 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.camera_model import pose_from_json
 from core.errors import ConfigError
 
 KEYS = ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
         "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",
         "sync_drift_error_ppm", "object_translation_error_cm", "object_rotation_error_deg")
-
-
-def _pose(doc: dict) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
-    return m
 
 
 def align_yaw(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -59,8 +54,8 @@ def evaluate_calibration(session: Path, calibrated: Path | None = None) -> dict:
     rig = {c["serial"]: c for c in json.loads((calibrated / "rig.json").read_text())["cameras"]}
     report = json.loads((calibrated / "calibration_report.json").read_text())
     serials = [s for s in rig if s in truth]
-    est = {s: _pose(rig[s]["world_from_camera"]) for s in serials}
-    tru = {s: _pose(truth[s]["world_from_camera"]) for s in serials}
+    est = {s: pose_from_json(rig[s]["world_from_camera"]) for s in serials}
+    tru = {s: pose_from_json(truth[s]["world_from_camera"]) for s in serials}
     align = align_yaw(np.stack([est[s][:3, 3] for s in serials]),
                       np.stack([tru[s][:3, 3] for s in serials]))
     per = {}
@@ -119,23 +114,23 @@ def calibrated_to_truth(session: Path) -> np.ndarray:
     rig = {c["serial"]: c for c in
            json.loads((session / "calibrated" / "rig.json").read_text())["cameras"]}
     serials = [s for s in rig if s in truth]
-    return align_yaw(np.stack([_pose(rig[s]["world_from_camera"])[:3, 3] for s in serials]),
-                     np.stack([_pose(truth[s]["world_from_camera"])[:3, 3] for s in serials]))
+    def centres(cams):
+        return np.stack([pose_from_json(cams[s]["world_from_camera"])[:3, 3] for s in serials])
+
+    return align_yaw(centres(rig), centres(truth))
 
 
 def _symmetries(mesh_path: Path, tol_m: float = 0.003) -> list[np.ndarray]:
     """Rotations by multiples of 90 degrees about the object axes that map the mesh
     onto itself (its vertices land on its surface)."""
     from core.mesh import ObjectMesh
+    from core.rotations import axis_angle_to_matrix
 
     mesh = ObjectMesh.load(mesh_path)
     out = []
-    for axis in range(3):
+    for axis in np.eye(3):
         for k in range(4):
-            a = k * np.pi / 2
-            r = np.eye(3)
-            i, j = [(1, 2), (2, 0), (0, 1)][axis]
-            r[i, i], r[i, j], r[j, i], r[j, j] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+            r = axis_angle_to_matrix(axis * k * np.pi / 2)
             if mesh.closest(mesh.vertices @ r.T)[0].max() < tol_m and \
                     not any(np.allclose(r, q) for q in out):
                 out.append(r)

@@ -15,15 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.camera_model import Intrinsics
+from capture.camera_model import Intrinsics, pose_from_json
 from core.errors import CaptureError
 from core.optional import require
-
-
-def _pose(doc: dict) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
-    return m
 
 
 @dataclass
@@ -52,8 +46,9 @@ class DepthCamera:
         bg = np.median(np.stack([cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.float64)
                                  for f in files]), axis=0)[::stride, ::stride]
         rays = Intrinsics.from_json(cam["depth"]).pixel_rays()[::stride, ::stride]
-        return cls(serial, rays / rays[..., 2:3],
-                   _pose(cam["world_from_camera"]) @ _pose(cam["depth_to_color"]), bg, stride)
+        world_from_depth = pose_from_json(cam["world_from_camera"]) @ \
+            pose_from_json(cam["depth_to_color"])
+        return cls(serial, rays / rays[..., 2:3], world_from_depth, bg, stride)
 
     def foreground(self, depth_mm: np.ndarray, margin_m: float = 0.06, floor_m: float = 0.02,
                    area_m: float = 4.0) -> np.ndarray:

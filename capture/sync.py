@@ -285,8 +285,6 @@ def run_sync(cfg: SyncConfig) -> dict:
                         for w in t.windows]})
         tk, rec = data[t.take_id]
         s = offset + (1 + drift) * tk if report["drift_measured"] else tk + t.lag_s
-        if not report["drift_measured"]:
-            s = tk + t.lag_s
         resampled = _resample(rec, s)
         valid = (s >= rec.time_s[0]) & (s <= rec.time_s[-1])
         atomic_save_npz(out / t.take_id / "suit_on_kinect.npz", {

@@ -171,3 +171,12 @@ def rig_session(tmp_path_factory):
     return simulate(SimConfig(out=tmp_path_factory.mktemp("rig") / "session", takes=3,
                               seconds=5.0, scale=0.5, cameras=4, calibration_poses=20,
                               background_frames=2, seed=0))
+
+
+@pytest.fixture(scope="session")
+def calibrated_session(rig_session):
+    """``rig_session`` calibrated once (``<session>/calibrated/``, picture included)."""
+    from capture.calibration.stage import CalibrateConfig, run_calibration
+
+    run_calibration(CalibrateConfig(session=rig_session))
+    return rig_session

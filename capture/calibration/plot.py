@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from capture.calibration.board import Board
+from capture.camera_model import pose_from_json
 from core.atomic_io import atomic_path
 from core.optional import require
 
@@ -29,8 +30,7 @@ def plot_rig(rig: dict, board_poses: dict[str, np.ndarray], board: Board, out: P
             p = outline @ pose[:3, :3].T + pose[:3, 3]
             ax.plot(p[:, a], p[:, b], color="#c49a00", lw=0.6, alpha=0.6)
         for cam in rig["cameras"]:
-            m = np.eye(4)
-            m[:3, :3], m[:3, 3] = cam["world_from_camera"]["R"], cam["world_from_camera"]["t"]
+            m = pose_from_json(cam["world_from_camera"])
             c = cam["color"]
             corners = np.array([[(u - c["cx"]) / c["fx"], (v - c["cy"]) / c["fy"], 1.0]
                                 for u, v in ((0, 0), (c["width"], 0), (c["width"], c["height"]),

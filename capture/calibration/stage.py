@@ -29,7 +29,7 @@ from capture.calibration import extrinsics as ext
 from capture.calibration import floor
 from capture.calibration.board import Board
 from capture.calibration.intrinsics import calibrate, detect_views, image_files
-from capture.camera_model import Intrinsics
+from capture.camera_model import Intrinsics, pose_from_json, pose_to_json
 from core.atomic_io import atomic_write_json
 from core.config import option
 from core.errors import CaptureError, ConfigError
@@ -58,18 +58,9 @@ def _load(path: Path) -> dict:
         raise ConfigError(f"{path}: cannot read ({exc})") from exc
 
 
-def _pose(doc: dict) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = doc["R"], doc["t"]
-    return m
-
-
-def _pose_json(m: np.ndarray) -> dict:
-    return {"R": m[:3, :3].tolist(), "t": m[:3, 3].tolist()}
-
-
-def _mkv_files(session: Path, doc: dict) -> dict[str, Path]:
-    """serial -> an MKV of that device in the first take that has them."""
+def _mkv_files(session: Path, doc: dict) -> dict:
+    """serial -> the opened Azure Kinect MKV of that device in the first take that has
+    them (for its factory calibration and accelerometer)."""
     for take in doc.get("takes", []):
         tdoc = session / take["path"] / "take.json"
         if not tdoc.is_file():
@@ -77,7 +68,9 @@ def _mkv_files(session: Path, doc: dict) -> dict[str, Path]:
         files = {s["serial"]: session / take["path"] / s["path"]
                  for s in _load(tdoc).get("streams", []) if s["kind"] == "mkv" and "serial" in s}
         if files:
-            return files
+            from capture.readers.azure_mkv import AzureKinectMkv
+
+            return {serial: AzureKinectMkv(path) for serial, path in files.items()}
     return {}
 
 
@@ -133,9 +126,7 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
             lens = res.intrinsics.scaled(size[0] / csize[0]) if csize != size else res.intrinsics
         else:
             if serial in mkvs:
-                from capture.readers.azure_mkv import AzureKinectMkv
-
-                factory = AzureKinectMkv(mkvs[serial]).color_intrinsics()
+                factory = mkvs[serial].color_intrinsics()
             entry["intrinsics"] = {"source": "factory", "intrinsics": factory.to_json()}
             lens = factory.scaled(size[0] / factory.width)
         intr_shared[serial] = lens
@@ -156,13 +147,10 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
         e["view_rms_px"] = {k: round(v, 4) for k, v in res.view_rms_px[serial].items()}
 
     # floor and world frame
-    depth_to_color = {s: _pose(c["depth_to_color"]) for s, c in cameras.items()}
-    if mkvs:
-        from capture.readers.azure_mkv import AzureKinectMkv
-
-        for s, p in mkvs.items():
-            if s in depth_to_color:
-                depth_to_color[s] = AzureKinectMkv(p).depth_to_color()
+    depth_to_color = {s: pose_from_json(c["depth_to_color"]) for s, c in cameras.items()}
+    for s, mkv in mkvs.items():
+        if s in depth_to_color:
+            depth_to_color[s] = mkv.depth_to_color()
     cv2 = require("cv2", "calibration", "opencv-contrib-python-headless")
     pts = []
     bg_root = session / doc["background"] if doc.get("background") else None
@@ -182,20 +170,14 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
     report["floor"] = {"normal_in_reference": normal.tolist(), "offset_m": d,
                        "inliers": inliers, "points": int(sum(len(p) for p in pts))}
     world_from_cam = {s: world_from_ref @ res.ref_from_cam[s] for s in cameras}
-    if mkvs:
-        from capture.readers.azure_mkv import AzureKinectMkv
-
-        for s, p in mkvs.items():
-            if s not in cameras:
-                continue
-            mkv = AzureKinectMkv(p)
-            imu = mkv.imu()
-            if not imu.size:
-                continue
-            up_depth = floor.accelerometer_up(imu["acc"][:400], mkv.accel_from_depth())
-            up_world = (world_from_cam[s] @ depth_to_color[s])[:3, :3] @ up_depth
-            angle = float(np.degrees(np.arccos(np.clip(up_world[1], -1, 1))))
-            report["cameras"][s]["accelerometer_vs_floor_deg"] = round(angle, 4)
+    for s, mkv in mkvs.items():
+        imu = mkv.imu() if s in cameras else None
+        if imu is None or not imu.size:
+            continue
+        up_depth = floor.accelerometer_up(imu["acc"][:400], mkv.accel_from_depth())
+        up_world = (world_from_cam[s] @ depth_to_color[s])[:3, :3] @ up_depth
+        angle = float(np.degrees(np.arccos(np.clip(up_world[1], -1, 1))))
+        report["cameras"][s]["accelerometer_vs_floor_deg"] = round(angle, 4)
 
     # outputs
     calibrated = dict(rig)
@@ -213,8 +195,8 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
         lens = intr_shared[s].scaled(stream.width / intr_shared[s].width) \
             if intr_shared[s].width != stream.width else intr_shared[s]
         c["color"] = lens.to_json()
-        c["depth_to_color"] = _pose_json(depth_to_color[s])
-        c["world_from_camera"] = _pose_json(world_from_cam[s])
+        c["depth_to_color"] = pose_to_json(depth_to_color[s])
+        c["world_from_camera"] = pose_to_json(world_from_cam[s])
         cams_out.append(c)
         cam_from_world = np.linalg.inv(world_from_cam[s])
         yaml_cams[s] = CameraYaml(lens.matrix, lens.dist.reshape(1, -1), cam_from_world[:3, :3],

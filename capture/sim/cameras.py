@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.camera_model import Intrinsics
+from capture.camera_model import Intrinsics, pose_to_json
 
 COLOR_720P = Intrinsics(1280, 720, 605.0, 605.0, 639.5, 364.5,
                         (0.35, -2.5, 1.5, 0.2, -2.3, 1.4), (0.0005, -0.0003))
@@ -42,13 +42,10 @@ class SimCamera:
         return self.world_from_color @ self.depth_to_color
 
     def to_json(self) -> dict:
-        def pose(m):
-            return {"R": m[:3, :3].tolist(), "t": m[:3, 3].tolist()}
-
         return {"serial": self.serial, "model": "sim", "color": self.color.to_json(),
                 "depth": self.depth.to_json(), "depth_scale_m": 0.001,
-                "depth_to_color": pose(self.depth_to_color),
-                "world_from_camera": pose(self.world_from_color)}
+                "depth_to_color": pose_to_json(self.depth_to_color),
+                "world_from_camera": pose_to_json(self.world_from_color)}
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:

@@ -11,10 +11,12 @@ from capture.calibration.board import Board
 from capture.calibration.intrinsics import calibrate_folder
 from capture.calibration.stage import CalibrateConfig, run_calibration
 from capture.evaluate import evaluate_capture
+from capture.oak import RecordOakConfig, record_oak
 from capture.sync import SyncConfig, run_sync
 from core.atomic_io import atomic_write_json
 from core.config import option
 from forcekit.cli import Command
+from processing.tracking.stage import TrackObjectsConfig, run_track_objects
 
 
 def run_calibrate(cfg: CalibrateConfig) -> int:
@@ -96,43 +98,13 @@ def run_evaluate(cfg: EvaluateCaptureConfig) -> int:
     return 0
 
 
-COMMANDS = [
-    Command(("calibrate",), CalibrateConfig, run_calibrate,
-            "calibrate a session's rig: intrinsics, extrinsics (pose graph + bundle "
-            "adjustment), gravity-aligned world frame, report and picture"),
-    Command(("calibrate-intrinsics",), IntrinsicsConfig, run_intrinsics,
-            "intrinsics of one camera from a folder of board photos, as OpenCV YAML"),
-    Command(("sync",), SyncConfig, run_sync_command,
-            "the Xsens clock against the Kinect clock (offset, drift) from the motion both "
-            "see; the suit's streams resampled onto the camera frames"),
-    Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
-            "compare calibration, sync and object tracking of a simulated session with its "
-            "ground truth"),
-]
-
-
-def run_record_oak(cfg) -> int:
-    from capture.oak import record_oak
-
+def run_record_oak(cfg: RecordOakConfig) -> int:
     out = record_oak(cfg)
     print(f"wrote {out}")
     return 0
 
 
-def _record_commands():
-    from capture.oak import RecordOakConfig
-
-    return [Command(("record", "oak"), RecordOakConfig, run_record_oak,
-                    "record colour + stereo depth from the connected OAK devices into the "
-                    "raw-session layout")]
-
-
-COMMANDS += _record_commands()
-
-
-def run_track_objects_command(cfg) -> int:
-    from processing.tracking.stage import run_track_objects
-
+def run_track_objects_command(cfg: TrackObjectsConfig) -> int:
     res = run_track_objects(cfg)
     for tid, t in res["summary"].items():
         if "skipped" in t:
@@ -146,12 +118,22 @@ def run_track_objects_command(cfg) -> int:
     return 0
 
 
-def _track_commands():
-    from processing.tracking.stage import TrackObjectsConfig
-
-    return [Command(("track-objects",), TrackObjectsConfig, run_track_objects_command,
-                    "track each take's object against its template (fused depth, ICP, "
-                    "lost-track re-initialisation)")]
-
-
-COMMANDS += _track_commands()
+COMMANDS = [
+    Command(("calibrate",), CalibrateConfig, run_calibrate,
+            "calibrate a session's rig: intrinsics, extrinsics (pose graph + bundle "
+            "adjustment), gravity-aligned world frame, report and picture"),
+    Command(("calibrate-intrinsics",), IntrinsicsConfig, run_intrinsics,
+            "intrinsics of one camera from a folder of board photos, as OpenCV YAML"),
+    Command(("sync",), SyncConfig, run_sync_command,
+            "the Xsens clock against the Kinect clock (offset, drift) from the motion both "
+            "see; the suit's streams resampled onto the camera frames"),
+    Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
+            "compare calibration, sync and object tracking of a simulated session with its "
+            "ground truth"),
+    Command(("record", "oak"), RecordOakConfig, run_record_oak,
+            "record colour + stereo depth from the connected OAK devices into the "
+            "raw-session layout"),
+    Command(("track-objects",), TrackObjectsConfig, run_track_objects_command,
+            "track each take's object against its template (fused depth, ICP, "
+            "lost-track re-initialisation)"),
+]

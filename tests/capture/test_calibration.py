@@ -14,34 +14,28 @@ from capture.readers.opencv_yaml import read_cameras
 from core.errors import CaptureError, ConfigError
 
 
-@pytest.fixture(scope="module")
-def calibrated(rig_session):
-    run_calibration(CalibrateConfig(session=rig_session))
-    return rig_session
-
-
-def test_calibration_meets_its_targets(calibrated):
-    res = evaluate_capture(calibrated)
+def test_calibration_meets_its_targets(calibrated_session):
+    res = evaluate_capture(calibrated_session)
     assert res["focal_error_pct"] < 0.5
     assert res["reprojection_rms_px"] < 0.5
     assert res["camera_position_error_mm"] < 5.0
     assert res["camera_rotation_error_deg"] < 0.2
     assert res["up_axis_error_deg"] < 0.5
     assert res["sync_offset_error_ms"] is None            # no sync run yet
-    report = json.loads((calibrated / "calibrated" / "calibration_report.json").read_text())
+    report = json.loads((calibrated_session / "calibrated" / "calibration_report.json").read_text())
     for serial, cam in report["cameras"].items():
         assert cam["intrinsics"]["source"] == "charuco"
         assert cam["extrinsics_rms_px"] <= cam["extrinsics_rms_px_before_adjustment"] + 1e-9
         assert cam["views_used"] >= 3 and cam["view_rms_px"]
         assert all("reason" in r for r in cam["rejected"])
         assert cam["accelerometer_vs_floor_deg"] < 1.0, serial   # gravity agrees with floor
-    assert (calibrated / "calibrated" / "rig.png").stat().st_size > 10_000
+    assert (calibrated_session / "calibrated" / "rig.png").stat().st_size > 10_000
 
 
-def test_calibrated_rig_and_opencv_files_agree(calibrated):
+def test_calibrated_rig_and_opencv_files_agree(calibrated_session):
     import schemas
 
-    out = calibrated / "calibrated"
+    out = calibrated_session / "calibrated"
     assert schemas.validate_path(out / "rig.json") == ("rig", [])
     rig = json.loads((out / "rig.json").read_text())
     assert rig["calibrated"] is True
@@ -118,10 +112,10 @@ def test_board_specs():
         Board.parse("charuco:7xfive:0.1:0.08:DICT_5X5_100")
 
 
-def test_evaluate_capture_command(calibrated, tmp_path, capsys):
+def test_evaluate_capture_command(calibrated_session, tmp_path, capsys):
     from forcekit.cli import main
 
-    assert main(["evaluate-capture", "--session", str(calibrated), "--json"]) == 0
+    assert main(["evaluate-capture", "--session", str(calibrated_session), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     for key in ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
                 "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",

@@ -8,7 +8,6 @@ import re
 import numpy as np
 import pytest
 
-from capture.calibration.stage import CalibrateConfig, run_calibration
 from capture.evaluate import evaluate_capture
 from capture.readers.mvnx import WORLD_FROM_MVN
 from capture.sync import SyncConfig, run_sync
@@ -16,11 +15,9 @@ from core.errors import CaptureError, ConfigError
 
 
 @pytest.fixture(scope="module")
-def synced(rig_session):
-    if not (rig_session / "calibrated" / "rig.json").is_file():
-        run_calibration(CalibrateConfig(session=rig_session, plot=False))
-    run_sync(SyncConfig(session=rig_session))
-    return rig_session
+def synced(calibrated_session):
+    run_sync(SyncConfig(session=calibrated_session))
+    return calibrated_session
 
 
 def test_sync_meets_its_targets(synced):

@@ -4,17 +4,14 @@ translation under 1.5 cm, rotation under 3 degrees), deterministic and resumable
 import numpy as np
 import pytest
 
-from capture.calibration.stage import CalibrateConfig, run_calibration
 from capture.evaluate import evaluate_capture
 from processing.tracking.stage import TrackObjectsConfig, run_track_objects
 
 
 @pytest.fixture(scope="module")
-def tracked(rig_session):
-    if not (rig_session / "calibrated" / "rig.json").is_file():
-        run_calibration(CalibrateConfig(session=rig_session, plot=False))
-    res = run_track_objects(TrackObjectsConfig(session=rig_session))
-    return rig_session, res
+def tracked(calibrated_session):
+    res = run_track_objects(TrackObjectsConfig(session=calibrated_session))
+    return calibrated_session, res
 
 
 def test_objects_are_tracked_within_tolerance(tracked):
