@@ -24,6 +24,7 @@ PYTEST_ARGS ?=
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
         import-force splits export plot render check-submission score trials reference sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
+        fit-bodies fuse-imu label track \
         clean help
 
 help:
@@ -41,6 +42,10 @@ help:
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 	@echo "make record-oak SESSION=dir [SECONDS=10]   (connected OAK-D devices)"
 	@echo "make track-objects SESSION=dir   (object poses per take, after calibrate)"
+	@echo "make fit-bodies SESSION=dir      (body fits per take, after sync + track-objects)"
+	@echo "make fuse-imu SESSION=dir        (suit + fits fused, after fit-bodies)"
+	@echo "make label SESSION=dir           (labels + processed sequences, after fuse-imu)"
+	@echo "make track SESSION=dir           (track-objects, fit-bodies, fuse-imu, label)"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -150,6 +155,10 @@ record-oak: setup
 track-objects: setup
 	@test -n "$(SESSION)" || { echo "usage: make track-objects SESSION=dir (calibrated first)" >&2; exit 2; }
 	$(FK) track-objects --session $(SESSION)
+
+fit-bodies fuse-imu label track: setup
+	@test -n "$(SESSION)" || { echo "usage: make $@ SESSION=dir (calibrated and synced first) [FORCE=1]" >&2; exit 2; }
+	$(FK) $@ --session $(SESSION) $(if $(FORCE),--force,)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }

@@ -20,7 +20,11 @@ from core.errors import ConfigError
 
 KEYS = ("focal_error_pct", "reprojection_rms_px", "camera_position_error_mm",
         "camera_rotation_error_deg", "up_axis_error_deg", "sync_offset_error_ms",
-        "sync_drift_error_ppm", "object_translation_error_cm", "object_rotation_error_deg")
+        "sync_drift_error_ppm", "object_translation_error_cm", "object_rotation_error_deg",
+        "body_mpjpe_cm", "body_mpjpe_fit_only_cm", "body_jitter_m_s2",
+        "body_jitter_fit_only_m_s2", "contact_f1", "force_error_pct")
+MOVING_M_S = 0.05
+"""A ground-truth object faster than this moves (where force is compared)."""
 
 
 def align_yaw(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -176,6 +180,83 @@ def evaluate_objects(session: Path, tracked: Path | None = None) -> dict:
             "objects": per}
 
 
+def _acc(x: np.ndarray, fps: float) -> np.ndarray:
+    return (x[2:] - 2 * x[1:-1] + x[:-2]) * fps * fps
+
+
+def evaluate_bodies(session: Path, tracked: Path | None = None,
+                    processed: Path | None = None) -> dict:
+    """Body, contact and force errors of the tracked takes against the ground truth.
+
+    - MPJPE (22 joints, cm) of the fused bodies (``fused.npz``) and of the fits alone
+      (``body_fit.npz``), in the truth's world (after the calibrated world's yaw and
+      origin); jitter as the mean error of the joint accelerations (m/s^2) against the
+      truth's; the keys take the worst take's mean;
+    - contact F1 over both hands and every tracked frame of every take (processed
+      sequences against the truth);
+    - force error: sum over frames of | |F| - |F_true| | over the sum of |F_true|, on
+      the frames where the truth has a hand in contact and the object moving (faster
+      than :data:`MOVING_M_S`); on static contact frames the force is a convention
+      (an interpolation in FORCE), not a measurement, and is reported apart
+      (``force_error_static_contact_pct``).
+    """
+    session = Path(session)
+    tracked = Path(tracked) if tracked else session / "tracked"
+    processed = Path(processed) if processed else session / "processed"
+    truth = json.loads((session / "ground_truth" / "truth.json").read_text())
+    align = calibrated_to_truth(session)
+    per, tp, fp, fn = {}, 0, 0, 0
+    f_err = {"moving": [0.0, 0.0], "static": [0.0, 0.0]}
+    for take in truth["takes"]:
+        tid = take["take_id"]
+        fused_p, fit_p = tracked / tid / "fused.npz", tracked / tid / "body_fit.npz"
+        if not (fused_p.is_file() and fit_p.is_file()):
+            continue
+        with np.load(session / take["ground_truth"]) as gt:
+            gt = {k: gt[k] for k in ("joints", "contacts", "human_force", "obj_trans", "fps")}
+        fps = float(gt["fps"])
+        row = {}
+        for name, path in (("fused", fused_p), ("fit", fit_p)):
+            with np.load(path) as z:
+                frames = z["frames"]
+                j = z["joints"] @ align[:3, :3].T + align[:3, 3]
+            g = gt["joints"][frames].astype(np.float64)
+            row[f"{name}_mpjpe_cm"] = round(100 * float(np.linalg.norm(j - g, axis=-1).mean()), 4)
+            row[f"{name}_jitter_m_s2"] = round(float(np.linalg.norm(
+                _acc(j, fps) - _acc(g, fps), axis=-1).mean()), 4)
+        seq = processed / "sequences" / f"{tid}.npz"
+        if seq.is_file():
+            with np.load(seq) as z:
+                c, force = z["contacts"], np.linalg.norm(z["human_force"], axis=1)
+            gc = gt["contacts"][frames]
+            tp += int((c & gc).sum())
+            fp += int((c & ~gc).sum())
+            fn += int((~c & gc).sum())
+            ft = np.linalg.norm(gt["human_force"][frames], axis=1)
+            speed = np.linalg.norm(np.gradient(gt["obj_trans"].astype(np.float64), 1 / fps,
+                                               axis=0), axis=1)[frames]
+            touching = gc.any(axis=1)
+            for key, sel in (("moving", touching & (speed > MOVING_M_S)),
+                             ("static", touching & (speed <= MOVING_M_S))):
+                f_err[key][0] += float(np.abs(force - ft)[sel].sum())
+                f_err[key][1] += float(ft[sel].sum())
+            row["contact_f1"] = round(float(2 * (c & gc).sum() / max(c.sum() + gc.sum(), 1)), 4)
+        per[tid] = row
+    if not per:
+        return {}
+    out = {"body_mpjpe_cm": max(p["fused_mpjpe_cm"] for p in per.values()),
+           "body_mpjpe_fit_only_cm": max(p["fit_mpjpe_cm"] for p in per.values()),
+           "body_jitter_m_s2": max(p["fused_jitter_m_s2"] for p in per.values()),
+           "body_jitter_fit_only_m_s2": max(p["fit_jitter_m_s2"] for p in per.values()),
+           "bodies": per}
+    if tp + fp + fn:
+        out["contact_f1"] = round(2 * tp / (2 * tp + fp + fn), 4)
+    for key, name in (("moving", "force_error_pct"), ("static", "force_error_static_contact_pct")):
+        if f_err[key][1] > 0:
+            out[name] = round(100 * f_err[key][0] / f_err[key][1], 3)
+    return out
+
+
 def evaluate_capture(session: Path) -> dict:
     """Every evaluation that the session's outputs allow; keys without a result are
     null (sync: until ``forcekit sync`` has run; drift: with takes less than a minute
@@ -186,4 +267,5 @@ def evaluate_capture(session: Path) -> dict:
         out.update(evaluate_sync(session))
     if (Path(session) / "tracked").is_dir():
         out.update(evaluate_objects(session))
+        out.update(evaluate_bodies(session))
     return out

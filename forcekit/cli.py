@@ -41,12 +41,13 @@ def all_commands() -> list[Command]:
         inspect,
         plot_render,
         sim,
+        track,
         validate,
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
             *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *inspect.COMMANDS,
-            *capture.COMMANDS,
+            *capture.COMMANDS, *track.COMMANDS,
             *validate.COMMANDS, *demo.COMMANDS]
 
 

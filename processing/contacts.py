@@ -25,10 +25,6 @@ from core.config import option
 from core.runs import true_runs
 from processing.objects import ObjectMesh
 
-LEFT_HAND_JOINTS = (20, *range(22, 37))
-RIGHT_HAND_JOINTS = (21, *range(37, 52))
-SMPL_HAND_JOINTS = {"left": (20, 22), "right": (21, 23)}
-
 
 @dataclass
 class ContactConfig:
@@ -41,18 +37,8 @@ class ContactConfig:
 
 
 def hand_vertex_ids(model: BodyModel, per_hand: int) -> dict[str, np.ndarray]:
-    """Skin vertex ids of each hand (dominant weight on the wrist or a finger)."""
-    dom = np.argmax(model.weights, axis=1)
-    if model.num_joints >= 52:
-        joints = {"left": LEFT_HAND_JOINTS, "right": RIGHT_HAND_JOINTS}
-    else:
-        joints = SMPL_HAND_JOINTS
-    out = {}
-    for side, js in joints.items():
-        ids = np.flatnonzero(np.isin(dom, js))
-        step = max(1, len(ids) // per_hand)
-        out[side] = ids[::step][:per_hand]
-    return out
+    """Skin vertex ids of each hand: :meth:`core.body.BodyModel.hand_vertex_ids`."""
+    return model.hand_vertex_ids(per_hand)
 
 
 def hysteresis(dist: np.ndarray, on: float, off: float, min_frames: int) -> np.ndarray:

@@ -37,8 +37,8 @@ from core.provenance import code_version
 from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from core.stage import STAMP_DIR, WorkItem
 from processing import dataset
-from processing.actions import ActionConfig, hard_labels, object_interaction, soft_channels
-from processing.contacts import ContactConfig, hand_contacts, hand_vertex_ids
+from processing.actions import ActionConfig
+from processing.contacts import ContactConfig, hand_vertex_ids
 from processing.force_release import (
     Annotation,
     ReleaseIndex,
@@ -47,14 +47,8 @@ from processing.force_release import (
     scan_release,
     smpl_trans_from_pelvis,
 )
-from processing.forces import (
-    ForceConfig,
-    failed_force,
-    fill_static,
-    moving_force,
-    resistance_of,
-)
-from processing.kinematics import horizontal
+from processing.forces import ForceConfig, failed_force
+from processing.labels import label_interaction
 from processing.objects import ObjectMesh, ObjectTable, load_object_table
 from processing.world_frame import align_to_floor, detect_up_axis, still_frames
 from schemas import processed
@@ -199,37 +193,24 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     trans_w = align.points(seq.pelvis) - j0
     lowest_w = lowest - align.floor_height
     # Labels.
-    contacts, points, dists = hand_contacts(hand_v, obj_rot_m, obj_trans, mesh, cfg.contact)
-    action_class = info["action"]
-    inter = object_interaction(obj_trans, joints[:, 0], contacts, action_class, cfg.fps,
-                               cfg.action)
-    labels = hard_labels(inter, joints[:, 0], action_class, cfg.fps, cfg.action)
-    actions = soft_channels(labels, cfg.fps, cfg.action.transition_s)
     mass = info["own_mass_kg"] + ann.added_mass_kg
-    touching = contacts.any(axis=1)
-    moving = inter.moving  # static contact frames (also on a raised support) ramp, see forces
-    force = fill_static(moving_force(obj_trans, action_class, mass, cfg.fps, cfg.force),
-                        touching, moving & touching)
-    resistance = np.where(touching, resistance_of(action_class, mass, cfg.force), 0.0)
-    if action_class == "carry":
-        fail_dir = np.tile([0.0, 1.0, 0.0], (t, 1))
-    else:
-        d = horizontal(obj_trans - joints[:, 0])
-        fail_dir = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    lab = label_interaction(hand_v, joints[:, 0], obj_rot_m, obj_trans, mesh, info["action"],
+                            mass, cfg.fps, cfg.contact, cfg.action, cfg.force)
     atomic_save_npz(item.outputs[0], {
         "poses": poses.astype(np.float32), "trans": trans_w.astype(np.float32),
         "betas": np.zeros(0, np.float32) if betas is None else betas.astype(np.float32),
         "joints": joints[:, :22].astype(np.float32), "com": com.astype(np.float32),
         "lowest": lowest_w.astype(np.float32),
         "obj_rot": matrix_to_axis_angle(obj_rot_m).astype(np.float32),
-        "obj_trans": obj_trans.astype(np.float32), "contacts": contacts,
-        "contact_points": points.astype(np.float32), "hand_dist": dists.astype(np.float32),
-        "actions": actions, "labels": labels.astype(np.int8), "force": force.astype(np.float32),
-        "resistance": resistance.astype(np.float32), "moving": moving,
-        "fail_dir": fail_dir.astype(np.float32), "world_from_source": align.matrix,
+        "obj_trans": obj_trans.astype(np.float32), "contacts": lab.contacts,
+        "contact_points": lab.contact_points.astype(np.float32),
+        "hand_dist": lab.hand_dist.astype(np.float32), "actions": lab.actions,
+        "labels": lab.labels.astype(np.int8), "force": lab.force.astype(np.float32),
+        "resistance": lab.resistance.astype(np.float32), "moving": lab.moving,
+        "fail_dir": lab.fail_dir.astype(np.float32), "world_from_source": align.matrix,
         "up_axis": up, "floor_height": np.float64(align.floor_height),
         "mass_kg": np.float64(mass), "body_model": model.id, "gender": model.gender,
-        "action_class": action_class,
+        "action_class": info["action"],
     })
 
 

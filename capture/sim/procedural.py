@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from capture.sim.motion import Motion
 from core.body import BodyModel
@@ -36,6 +37,14 @@ from core.rotations import matrix_to_axis_angle
 
 G = 9.81
 FPS = 60.0
+HELD_SMOOTH_S = 0.03
+"""A held object follows the hands low-passed by a Gaussian of this standard deviation (s):
+where the lowest skin point passes from heel to toe or foot to foot the body's height has
+a kink, which the object's inertia and a compliant grip smooth out."""
+TOUCH_M = 0.01
+"""Hand skin this close to the object's surface touches it (ground-truth contact)."""
+HAND_VERTICES = 160
+"""Hand skin vertices per hand tested for touching."""
 ACTIONS = ("idle", "walk", "carry", "push", "pull")
 L_HAND, R_HAND = 25, 40  # SMPL-H middle-finger knuckles: where the palm meets the object
 PALM_M = 0.02            # knuckle joint to the palm's surface
@@ -210,6 +219,13 @@ def _timeline(sc: Scenario, fail: bool, seconds: float, v0: float, v1: float) ->
     return _Timeline(phases)
 
 
+def _smooth_path(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """(N, 3) path low-passed by a Gaussian, with its two end points kept exactly."""
+    out = gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest")
+    u = np.linspace(0.0, 1.0, len(x))[:, None]
+    return out + (x[0] - out[0]) * (1 - u) + (x[-1] - out[-1]) * u
+
+
 def generate(sc: Scenario, seconds: float, model: BodyModel, rng: np.random.Generator,
              capacity: Capacity = Capacity()) -> Motion:
     """The take of scenario ``sc``: ``seconds`` long, at 60 fps, stand-in (or any SMPL-H)
@@ -339,14 +355,20 @@ def generate(sc: Scenario, seconds: float, model: BodyModel, rng: np.random.Gene
     if held_t is not None:
         a0, a1 = (int(np.searchsorted(t, x)) for x in held_t)
         offset = obj_pos - grip[a0]
-        obj_trans[a0:a1 + 1] = grip[a0:a1 + 1] + offset
+        obj_trans[a0:a1 + 1] = _smooth_path(grip[a0:a1 + 1] + offset, HELD_SMOOTH_S * FPS)
         if sc.action != "carry":
             obj_trans[a0:a1 + 1, 1] = obj_pos[1]
         obj_trans[a1 + 1:] = obj_trans[a1]
+    # contact is physical: a gripping hand, or hand skin touching the surface
     contacts = np.zeros((n, 2), bool)
     in_contact = (t >= contact_t[0]) & (t <= contact_t[1])
     for h in hands:
         contacts[:, 0 if h == L_HAND else 1] = in_contact
+    skin = model.hand_vertex_ids(HAND_VERTICES)
+    for k, side in enumerate(("left", "right")):
+        local = np.einsum("tji,tnj->tni", obj_rot_m, out.vertices[:, skin[side]]
+                          - obj_trans[:, None])
+        contacts[:, k] |= mesh.closest(local)[0].min(axis=1) < TOUCH_M
     contact_points = np.full((n, 2, 3), np.nan)
     for k, h in enumerate((L_HAND, R_HAND)):
         rows = np.flatnonzero(contacts[:, k])
@@ -358,7 +380,7 @@ def generate(sc: Scenario, seconds: float, model: BodyModel, rng: np.random.Gene
     m = sc.mass_kg
     acc = np.gradient(np.gradient(obj_trans, 1 / FPS, axis=0), 1 / FPS, axis=0)
     force = np.zeros((n, 3))
-    resistance = np.where(in_contact, resist, 0.0)
+    resistance = np.where(contacts.any(axis=1), resist, 0.0)
     grip_ramp = _smooth(t, [(-1, 0.0), (contact_t[0] + 0.25, 1.0), (contact_t[1], 0.0)], 0.25)
     grip_ramp = np.where(in_contact, grip_ramp, 0.0)
     if sc.action == "carry":
@@ -382,8 +404,9 @@ def generate(sc: Scenario, seconds: float, model: BodyModel, rng: np.random.Gene
     actions = np.zeros((n, 5))
     actions[:, 0] = 1.0 - np.clip(amp, 0, 1)
     actions[:, 1] = np.clip(amp, 0, 1)
-    actions[in_contact] = 0.0
-    actions[in_contact, ACTIONS.index(sc.action)] = 1.0
+    touching = contacts.any(axis=1)
+    actions[touching] = 0.0
+    actions[touching, ACTIONS.index(sc.action)] = 1.0
 
     arrays = {"poses": poses, "trans": trans, "joints": joints[:, :22],
               "obj_rot": matrix_to_axis_angle(obj_rot_m), "obj_trans": obj_trans,

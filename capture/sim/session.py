@@ -220,6 +220,14 @@ def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
             "start_delay_s": delay}
 
 
+def _friction(motion: Motion) -> dict:
+    """The floor friction of a pushed or pulled object, as a rig operator measures it."""
+    sc = motion.extra.get("scenario") or {}
+    if sc.get("action") in ("push", "pull"):
+        return {"friction": round(float(sc["friction"]), 4)}
+    return {}
+
+
 def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
                        joints: np.ndarray, stamps_us: np.ndarray, cfg: SimConfig) -> Path:
     """The take's truth as a processed sequence at the cameras' frame times."""
@@ -305,8 +313,8 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
     atomic_write_json(take / "take.json", {
         "schema_version": "forcekit.take/1", "take_id": take_id,
         "object_id": str(motion.meta["obj_id"]),
-        "added_mass_kg": float(motion.meta["added_mass_kg"]), "streams": streams,
-        "notes": motion.source})
+        "added_mass_kg": float(motion.meta["added_mass_kg"]), **_friction(motion),
+        "streams": streams, "notes": motion.source})
     gt = write_ground_truth(root, take_id, motion, sample, joints, stamps, cfg)
     return {"take_id": take_id, "motion": motion.source, "frames": frames,
             "start_us": start_us, "outcome": str(motion.meta["outcome"]),

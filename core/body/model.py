@@ -157,6 +157,22 @@ class BodyModel:
     def segments(self) -> list[anthropometry.Segment]:
         return anthropometry.segments_for(self.num_joints)
 
+    def hand_vertex_ids(self, per_hand: int) -> dict[str, np.ndarray]:
+        """Skin vertex ids of each hand, ``{'left', 'right'}: (<= per_hand,) int``: the
+        vertices whose dominant skinning weight is the wrist or a finger joint (SMPL's
+        hand joints 22 / 23 without fingers), evenly thinned to at most ``per_hand``."""
+        dom = np.argmax(self.weights, axis=1)
+        if self.num_joints >= 52:
+            joints = {"left": (20, *range(22, 37)), "right": (21, *range(37, 52))}
+        else:
+            joints = {"left": (20, 22), "right": (21, 23)}
+        out = {}
+        for side, js in joints.items():
+            ids = np.flatnonzero(np.isin(dom, js))
+            step = max(1, len(ids) // per_hand)
+            out[side] = ids[::step][:per_hand]
+        return out
+
     @functools.cached_property
     def landmarks(self) -> dict[str, int]:
         return anthropometry.landmark_vertices(self.v_template, self.weights)

@@ -35,7 +35,7 @@ class TrackObjectsConfig:
     force: bool = option(False, "rerun takes whose output is up to date")
 
 
-def _object_mesh(session: Path, doc: dict, object_id: str) -> ObjectMesh:
+def object_mesh(session: Path, doc: dict, object_id: str) -> ObjectMesh:
     folder = session / doc.get("objects", "objects")
     table = folder / "objects.json"
     mesh = f"{object_id}.ply"
@@ -66,7 +66,7 @@ def run_track_objects(cfg: TrackObjectsConfig) -> dict:
                 target.stat().st_mtime >= max(p.stat().st_mtime for p in inputs):
             summary[tid] = {"skipped": "up to date"}
             continue
-        mesh = _object_mesh(session, doc, tdoc["object_id"])
+        mesh = object_mesh(session, doc, tdoc["object_id"])
         t0 = time.perf_counter()
         stamps, clouds = [], []
         for _, t_us, pts in fused_clouds(tdir, rig, background, cfg.voxel_m):

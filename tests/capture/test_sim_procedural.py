@@ -4,7 +4,17 @@ hands stay on the object while they hold it; forces balance the object's motion.
 import numpy as np
 import pytest
 
-from capture.sim.procedural import L_HAND, PALM_M, R_HAND, G, Scenario, generate, sample_scenarios
+from capture.sim.procedural import (
+    HAND_VERTICES,
+    L_HAND,
+    PALM_M,
+    R_HAND,
+    TOUCH_M,
+    G,
+    Scenario,
+    generate,
+    sample_scenarios,
+)
 from core.body.loaders import load_body_model
 from core.errors import ConfigError
 from core.rotations import axis_angle_to_matrix
@@ -88,7 +98,11 @@ def test_hands_hold_the_object_and_it_rests_on_the_floor(model, sc):
     assert np.abs(full.vertices[..., 1].min(axis=1)).max() < 1e-6      # feet on the floor
     np.testing.assert_allclose(full.body_joints, a["joints"], atol=1e-9)
     used = {"both": (0, 1), "left": (0,), "right": (1,)}[sc.hands]
-    for k in (0, 1):
+    phases = {name: (s, e) for name, s, e in m.extra["phases"]}
+    t = np.arange(len(a["trans"])) / m.fps
+    gripping = (t >= phases["grip"][0]) & (t <= phases["release"][1] - 0.05)
+    skin = model.hand_vertex_ids(HAND_VERTICES)
+    for k, side in enumerate(("left", "right")):
         rows = np.flatnonzero(a["contacts"][:, k])
         assert (rows.size > 0) == (k in used)
         if not rows.size:
@@ -96,7 +110,11 @@ def test_hands_hold_the_object_and_it_rests_on_the_floor(model, sc):
         hand = full.joints[rows, (L_HAND, R_HAND)[k]]
         local = np.einsum("tji,tj->ti", rot[rows], hand - a["obj_trans"][rows])
         dist, _ = m.mesh.closest(local)
-        assert dist.max() < PALM_M + 0.01, sc       # the palm on the surface, within 1 cm
+        grip = gripping[rows]
+        assert dist[grip].max() < PALM_M + 0.01, sc  # gripping: the palm on the surface
+        touch = np.einsum("tji,tnj->tni", rot[rows], full.vertices[rows][:, skin[side]]
+                          - a["obj_trans"][rows, None])
+        assert m.mesh.closest(touch)[0].min(axis=1)[~grip].max() < TOUCH_M  # else touching
         cp = a["contact_points"][rows, k]
         np.testing.assert_allclose(np.linalg.norm(local - cp, axis=1), dist, atol=1e-4)
     assert np.isnan(a["contact_points"][~a["contacts"]]).all()
