@@ -8,11 +8,10 @@ It grows with the toolkit. Today:
 2. a simulated raw session (``forcekit sim``: procedural takes of carrying,
    pushing and pulling, 4 RGB-D cameras as images and MKV, the Xsens MVNX,
    ChArUco captures, ground truth), calibrated (``forcekit calibrate``) and
-   synchronised (``forcekit sync``), its objects tracked (``forcekit
-   track-objects``), and all three checked against the ground truth
-   (``evaluate-capture``);
-3. the session's ground-truth sequences as a processed dataset (standing in
-   for the tracking stages, which do not exist yet), split, exported to AMASS /
+   synchronised (``forcekit sync``), tracked (``forcekit track``: objects,
+   body fits, IMU fusion, labels), and all of it checked against the ground
+   truth (``evaluate-capture``);
+3. the tracked sequences as a processed dataset, split, exported to AMASS /
    USD / BVH, plotted and rendered;
 4. the benchmark's two reference methods scored on it, offline and online;
 5. with ``--release`` (the FORCE release or its sample): the ``body pose``
@@ -28,8 +27,6 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from core.atomic_io import atomic_save_npz
 from core.config import option
@@ -78,9 +75,7 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): body fitting, IMU fusion and labels "
-          "(the simulator's ground truth stands in for them), augmentation, trained baselines, "
-          "the server.")
+    print("      Not in the demo yet (later issues): augmentation, trained baselines, the server.")
     return 0 if ok else 1
 
 
@@ -121,21 +116,25 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
           f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
     steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
-    from processing.tracking.stage import TrackObjectsConfig, run_track_objects
+    from processing.tracking.body_stage import TrackConfig, run_track
 
-    tr = run_track_objects(TrackObjectsConfig(session=session))
+    tr = run_track(TrackConfig(session=session))
     ev = evaluate_capture(session)
-    fps = np.mean([t["tracking_fps"] for t in tr["summary"].values() if "tracking_fps" in t])
-    print(f"      objects tracked ({fps:.0f} fps): worst mean error "
-          f"{ev['object_translation_error_cm']:.2f} cm, "
-          f"{ev['object_rotation_error_deg']:.2f} deg (body tracking comes next)")
-    steps += [("object tracks", str(tr["report"].parent))]
+    print(f"      tracked in {sum(tr['seconds'].values()):.0f} s "
+          f"({', '.join(f'{k} {v:.0f} s' for k, v in tr['seconds'].items())}): object "
+          f"{ev['object_translation_error_cm']:.2f} cm / {ev['object_rotation_error_deg']:.2f} "
+          f"deg, body MPJPE {ev['body_mpjpe_cm']:.2f} cm after IMU fusion "
+          f"({ev['body_mpjpe_fit_only_cm']:.2f} cm fitted alone), contact F1 "
+          f"{ev['contact_f1']:.3f}, force error {ev['force_error_pct']:.1f} % "
+          "(worst take, against the ground truth)")
+    steps += [("object tracks, body fits, fused bodies", str(session / "tracked")),
+              ("tracking report + quality plot", str(tr["label"]["report"].parent))]
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():
             shutil.rmtree(data / sub)
-        shutil.copytree(session / "ground_truth" / sub, data / sub)
-    print(f"[3/4] processed dataset from the simulated ground truth (tracking stand-in): {data}")
+        shutil.copytree(session / "processed" / sub, data / sub)
+    print(f"[3/4] processed dataset tracked from the simulated session: {data}")
     steps.append(("simulated processed dataset", str(data)))
     _dataset_steps(data, out / "sim_render", steps, "sim")
     return not errors

@@ -290,18 +290,20 @@ def run_label(cfg: LabelConfig) -> dict:
     root = Path(cfg.out) if cfg.out else session / "processed"
     model = _model(cfg.model)
     table = _objects_table(session, doc)
-    todo, summary = {}, {}
+    todo, summary, labelled = {}, {}, {}
     for take in takes:
         target = root / dataset.SEQUENCES / f"{take.id}.npz"
         inputs = [_need(take.out / n, "label") for n in
                   ("fused.npz", "body_fit.npz", "object_track.npz")]
+        # every take is labelled (a second or so each): failed attempts take the largest
+        # force of their class over the whole session, resumed or not
+        labelled[take.id] = _label_take(session, doc, take, model, cfg, table)
         if _up_to_date(target, inputs, cfg.force):
             summary[take.id] = {"skipped": "up to date"}
         else:
-            todo[take.id] = _label_take(session, doc, take, model, cfg, table)
-    # failed attempts: the largest force of their action class over the session
+            todo[take.id] = labelled[take.id]
     class_max: dict[str, float] = {}
-    for r in todo.values():
+    for r in labelled.values():
         if r["outcome"] != "failed":
             a = r["info"]["action"]
             class_max[a] = max(class_max.get(a, 0.0),

@@ -1,0 +1,124 @@
+"""Body fitting, IMU fusion and labels on the simulated 3-take session against its
+ground truth (issue 7 targets), the processed sequences they write, and resuming."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from capture.evaluate import evaluate_capture
+from capture.sync import SyncConfig, run_sync
+from processing.tracking.body_stage import (
+    FitBodiesConfig,
+    FuseConfig,
+    LabelConfig,
+    TrackConfig,
+    run_fit_bodies,
+    run_fuse,
+    run_label,
+    run_track,
+)
+from schemas.processed import ProcessedSequence
+
+
+@pytest.fixture(scope="module")
+def tracked(calibrated_session):
+    run_sync(SyncConfig(session=calibrated_session))
+    res = run_track(TrackConfig(session=calibrated_session))
+    return calibrated_session, res
+
+
+def test_tracking_meets_its_targets(tracked):
+    session, _ = tracked
+    ev = evaluate_capture(session)
+    assert ev["body_mpjpe_cm"] < 3.0
+    assert ev["object_translation_error_cm"] < 1.5
+    assert ev["object_rotation_error_deg"] < 3.0
+    assert ev["contact_f1"] > 0.9
+    assert ev["force_error_pct"] < 15.0
+    for tid, b in ev["bodies"].items():  # fusion beats fitting alone, take by take
+        assert b["fused_mpjpe_cm"] < b["fit_mpjpe_cm"], tid
+        assert b["fused_jitter_m_s2"] < b["fit_jitter_m_s2"], tid
+
+
+def test_processed_sequences_validate_with_a_quality_record(tracked):
+    session, res = tracked
+    rep = json.loads((session / "processed" / "reports" / "tracking.json").read_text())
+    assert (session / "processed" / "reports" / "tracking.png").stat().st_size > 10_000
+    assert (session / "processed" / "manifest.json").is_file()
+    for tid in ("take_000", "take_001", "take_002"):
+        seq = ProcessedSequence.load(session / "processed" / "sequences" / f"{tid}.npz")
+        q = {k: seq[f"extra/quality/{k}"] for k in ("fit_residual_m", "object_fitness",
+                                                   "imu_orientation_error_deg",
+                                                   "sync_residual_ms", "valid")}
+        assert all(len(v) == seq.frames for v in q.values())
+        assert q["valid"].mean() > 0.95
+        assert np.nanmedian(q["fit_residual_m"]) < 0.025
+        assert np.nanmean(q["imu_orientation_error_deg"]) < 3.0
+        assert seq["poses"].shape[1] == 66 and str(seq["outcome"]) == "success"
+        assert rep["takes"][tid]["frames"] == seq.frames
+    push = json.loads((session / "takes" / "take_001" / "take.json").read_text())
+    prov = json.loads(str(ProcessedSequence.load(
+        session / "processed" / "sequences" / "take_001.npz")["provenance"]))
+    assert prov["config"]["force"]["eta"] == pytest.approx(push["friction"])  # measured
+
+
+def _fk(*args):
+    return [sys.executable, "-m", "forcekit", *args]
+
+
+def test_fit_bodies_resumes_after_sigkill(tracked, tmp_path):
+    session, _ = tracked
+    out = tmp_path / "tracked"
+    for tid in ("take_000", "take_001", "take_002"):
+        (out / tid).mkdir(parents=True)
+        shutil.copy(session / "tracked" / tid / "object_track.npz", out / tid)
+    first = out / "take_000" / "body_fit.npz"
+    proc = subprocess.Popen(_fk("fit-bodies", "--session", str(session), "--out", str(out)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 300
+        while not first.exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert first.exists(), "the first take was never written"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    for p in out.glob("*/body_fit.npz"):  # what was written is whole (atomic writes)
+        assert len(np.load(p)["frames"]) > 100
+    res = run_fit_bodies(FitBodiesConfig(session=session, out=out))
+    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    for tid in ("take_000", "take_001", "take_002"):
+        a = np.load(session / "tracked" / tid / "body_fit.npz")
+        b = np.load(out / tid / "body_fit.npz")
+        np.testing.assert_array_equal(a["frames"], b["frames"])
+        np.testing.assert_allclose(a["joints"], b["joints"], atol=1e-5)
+
+
+def test_fuse_and_label_resume_where_they_stopped(tracked, tmp_path):
+    session, _ = tracked
+    out = tmp_path / "tracked"
+    shutil.copytree(session / "tracked", out)
+    (out / "take_001" / "fused.npz").unlink()  # as if killed while fusing take_001
+    res = run_fuse(FuseConfig(session=session, out=out))
+    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    assert "frames" in res["summary"]["take_001"]
+    a = np.load(session / "tracked" / "take_001" / "fused.npz")
+    b = np.load(out / "take_001" / "fused.npz")
+    np.testing.assert_allclose(a["poses"], b["poses"], atol=1e-9)
+    data = tmp_path / "processed"
+    shutil.copytree(session / "processed", data)
+    (data / "sequences" / "take_002.npz").unlink()
+    res = run_label(LabelConfig(session=session, tracked=out, out=data))
+    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    a = np.load(session / "processed" / "sequences" / "take_002.npz")
+    b = np.load(data / "sequences" / "take_002.npz")
+    for key in ("joints", "contacts", "human_force", "obj_trans"):
+        np.testing.assert_allclose(a[key], b[key], atol=1e-5)
