@@ -154,11 +154,11 @@ record-oak: setup
 
 track-objects: setup
 	@test -n "$(SESSION)" || { echo "usage: make track-objects SESSION=dir (calibrated first)" >&2; exit 2; }
-	$(FK) track-objects --session $(SESSION)
+	$(FK) track-objects --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,)
 
 fit-bodies fuse-imu label track: setup
-	@test -n "$(SESSION)" || { echo "usage: make $@ SESSION=dir (calibrated and synced first) [FORCE=1]" >&2; exit 2; }
-	$(FK) $@ --session $(SESSION) $(if $(FORCE),--force,)
+	@test -n "$(SESSION)" || { echo "usage: make $@ SESSION=dir (calibrated and synced first) [WORKERS=n] [FORCE=1]" >&2; exit 2; }
+	$(FK) $@ --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }

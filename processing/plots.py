@@ -24,7 +24,8 @@ from schemas.processed import ACTION_NAMES
 ACTION_COLOURS = ("#9e9e9e", "#4caf50", "#2196f3", "#ff9800", "#e91e63")
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend."""
     mpl = require("matplotlib", "plots")
     mpl.use("Agg")
     import matplotlib.pyplot as plt
@@ -32,18 +33,19 @@ def _pyplot():
     return plt
 
 
-def _save(fig, out: Path) -> Path:
+def save_figure(fig, out: Path) -> Path:
+    """Write ``fig`` atomically (format from the suffix) and close it."""
     import io
 
     buf = io.BytesIO()
     fig.savefig(buf, format=out.suffix.lstrip(".") or "png", dpi=110, bbox_inches="tight")
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return atomic_write_bytes(out, buf.getvalue())
 
 
 def plot_timeline(seq: Sequence, out: str | Path) -> Path:
     """Force, resistance, contacts and action channels over time (PNG/SVG/PDF)."""
-    plt = _pyplot()
+    plt = pyplot()
     t = np.arange(seq.frames) / seq.fps
     fig, axes = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True,
                              gridspec_kw={"height_ratios": [2.2, 0.8, 1.4]})
@@ -65,7 +67,7 @@ def plot_timeline(seq: Sequence, out: str | Path) -> Path:
     axes[2].set_ylabel("action")
     axes[2].set_xlabel("time (s)")
     axes[2].legend(loc="upper right", ncol=5, fontsize=8)
-    return _save(fig, Path(out))
+    return save_figure(fig, Path(out))
 
 
 def com_shift(seq: Sequence) -> float | None:
@@ -106,7 +108,7 @@ def com_table(paths: list[Path]) -> list[dict]:
 def plot_com_vs_resistance(rows: list[dict], out: str | Path) -> Path:
     """Scatter of CoM shift (cm) against resistance (N) per action, with least-squares
     lines and Pearson r in the legend."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 5))
     for action, colour in zip(ACTION_NAMES[2:], ACTION_COLOURS[2:], strict=True):
         sel = [r for r in rows if r["action"] == action]
@@ -131,4 +133,4 @@ def plot_com_vs_resistance(rows: list[dict], out: str | Path) -> Path:
     ax.set_title("Centre-of-mass shift against resistance (x: failed attempts)")
     if ax.get_legend_handles_labels()[0]:
         ax.legend()
-    return _save(fig, Path(out))
+    return save_figure(fig, Path(out))

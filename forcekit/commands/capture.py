@@ -16,7 +16,6 @@ from capture.sync import SyncConfig, run_sync
 from core.atomic_io import atomic_write_json
 from core.config import option
 from forcekit.cli import Command
-from processing.tracking.stage import TrackObjectsConfig, run_track_objects
 
 
 def run_calibrate(cfg: CalibrateConfig) -> int:
@@ -104,20 +103,6 @@ def run_record_oak(cfg: RecordOakConfig) -> int:
     return 0
 
 
-def run_track_objects_command(cfg: TrackObjectsConfig) -> int:
-    res = run_track_objects(cfg)
-    for tid, t in res["summary"].items():
-        if "skipped" in t:
-            print(f"  {tid}: {t['skipped']}")
-            continue
-        print(f"  {tid}: {t['object_id']}, {t['valid']}/{t['frames']} frames tracked, "
-              f"fitness {t['mean_fitness']:.2f}, {len(t['reinitialised'])} (re)initialisation(s);"
-              f" segmentation {t['segmentation_fps']:.0f} fps, "
-              f"tracking {t['tracking_fps']:.0f} fps")
-    print(f"wrote {res['report']} and tracked/<take>/object_track.npz")
-    return 0
-
-
 COMMANDS = [
     Command(("calibrate",), CalibrateConfig, run_calibrate,
             "calibrate a session's rig: intrinsics, extrinsics (pose graph + bundle "
@@ -133,7 +118,4 @@ COMMANDS = [
     Command(("record", "oak"), RecordOakConfig, run_record_oak,
             "record colour + stereo depth from the connected OAK devices into the "
             "raw-session layout"),
-    Command(("track-objects",), TrackObjectsConfig, run_track_objects_command,
-            "track each take's object against its template (fused depth, ICP, "
-            "lost-track re-initialisation)"),
 ]

@@ -116,9 +116,9 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
           f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
     steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
-    from processing.tracking.body_stage import TrackConfig, run_track
+    from forcekit.commands.track import TrackConfig, run_track
 
-    tr = run_track(TrackConfig(session=session))
+    tr = run_track(TrackConfig(session=session, progress=False))
     ev = evaluate_capture(session)
     print(f"      tracked in {sum(tr['seconds'].values()):.0f} s "
           f"({', '.join(f'{k} {v:.0f} s' for k, v in tr['seconds'].items())}): object "
@@ -128,7 +128,7 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
           f"{ev['contact_f1']:.3f}, force error {ev['force_error_pct']:.1f} % "
           "(worst take, against the ground truth)")
     steps += [("object tracks, body fits, fused bodies", str(session / "tracked")),
-              ("tracking report + quality plot", str(tr["label"]["report"].parent))]
+              ("tracking report + quality plot", str(tr["label"]["tracking_report"].parent))]
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():

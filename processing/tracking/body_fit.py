@@ -33,6 +33,7 @@ import numpy as np
 
 from core.body import BodyModel
 from core.config import option
+from core.errors import CaptureError
 from core.mesh import ObjectMesh
 from core.optional import require
 from core.rotations import matrix_to_axis_angle
@@ -265,10 +266,7 @@ class BodyFitter:
         w_t = torch.tensor(w[k], dtype=f32)
 
         def pose():
-            c, s = torch.cos(yaw), torch.sin(yaw)
-            z, o = torch.zeros_like(c), torch.ones_like(c)
-            ry = torch.stack([c, z, s, z, o, z, -s, z, c]).reshape(3, 3)
-            root = matrix_to_axis_angle(ry @ root_imu)
+            root = matrix_to_axis_angle(rot_y(yaw[0]) @ root_imu)
             return (torch.cat([root[:, None], local], 1),)
 
         parents = torch.as_tensor(self.parents[1:])
@@ -345,7 +343,7 @@ def fit_bodies(clouds: list[np.ndarray], model: BodyModel, cfg: BodyFitConfig,
     pts, w = _sample(clouds, cfg.points, rng)
     fitter = BodyFitter(model, cfg)
     if imu_rot is None or imu_valid is None or not np.any(imu_valid):
-        raise ValueError("body fitting needs the suit's orientations on some frames")
+        raise CaptureError("body fitting", "the suit's orientations are needed on some frames")
     valid = np.asarray(imu_valid, bool) & (w.sum(1) > 50)
     # every frame borrows the suit rotations of the nearest frame that has them
     vidx = np.flatnonzero(valid)

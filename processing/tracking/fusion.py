@@ -84,10 +84,7 @@ def fuse(model: BodyModel, betas: np.ndarray, heading_rad: float, imu_rot: np.nd
     par = torch.as_tensor(parents[1:])
 
     def pose():
-        cos, sin = torch.cos(dpsi), torch.sin(dpsi)
-        z, o = torch.zeros_like(cos), torch.ones_like(cos)
-        r = torch.stack([cos, z, sin, z, o, z, -sin, z, cos], -1).reshape(t, 1, 3, 3)
-        glob = r @ g @ axis_angle_to_matrix(c)[None]
+        glob = rot_y(dpsi)[:, None] @ g @ axis_angle_to_matrix(c)[None]
         local = torch.cat([glob[:, :1], glob[:, par].transpose(-1, -2) @ glob[:, 1:]], 1)
         root_pos = pelvis + d0 + d
         return matrix_to_axis_angle(local).reshape(t, -1), root_pos - rest_pelvis

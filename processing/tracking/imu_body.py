@@ -16,8 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 from capture.readers.mvnx import WORLD_FROM_MVN
+from core.array_ns import as_array, namespace
 from core.errors import CaptureError
-from core.rotations import quat_to_matrix
+from core.rotations import axis_angle_to_matrix, quat_to_matrix
 
 SMPL_SEGMENTS = (
     "Pelvis", "LeftUpperLeg", "RightUpperLeg", "L5", "LeftLowerLeg", "RightLowerLeg", "T12",
@@ -67,11 +68,9 @@ def local_rotations(global_rot: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return out
 
 
-def rot_y(angle: np.ndarray | float) -> np.ndarray:
-    """(..., 3, 3) rotations by ``angle`` radians about +y."""
-    a = np.asarray(angle, np.float64)
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0], out[..., 0, 2], out[..., 2, 0], out[..., 2, 2] = c, s, -s, c
-    out[..., 1, 1] = 1.0
-    return out
+def rot_y(angle):
+    """(...,) radians (numpy or torch) -> (..., 3, 3) rotations about +y."""
+    a = as_array(angle)
+    xp = namespace(a)
+    z = xp.zeros_like(a)
+    return axis_angle_to_matrix(xp.stack([z, a, z], axis=-1))

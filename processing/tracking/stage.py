@@ -1,28 +1,38 @@
-"""``forcekit track-objects``: the object of every take tracked against its template.
+"""Stage ``track-objects``: the object of every take tracked against its template.
 
-Outputs ``<session>/tracked/<take>/object_track.npz``: ``device_time_us`` (T,),
+Per take, ``<tracked>/<take>/object_track.npz``: ``device_time_us`` (T,),
 ``world_from_object`` (T, 4, 4) in the calibrated world (NaN before the object is
-found), ``fitness`` (T,), ``rmse_m`` (T,), ``valid`` (T,) and ``reinitialised``
-(frames where the object was looked for again), plus ``tracked/objects.json``
-with per-take summaries. Takes whose output is newer than their inputs are
-skipped (``--force`` reruns them); every file is written atomically.
+found), ``fitness`` (T,), ``rmse_m`` (T,), ``valid`` (T,), ``reinitialised``
+(frames where the object was looked for again) and a JSON ``summary``; and
+``clouds.npz``, the fused foreground of every frame (``points`` (N, 3) float32,
+metres, calibrated world; frame k is ``points[offsets[k]:offsets[k + 1]]``),
+which body fitting reads instead of fusing the depth again. Run by
+:mod:`forcekit.runner` (skips up-to-date takes, resumes after a kill).
 """
 
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from core.atomic_io import atomic_save_npz, atomic_write_json
+from core.atomic_io import atomic_save_npz
 from core.config import option
-from core.errors import CaptureError
-from core.mesh import ObjectMesh
+from core.stage import WorkItem
 from processing.tracking.object_track import ObjectTrackConfig, track_object
 from processing.tracking.segment import fused_clouds, load_rig
+from processing.tracking.takes import (
+    SUMMARY_KEY,
+    object_mesh,
+    object_mesh_path,
+    session_doc,
+    session_takes,
+)
+
+OBJECT_TRACK = "object_track.npz"
+CLOUDS = "clouds.npz"
 
 
 @dataclass
@@ -30,61 +40,50 @@ class TrackObjectsConfig:
     """Configuration of ``forcekit track-objects``."""
 
     session: Path = option(help="raw session folder, calibrated")
-    out: Path | None = option(None, "output folder (default <session>/tracked)")
+    out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
-    force: bool = option(False, "rerun takes whose output is up to date")
+    workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
+    progress: bool = option(True, "show a progress bar", affects_output=False)
 
 
-def object_mesh(session: Path, doc: dict, object_id: str) -> ObjectMesh:
-    folder = session / doc.get("objects", "objects")
-    table = folder / "objects.json"
-    mesh = f"{object_id}.ply"
-    if table.is_file():
-        for row in json.loads(table.read_text()).get("objects", []):
-            if row.get("name") == object_id and row.get("mesh"):
-                mesh = row["mesh"]
-    path = folder / mesh
-    if not path.is_file():
-        raise CaptureError("object tracking", f"no template mesh for object '{object_id}'",
-                           file=path)
-    return ObjectMesh.load(path, object_id)
+def read_clouds(path: Path) -> list[np.ndarray]:
+    """The per-frame clouds of a ``clouds.npz``: T arrays (N_k, 3) float64, metres."""
+    with np.load(path, allow_pickle=False) as z:
+        pts, off = z["points"].astype(np.float64), z["offsets"]
+    return [pts[a:b] for a, b in zip(off[:-1], off[1:], strict=True)]
 
 
-def run_track_objects(cfg: TrackObjectsConfig) -> dict:
-    session = Path(cfg.session)
-    doc = json.loads((session / "session.json").read_text())
-    rig = load_rig(session)
-    out = Path(cfg.out) if cfg.out else session / "tracked"
-    background = session / doc.get("background", "background")
-    summary = {}
-    for take in doc["takes"]:
-        tid, tdir = take["take_id"], session / take["path"]
-        target = out / tid / "object_track.npz"
+class TrackObjectsStage:
+    name = "track-objects"
+    version = "2"
+
+    def plan(self, cfg: TrackObjectsConfig) -> list[WorkItem]:
+        session = Path(cfg.session)
+        rig = session / "calibrated" / "rig.json"
+        load_rig(session)  # a clear error before any work when uncalibrated
+        return [WorkItem(t.id, [t.dir / "take.json", rig, object_mesh_path(
+            session, t.doc["object_id"])], [t.out / OBJECT_TRACK, t.out / CLOUDS],
+            {"take": str(t.dir)}) for t in session_takes(session, cfg.out)]
+
+    def process(self, item: WorkItem, cfg: TrackObjectsConfig) -> None:
+        session = Path(cfg.session)
+        tdir = Path(item.params["take"])
         tdoc = json.loads((tdir / "take.json").read_text())
-        inputs = [tdir / "take.json", session / "calibrated" / "rig.json"]
-        if not cfg.force and target.is_file() and \
-                target.stat().st_mtime >= max(p.stat().st_mtime for p in inputs):
-            summary[tid] = {"skipped": "up to date"}
-            continue
-        mesh = object_mesh(session, doc, tdoc["object_id"])
-        t0 = time.perf_counter()
+        background = session / session_doc(session).get("background", "background")
         stamps, clouds = [], []
-        for _, t_us, pts in fused_clouds(tdir, rig, background, cfg.voxel_m):
+        for _, t_us, pts in fused_clouds(tdir, load_rig(session), background, cfg.voxel_m):
             stamps.append(t_us)
             clouds.append(pts)
-        t1 = time.perf_counter()
-        tr = track_object(clouds, mesh, ObjectTrackConfig())
-        t2 = time.perf_counter()
-        atomic_save_npz(target, {"device_time_us": np.array(stamps, np.int64),
-                                 "world_from_object": tr.poses, "fitness": tr.fitness,
-                                 "rmse_m": tr.rmse_m, "valid": tr.valid,
-                                 "reinitialised": np.array(tr.reinitialised, np.int64),
-                                 "object_id": tdoc["object_id"]})
-        n = len(clouds)
-        summary[tid] = {"object_id": tdoc["object_id"], "frames": n,
-                        "valid": int(tr.valid.sum()), "reinitialised": tr.reinitialised,
-                        "mean_fitness": round(float(np.mean(tr.fitness)), 4),
-                        "segmentation_fps": round(n / (t1 - t0), 2),
-                        "tracking_fps": round(n / (t2 - t1), 2)}
-    report = atomic_write_json(out / "objects.json", summary)
-    return {"report": report, "summary": summary}
+        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), ObjectTrackConfig())
+        summary = {"object_id": tdoc["object_id"], "frames": len(clouds),
+                   "valid": int(tr.valid.sum()), "reinitialised": tr.reinitialised,
+                   "mean_fitness": round(float(np.mean(tr.fitness)), 4)}
+        atomic_save_npz(item.outputs[1], {
+            "points": np.concatenate(clouds).astype(np.float32),
+            "offsets": np.cumsum([0] + [len(c) for c in clouds]).astype(np.int64)})
+        atomic_save_npz(item.outputs[0], {
+            "device_time_us": np.array(stamps, np.int64), "world_from_object": tr.poses,
+            "fitness": tr.fitness, "rmse_m": tr.rmse_m, "valid": tr.valid,
+            "reinitialised": np.array(tr.reinitialised, np.int64),
+            "object_id": tdoc["object_id"], SUMMARY_KEY: json.dumps(summary)})

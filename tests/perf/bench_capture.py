@@ -25,9 +25,16 @@ def run():
     t = time.perf_counter()
     run_calibration(CalibrateConfig(session=session, plot=False))
     calib_s = time.perf_counter() - t
-    from processing.tracking.stage import TrackObjectsConfig, run_track_objects
+    from forcekit.commands.track import run_track_objects
+    from processing.tracking.segment import fused_clouds, load_rig
+    from processing.tracking.stage import TrackObjectsConfig
 
-    track = run_track_objects(TrackObjectsConfig(session=session))["summary"]["take_000"]
+    t = time.perf_counter()
+    n = sum(1 for _ in fused_clouds(session / "takes" / "take_000", load_rig(session),
+                                    session / "background"))
+    seg_fps = n / (time.perf_counter() - t)
+    track = run_track_objects(TrackObjectsConfig(session=session, progress=False)
+                              )["summary"]["take_000"]
     errors = evaluate_capture(session)
     mkv = sorted((session / "takes" / "take_000" / "kinect").glob("*.mkv"))[0]
     t = time.perf_counter()
@@ -56,8 +63,9 @@ def run():
         {"figure": "that calibration: worst camera rotation error",
          "value": errors["camera_rotation_error_deg"], "unit": "deg", "target": "< 0.2 deg"},
         {"figure": "segmentation: fused foreground cloud of 4 cameras at --scale 0.5",
-         "value": track["segmentation_fps"], "unit": "frames/s"},
-        {"figure": "object tracking (ICP against the template)", "value": track["tracking_fps"],
+         "value": round(seg_fps, 2), "unit": "frames/s"},
+        {"figure": "track-objects (segmentation + ICP against the template)",
+         "value": track["fps"],
          "unit": "frames/s"},
         {"figure": "that tracking: mean object translation error",
          "value": errors["object_translation_error_cm"], "unit": "cm", "target": "< 1.5 cm"},

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from capture.evaluate import evaluate_capture
-from processing.tracking.stage import TrackObjectsConfig, run_track_objects
+from forcekit.commands.track import run_track_objects
+from processing.tracking.stage import TrackObjectsConfig
 
 
 @pytest.fixture(scope="module")

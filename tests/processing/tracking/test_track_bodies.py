@@ -14,16 +14,14 @@ import pytest
 
 from capture.evaluate import evaluate_capture
 from capture.sync import SyncConfig, run_sync
-from processing.tracking.body_stage import (
-    FitBodiesConfig,
-    FuseConfig,
-    LabelConfig,
+from forcekit.commands.track import (
     TrackConfig,
     run_fit_bodies,
     run_fuse,
     run_label,
     run_track,
 )
+from processing.tracking.body_stage import FitBodiesConfig, FuseConfig, LabelConfig
 from schemas.processed import ProcessedSequence
 
 
@@ -78,8 +76,9 @@ def test_fit_bodies_resumes_after_sigkill(tracked, tmp_path):
     out = tmp_path / "tracked"
     for tid in ("take_000", "take_001", "take_002"):
         (out / tid).mkdir(parents=True)
-        shutil.copy(session / "tracked" / tid / "object_track.npz", out / tid)
-    first = out / "take_000" / "body_fit.npz"
+        for name in ("object_track.npz", "clouds.npz"):
+            shutil.copy(session / "tracked" / tid / name, out / tid)
+    first = out / "take_000" / ".forcekit" / "fit-bodies" / "take_000.json"  # its stamp
     proc = subprocess.Popen(_fk("fit-bodies", "--session", str(session), "--out", str(out)),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
@@ -87,7 +86,7 @@ def test_fit_bodies_resumes_after_sigkill(tracked, tmp_path):
         deadline = time.time() + 300
         while not first.exists() and time.time() < deadline and proc.poll() is None:
             time.sleep(0.2)
-        assert first.exists(), "the first take was never written"
+        assert first.exists(), "the first take was never finished"
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -104,21 +103,21 @@ def test_fit_bodies_resumes_after_sigkill(tracked, tmp_path):
 
 def test_fuse_and_label_resume_where_they_stopped(tracked, tmp_path):
     session, _ = tracked
-    out = tmp_path / "tracked"
-    shutil.copytree(session / "tracked", out)
-    (out / "take_001" / "fused.npz").unlink()  # as if killed while fusing take_001
-    res = run_fuse(FuseConfig(session=session, out=out))
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    fused = session / "tracked" / "take_001" / "fused.npz"
+    shutil.copy(fused, kept / "fused.npz")
+    fused.unlink()  # as if killed while fusing take_001
+    res = run_fuse(FuseConfig(session=session))
     assert res["summary"]["take_000"] == {"skipped": "up to date"}
     assert "frames" in res["summary"]["take_001"]
-    a = np.load(session / "tracked" / "take_001" / "fused.npz")
-    b = np.load(out / "take_001" / "fused.npz")
+    a, b = np.load(kept / "fused.npz"), np.load(fused)
     np.testing.assert_allclose(a["poses"], b["poses"], atol=1e-9)
-    data = tmp_path / "processed"
-    shutil.copytree(session / "processed", data)
-    (data / "sequences" / "take_002.npz").unlink()
-    res = run_label(LabelConfig(session=session, tracked=out, out=data))
+    seq = session / "processed" / "sequences" / "take_002.npz"
+    shutil.copy(seq, kept / "take_002.npz")
+    seq.unlink()
+    res = run_label(LabelConfig(session=session))
     assert res["summary"]["take_000"] == {"skipped": "up to date"}
-    a = np.load(session / "processed" / "sequences" / "take_002.npz")
-    b = np.load(data / "sequences" / "take_002.npz")
+    a, b = np.load(kept / "take_002.npz"), np.load(seq)
     for key in ("joints", "contacts", "human_force", "obj_trans"):
         np.testing.assert_allclose(a[key], b[key], atol=1e-5)
