@@ -113,8 +113,8 @@ COMMANDS = [
             "the Xsens clock against the Kinect clock (offset, drift) from the motion both "
             "see; the suit's streams resampled onto the camera frames"),
     Command(("evaluate-capture",), EvaluateCaptureConfig, run_evaluate,
-            "compare calibration, sync and object tracking of a simulated session with its "
-            "ground truth"),
+            "compare calibration, sync, object and body tracking, contacts and forces of a "
+            "simulated session with its ground truth"),
     Command(("record", "oak"), RecordOakConfig, run_record_oak,
             "record colour + stereo depth from the connected OAK devices into the "
             "raw-session layout"),
