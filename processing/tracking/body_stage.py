@@ -227,17 +227,23 @@ def attempt_failed(object_track: dict, moved_m: float) -> bool:
     return bool(len(t)) and float(np.linalg.norm(t - t[:1], axis=1).max()) < moved_m
 
 
+def object_row(session: Path, take: Take) -> dict:
+    """The take's object in the session's table; it must have an action class."""
+    info = object_table(session).get(take.doc["object_id"])
+    if info is None or info.get("action") not in ("carry", "push_pull"):
+        raise CaptureError("label", f"take {take.id}: object '{take.doc['object_id']}' needs "
+                           "a row with 'action' carry or push_pull in the object table",
+                           file=objects_folder(session) / "objects.json")
+    return info
+
+
 def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) -> dict:
     """Labels and quality record of one take (before the failed-attempt force)."""
     fused = _load(take.out / FUSED)
     fit = _load(take.out / BODY_FIT)
     obj = _load(take.out / OBJECT_TRACK)
     f = fused["frames"]
-    info = object_table(session).get(take.doc["object_id"])
-    if info is None or "action" not in info:
-        raise CaptureError("label", f"object '{take.doc['object_id']}' has no row with an "
-                           "action class in the object table",
-                           file=objects_folder(session) / "objects.json")
+    info = object_row(session, take)
     wfo = obj["world_from_object"][f]
     ok = np.isfinite(wfo).all(axis=(1, 2))
     if not ok.any():
@@ -279,13 +285,13 @@ def class_maxima(cfg: LabelConfig) -> dict[str, float]:
     not fail, for the classes that have a failed attempt (they take it as their force)."""
     session = Path(cfg.session)
     takes = session_takes(session, cfg.tracked)
-    table = object_table(session)
+    action_of = {t.id: object_row(session, t)["action"] for t in takes}
     failed = {t.id: attempt_failed(_load(t.out / OBJECT_TRACK), cfg.moved_m) for t in takes}
-    needed = {table[t.doc["object_id"]]["action"] for t in takes if failed[t.id]}
+    needed = {action_of[t.id] for t in takes if failed[t.id]}
     out: dict[str, float] = {}
     model = _model(cfg.model) if needed else None
     for t in takes:
-        action = table[t.doc["object_id"]]["action"]
+        action = action_of[t.id]
         if action in needed and not failed[t.id]:
             force = label_take(session, t, model, cfg)["lab"].force
             out[action] = max(out.get(action, 0.0), float(np.linalg.norm(force, axis=1).max()))
@@ -301,14 +307,12 @@ class LabelStage:
 
     def plan(self, cfg: LabelConfig) -> list[WorkItem]:
         session = Path(cfg.session)
-        table = object_table(session)
         items = []
         for t in session_takes(session, cfg.tracked):
             item = _item(t, [t.out / FUSED, t.out / BODY_FIT, t.out / OBJECT_TRACK,
                              session / "synced" / "sync.json", t.dir / "take.json"],
                          processed_root(cfg) / dataset.SEQUENCES / f"{t.id}.npz")
-            action = table.get(t.doc["object_id"], {}).get("action")
-            item.params["class_max_N"] = self.class_max.get(action)
+            item.params["class_max_N"] = self.class_max.get(object_row(session, t)["action"])
             items.append(item)
         return items
 

@@ -121,3 +121,24 @@ def test_fuse_and_label_resume_where_they_stopped(tracked, tmp_path):
     a, b = np.load(kept / "take_002.npz"), np.load(seq)
     for key in ("joints", "contacts", "human_force", "obj_trans"):
         np.testing.assert_allclose(a[key], b[key], atol=1e-5)
+
+
+def test_an_object_that_never_moves_is_a_failed_attempt_with_the_class_maximum(tracked,
+                                                                                 tmp_path):
+    session, _ = tracked
+    out = tmp_path / "tracked"
+    shutil.copytree(session / "tracked", out)
+    path = out / "take_002" / "object_track.npz"  # the bag, carried: freeze it where found
+    z = dict(np.load(path))
+    z["world_from_object"] = np.repeat(z["world_from_object"][:1], len(z["valid"]), axis=0)
+    np.savez(path, **z)
+    res = run_label(LabelConfig(session=session, tracked=out, out=tmp_path / "processed"))
+    assert res["summary"]["take_002"]["outcome"] == "failed"
+    carried = np.load(tmp_path / "processed" / "sequences" / "take_000.npz")
+    failed = np.load(tmp_path / "processed" / "sequences" / "take_002.npz")
+    peak = np.linalg.norm(carried["human_force"], axis=1).max()
+    touching = failed["contacts"].any(axis=1)
+    assert touching.any()
+    np.testing.assert_allclose(np.linalg.norm(failed["human_force"][touching], axis=1), peak,
+                               rtol=1e-5)
+    np.testing.assert_allclose(failed["human_force"][~touching], 0.0)
