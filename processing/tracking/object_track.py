@@ -1,10 +1,17 @@
 """Object tracking against its template mesh.
 
-- **Initialisation** for an object resting upright on the floor (how takes
-  begin): the fused foreground is clustered (DBSCAN); every cluster no taller
-  and no wider than the object gets twelve yaw hypotheses (its horizontal
-  principal axis turned in steps of 30 degrees) at the floor, each refined by
-  ICP; the one with the most scene points on the template wins.
+- **Initialisation**, in this order:
+  - from annotated keypoints when given (three or more template points and
+    where they lie in the world in the first frame): their rigid fit (Kabsch),
+    refined by ICP;
+  - for an object resting upright on the floor (how takes begin): the fused
+    foreground is clustered (DBSCAN); every cluster no taller and no wider than
+    the object gets twelve yaw hypotheses (its horizontal principal axis turned
+    in steps of 30 degrees) at the floor, each refined by ICP; the one with the
+    most scene points on the template wins;
+  - when that finds nothing good (fitness under ``good_fitness``), global
+    registration: FPFH features of the scene and the template matched by
+    RANSAC (open3d), refined by ICP; the better of the two is kept.
 - **Tracking**: each frame's scene points near the predicted pose (constant
   velocity) are registered onto the template surface with point-to-plane ICP
   under a Tukey robust kernel (hands and arms on the object are outliers).
@@ -31,7 +38,10 @@ from core.optional import require
 class ObjectTrackConfig:
     """icp_distance_m : correspondence distance; crop_margin_m : scene points kept
     beyond the template's bounding sphere; min_fitness / max_rmse_m : lost-track
-    thresholds; max_jump_m / max_jump_deg : largest pose change from the prediction."""
+    thresholds; max_jump_m / max_jump_deg : largest pose change from the prediction;
+    samples : template points; good_fitness : below it the upright search is followed by
+    global registration (FPFH + RANSAC on ``feature_voxel_m`` voxels,
+    ``feature_tries`` seeded runs, the best after ICP)."""
 
     icp_distance_m: float = 0.03
     crop_margin_m: float = 0.08
@@ -40,6 +50,10 @@ class ObjectTrackConfig:
     max_jump_m: float = 0.15
     max_jump_deg: float = 30.0
     samples: int = 6000
+    good_fitness: float = 0.5
+    feature_voxel_m: float = 0.015
+    feature_tries: int = 8
+    seed: int = 0
 
 
 @dataclass
@@ -121,10 +135,9 @@ def upright_init(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrack
             w = np.eye(4)
             w[:3, :3] = _yaw(base + k * np.pi / 6)
             w[:3, 3] = [centre[0], ext[1] / 2, centre[1]]
-            t, fit, rmse = _icp(crop, template, np.linalg.inv(w), cfg.icp_distance_m)
-            t, fit, rmse = _icp(crop, template, t, cfg.icp_distance_m / 2)
+            pose, fit, rmse = _refine(crop, template, w, cfg)
             if best is None or (fit, -rmse) > (best[1], -best[2]):
-                best = (np.linalg.inv(t), fit, rmse)
+                best = (pose, fit, rmse)
     return best
 
 
@@ -142,9 +155,82 @@ def _angle_deg(r: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
 
 
-def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None
-                 ) -> ObjectTrack:
-    """Track through ``clouds`` (an iterable of (N, 3) world points per frame)."""
+def _refine(scene: np.ndarray, template, world_from_object: np.ndarray,
+            cfg: ObjectTrackConfig) -> tuple[np.ndarray, float, float]:
+    """The two ICP passes from a world_from_object guess: (pose, fitness, rmse)."""
+    t, fit, rmse = _icp(scene, template, np.linalg.inv(world_from_object), cfg.icp_distance_m)
+    t, fit, rmse = _icp(scene, template, t, cfg.icp_distance_m / 2)
+    return np.linalg.inv(t), fit, rmse
+
+
+def feature_init(scene: np.ndarray, template, cfg: ObjectTrackConfig
+                 ) -> tuple[np.ndarray, float, float] | None:
+    """Global registration of the template into ``scene`` (N, 3) world points: FPFH
+    features, RANSAC over their matches, ICP. world_from_object, fitness, rmse, or None."""
+    o3d = _o3d()
+    reg = o3d.pipelines.registration
+    v = cfg.feature_voxel_m
+    if len(scene) < 30:
+        return None
+
+    def features(cloud):
+        down = cloud.voxel_down_sample(v)
+        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * v, max_nn=30))
+        return down, reg.compute_fpfh_feature(
+            down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * v, max_nn=100))
+
+    src, f_src = features(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene)))
+    dst, f_dst = features(template)
+    best = None
+    for k in range(cfg.feature_tries):  # boxy objects match many ways: ICP picks
+        o3d.utility.random.seed(cfg.seed + k)
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            res = reg.registration_ransac_based_on_feature_matching(
+                src, dst, f_src, f_dst, False, 1.5 * v,
+                reg.TransformationEstimationPointToPoint(False), 3,
+                [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                 reg.CorrespondenceCheckerBasedOnDistance(1.5 * v)],
+                reg.RANSACConvergenceCriteria(100_000, 0.999))
+        guess = np.asarray(res.transformation)
+        if res.fitness == 0 or not np.isfinite(guess).all():
+            continue
+        found = _refine(scene, template, np.linalg.inv(guess), cfg)
+        if best is None or (found[1], -found[2]) > (best[1], -best[2]):
+            best = found
+    return best
+
+
+def keypoint_init(scene: np.ndarray, template, object_pts: np.ndarray,
+                  world_pts: np.ndarray, cfg: ObjectTrackConfig
+                  ) -> tuple[np.ndarray, float, float]:
+    """The rigid fit of annotated keypoints (object_pts, world_pts: (K >= 3, 3) metres, the
+    template's frame and the world), refined by ICP: world_from_object, fitness, rmse."""
+    a, b = np.asarray(object_pts, float), np.asarray(world_pts, float)
+    h = (a - a.mean(0)).T @ (b - b.mean(0))
+    r = _so3(h.T)
+    guess = np.eye(4)
+    guess[:3, :3] = r
+    guess[:3, 3] = b.mean(0) - r @ a.mean(0)
+    return _refine(scene, template, guess, cfg)
+
+
+def _initialise(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackConfig,
+                near: np.ndarray | None = None):
+    """Upright search, then global registration when that finds nothing good."""
+    found = upright_init(scene, mesh, template, cfg, near=near)
+    if found is None or found[1] < cfg.good_fitness:
+        crop = scene if near is None else scene[np.linalg.norm(scene - near, axis=1) < 1.0]
+        other = feature_init(crop, template, cfg)
+        if other is not None and (found is None or (other[1], -other[2]) > (found[1], -found[2])):
+            found = other
+    return found
+
+
+def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
+                 keypoints: tuple[np.ndarray, np.ndarray] | None = None) -> ObjectTrack:
+    """Track through ``clouds`` (an iterable of (N, 3) world points per frame);
+    ``keypoints``: (object points, world points), each (K >= 3, 3) metres, annotated in
+    the first frame."""
     cfg = cfg or ObjectTrackConfig()
     template = template_cloud(mesh, cfg.samples)
     radius = 0.5 * float(np.linalg.norm(mesh.extent)) + cfg.crop_margin_m
@@ -152,7 +238,10 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None
     prev = prev2 = None
     for k, scene in enumerate(clouds):
         if prev is None:
-            found = upright_init(scene, mesh, template, cfg)
+            if keypoints is not None and k == 0:
+                found = keypoint_init(scene, template, *keypoints, cfg)
+            else:
+                found = _initialise(scene, mesh, template, cfg)
             if found is None or found[1] < cfg.min_fitness:
                 poses.append(np.full((4, 4), np.nan))
                 fits.append(0.0)
@@ -169,15 +258,13 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None
             crop = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < radius]
             ok = len(crop) >= 30
             if ok:
-                t, fit, rmse = _icp(crop, template, np.linalg.inv(pred), cfg.icp_distance_m)
-                t, fit, rmse = _icp(crop, template, t, cfg.icp_distance_m / 2)
-                pose = np.linalg.inv(t)
+                pose, fit, rmse = _refine(crop, template, pred, cfg)
                 jump = np.linalg.norm(pose[:3, 3] - pred[:3, 3])
                 turn = _angle_deg(pose[:3, :3] @ pred[:3, :3].T)
                 ok = (fit >= cfg.min_fitness and rmse <= cfg.max_rmse_m and
                       jump <= cfg.max_jump_m and turn <= cfg.max_jump_deg)
             if not ok:
-                found = upright_init(scene, mesh, template, cfg, near=pred[:3, 3])
+                found = _initialise(scene, mesh, template, cfg, near=pred[:3, 3])
                 if found is not None and found[1] >= cfg.min_fitness:
                     pose, fit, rmse = found
                     reinit.append(k)

@@ -6,7 +6,10 @@ found), ``fitness`` (T,), ``rmse_m`` (T,), ``valid`` (T,), ``reinitialised``
 (frames where the object was looked for again) and a JSON ``summary``; and
 ``clouds.npz``, the fused foreground of every frame (``points`` (N, 3) float32,
 metres, calibrated world; frame k is ``points[offsets[k]:offsets[k + 1]]``),
-which body fitting reads instead of fusing the depth again. Run by
+which body fitting reads instead of fusing the depth again. A take.json may
+carry ``object_keypoints`` (``object``: template points, ``world``: where they lie
+in the calibrated world in the first frame; three or more) to start the track
+from. Run by
 :mod:`forcekit.runner` (skips up-to-date takes, resumes after a kill).
 """
 
@@ -20,6 +23,7 @@ import numpy as np
 
 from core.atomic_io import atomic_save_npz
 from core.config import option
+from core.errors import SchemaError
 from core.stage import WorkItem
 from processing.tracking.object_track import ObjectTrackConfig, track_object
 from processing.tracking.segment import fused_clouds, load_rig
@@ -56,7 +60,7 @@ def read_clouds(path: Path) -> list[np.ndarray]:
 
 class TrackObjectsStage:
     name = "track-objects"
-    version = "2"
+    version = "3"
 
     def plan(self, cfg: TrackObjectsConfig) -> list[WorkItem]:
         session = Path(cfg.session)
@@ -75,7 +79,17 @@ class TrackObjectsStage:
         for _, t_us, pts in fused_clouds(tdir, load_rig(session), background, cfg.voxel_m):
             stamps.append(t_us)
             clouds.append(pts)
-        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), ObjectTrackConfig())
+        keys = tdoc.get("object_keypoints")
+        keypoints = None
+        if keys is not None:
+            keypoints = (np.asarray(keys["object"], float), np.asarray(keys["world"], float))
+            if keypoints[0].shape != keypoints[1].shape or keypoints[0].shape[0] < 3:
+                raise SchemaError(tdir / "take.json", "object_keypoints", "as many world "
+                                  "points as object points, three or more",
+                                  f"{len(keypoints[0])} object and {len(keypoints[1])} world "
+                                  "points")
+        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), ObjectTrackConfig(),
+                          keypoints)
         summary = {"object_id": tdoc["object_id"], "frames": len(clouds),
                    "valid": int(tr.valid.sum()), "reinitialised": tr.reinitialised,
                    "mean_fitness": round(float(np.mean(tr.fitness)), 4)}
