@@ -19,7 +19,8 @@ from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import Trial
 from schemas import submission
 
-CONTROL_KEYS = ("trans", "actions", "obj_rot", "obj_trans", "contacts", "resistance")
+CONTROL_KEYS = ("trans", "root_orient", "actions", "obj_rot", "obj_trans", "contacts",
+                "resistance")
 
 
 @dataclass
@@ -28,8 +29,9 @@ class Episode:
 
     init_joints : (22, 3) metres, the first frame's joints (offline) or None
     control : offline ground-truth control signals, (T, ...) arrays keyed by
-        ``CONTROL_KEYS`` (root translation, action channels, object pose,
-        contacts, resistance); empty online
+        ``CONTROL_KEYS``: the root trajectory (translation (T, 3) m and orientation
+        (T, 3) axis-angle, world: SMPL's ``trans`` and global orientation), action
+        channels, object pose, contacts, resistance; empty online
     trial : the online trial, or None
     """
 
@@ -72,7 +74,8 @@ def offline_episode(seq: TestSequence) -> Episode:
     return Episode(seq.name, "offline", seq.fps, seq.frames, str(seq["obj_id"]),
                    np.asarray(seq["joints"][0], dtype=np.float64),
                    np.asarray(seq["poses"][0], dtype=np.float64),
-                   {k: np.asarray(seq[k]) for k in CONTROL_KEYS})
+                   {**{k: np.asarray(seq[k]) for k in CONTROL_KEYS if k != "root_orient"},
+                    "root_orient": np.asarray(seq["poses"][:, :3])})
 
 
 def online_episode(trial: Trial) -> Episode:

@@ -2,7 +2,8 @@
 
 Offline
     The test split's sequences with their ground-truth control signals (root
-    trajectory, action channels, object pose, resistance); the method
+    trajectory: translation and orientation; action channels, object pose, contacts,
+    resistance); the method
     synthesises the poses frame by frame. Scored against the ground truth.
 Online
     120 trials with fixed seeds: 10 object configurations (the dataset's
