@@ -1,2 +1,4 @@
-"""The four methods of the FORCE comparison (FORCE, NSM, SAMP, InterDiff):
-features, training, prediction (the baselines issue builds them)."""
+"""The methods that ship with the benchmark: FORCE (MNet + CNet), its ablations, NSM,
+SAMP (and the FORCE paper's NSM+ / SAMP+) and InterDiff — features, networks,
+training, checkpoints, autoregressive rollout and the benchmark's controller
+interface (see :mod:`baselines.methods`)."""

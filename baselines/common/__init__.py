@@ -1,0 +1,1 @@
+"""Parts the baselines share: features, phase, mixture of experts, training, rollout."""

@@ -1,0 +1,148 @@
+"""A trained method (networks, normalisation statistics, what it was trained on)
+and its checkpoint file.
+
+A checkpoint is a ``torch.save`` archive of tensors, numbers and JSON strings
+only, read back with ``weights_only=True`` (no pickled code runs). It records
+the method's settings, the training settings, the training data's hash and the
+code version.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from baselines.common.features import input_layout, output_layout
+from baselines.common.moe import MixtureOfExperts
+from baselines.common.phase import PeriodicAutoencoder
+from baselines.methods import MethodSpec
+from baselines.networks import ContactVAE, MotionCVAE, WindowDiffusion
+from core.atomic_io import atomic_path
+from core.errors import SchemaError
+
+FORMAT = "forcekit.baseline/1"
+
+
+@dataclass
+class Stats:
+    """Per-dimension mean and standard deviation (float32 numpy)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def of(cls, values: np.ndarray) -> Stats:
+        std = values.std(axis=0)
+        return cls(values.mean(axis=0).astype(np.float32),
+                   np.where(std < 1e-4, 1.0, std).astype(np.float32))
+
+    def norm(self, v):
+        if isinstance(v, torch.Tensor):
+            return (v - torch.from_numpy(self.mean)) / torch.from_numpy(self.std)
+        return (v - self.mean) / self.std
+
+    def denorm(self, v):
+        if isinstance(v, torch.Tensor):
+            return v * torch.from_numpy(self.std) + torch.from_numpy(self.mean)
+        return v * self.std + self.mean
+
+
+def build_motion_net(spec: MethodSpec) -> torch.nn.Module:
+    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+    gate = list(range(lin["phase"].start, lin["phase"].stop))
+    if spec.family == "moe":
+        return MixtureOfExperts(lin.size, lout.size, gate, spec.experts, spec.hidden,
+                                spec.gate_hidden)
+    if spec.family == "cvae":
+        return MotionCVAE(lin.size, lout.size, gate, spec.experts, spec.hidden, spec.latent)
+    if spec.family == "diffusion":
+        return WindowDiffusion(lin.size, lout.size, spec.window, spec.diffusion_steps,
+                               spec.hidden)
+    raise ValueError(spec.family)
+
+
+@dataclass
+class Bundle:
+    """A trained method, ready to run."""
+
+    spec: MethodSpec
+    net: torch.nn.Module
+    pae: PeriodicAutoencoder
+    x_stats: Stats
+    y_stats: Stats
+    rest_pose: np.ndarray
+    """(22, 3) metres, root frame: the mean first-frame pose of the training data"""
+    capacity: dict[str, float]
+    """largest human force (N) per action class in the training data"""
+    cnet: ContactVAE | None = None
+    cnet_stats: dict[str, Stats] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+    """training settings, data hash, code version, loss history"""
+
+    def eval(self) -> Bundle:
+        for m in (self.net, self.pae, self.cnet):
+            if m is not None:
+                m.eval()
+        return self
+
+
+def _stats_tensors(prefix: str, s: Stats) -> dict[str, torch.Tensor]:
+    return {f"{prefix}.mean": torch.from_numpy(s.mean), f"{prefix}.std": torch.from_numpy(s.std)}
+
+
+def save(bundle: Bundle, path: str | Path) -> Path:
+    """Write ``bundle`` to ``path`` atomically."""
+    tensors = {**_stats_tensors("x", bundle.x_stats), **_stats_tensors("y", bundle.y_stats),
+               "rest_pose": torch.from_numpy(np.asarray(bundle.rest_pose, np.float32))}
+    for k, s in bundle.cnet_stats.items():
+        tensors.update(_stats_tensors(f"cnet.{k}", s))
+    doc = {"format": FORMAT, "method": bundle.spec.name, "spec": json.dumps(asdict(bundle.spec)),
+           "capacity": json.dumps(bundle.capacity), "info": json.dumps(bundle.info),
+           "net": bundle.net.state_dict(), "pae": bundle.pae.state_dict(),
+           "cnet": {} if bundle.cnet is None else bundle.cnet.state_dict(),
+           "cnet_stats": json.dumps(sorted(bundle.cnet_stats)), "tensors": tensors}
+    with atomic_path(path) as tmp:
+        torch.save(doc, tmp)
+    return Path(path)
+
+
+def load(path: str | Path, expect_method: str | None = None) -> Bundle:
+    """Read a checkpoint (no code runs: ``weights_only``); ``expect_method`` checks the
+    method it was trained for."""
+    path = Path(path)
+    if not path.is_file():
+        raise SchemaError(path, None, "a baseline checkpoint", "no such file")
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 (any unreadable archive)
+        raise SchemaError(path, None, "a torch checkpoint of tensors", f"unreadable: {exc}"
+                          ) from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise SchemaError(path, "format", FORMAT, repr(doc.get("format") if isinstance(
+            doc, dict) else type(doc).__name__))
+    if expect_method is not None and doc["method"] != expect_method:
+        raise SchemaError(path, "method", f"a checkpoint of {expect_method!r}",
+                          f"one of {doc['method']!r}")
+    spec = MethodSpec(**json.loads(doc["spec"]))
+    net = build_motion_net(spec)
+    net.load_state_dict(doc["net"])
+    pae = PeriodicAutoencoder()
+    pae.load_state_dict(doc["pae"])
+    t = doc["tensors"]
+
+    def stats(prefix):
+        return Stats(t[f"{prefix}.mean"].numpy(), t[f"{prefix}.std"].numpy())
+
+    cnet = None
+    cnet_stats = {}
+    if doc["cnet"]:
+        cnet = ContactVAE()
+        cnet.load_state_dict(doc["cnet"])
+        cnet_stats = {k: stats(f"cnet.{k}") for k in json.loads(doc["cnet_stats"])}
+    return Bundle(spec, net, pae, stats("x"), stats("y"), t["rest_pose"].numpy().astype(
+        np.float64), json.loads(doc["capacity"]), cnet, cnet_stats,
+        json.loads(doc["info"])).eval()

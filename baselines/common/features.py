@@ -1,0 +1,235 @@
+"""Network inputs and outputs, built the same way from ground truth (training) and
+from a rollout's state (run time).
+
+Every vector is in the character's root frame at its frame (:mod:`.frames`):
+metres, y up; velocities in m/s; forces in newtons. A 13-sample window covers
+frames ``t-30 .. t+30`` in steps of 5 (as the FORCE paper).
+
+Inputs at frame t (``input_layout``)
+    pose        joints (22 x 3) and joint velocities (22 x 3)
+    trajectory  13 samples x (position x/z, direction sin/cos, 5 action channels)
+    object      object position (3) and rotation (6D forward/up) — the goal
+    geometry    8x8x8 voxels over the object's box: occupancy (512) and
+                root-to-voxel vectors (512 x 3) — 2048 values; object position
+                and voxel vectors are capped at ``SENSOR_M`` (an interaction
+                sensor's range, as NSM's)
+    phase       4 phase channels x (A sin, A cos)
+    physics     human force at the 13 samples (13 x 3), resistance (1), binary
+                hand contacts at the 13 samples (13 x 2); which of these a method
+                sees is its ``physics`` mode
+Outputs for frame t+1 (``output_layout``)
+    pose, root update (x/z in frame t, yaw change), future trajectory (6 samples
+    x position/direction in frame t+1), joints in the object frame, object pose,
+    phase; with physics also the force and contacts at t+1 and 6 future samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from baselines.common.frames import direction, to_root, wrap, yaw_matrix
+from core.rotations import matrix_to_rot6d
+
+OFFSETS = np.arange(-30, 31, 5)
+FUTURE = OFFSETS[OFFSETS > 0]
+NOW = int(np.flatnonzero(OFFSETS == 0)[0])
+VOXELS = 8
+J = 22
+PHASE_DIM = 8
+SENSOR_M = 2.0
+"""object position and root-to-voxel vectors are capped at this length (m)"""
+PHYSICS_MODES = ("none", "full", "no-resistance", "resistance-contacts")
+"""none: no physics; full: force + resistance + contacts (FORCE); no-resistance: force +
+contacts; resistance-contacts: resistance + contacts without force (NSM+, SAMP+)."""
+
+
+class Layout:
+    """Named consecutive slices of a feature vector."""
+
+    def __init__(self, parts: list[tuple[str, int]]):
+        self.parts = parts
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for name, size in parts:
+            self.slices[name] = slice(start, start + size)
+            start += size
+        self.size = start
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.slices
+
+    def assemble(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """values : name -> (B, size) arrays  ->  (B, self.size) float32."""
+        return np.concatenate([np.asarray(values[n], np.float32).reshape(len(values[n]), -1)
+                               for n, _ in self.parts], axis=1)
+
+
+def has_force(physics: str) -> bool:
+    return physics in ("full", "no-resistance")
+
+
+def has_contacts(physics: str) -> bool:
+    return physics != "none"
+
+
+def input_layout(physics: str) -> Layout:
+    parts = [("pose", 2 * J * 3), ("trajectory", len(OFFSETS) * 9), ("object", 9),
+             ("geometry", VOXELS ** 3 * 4), ("phase", PHASE_DIM)]
+    if has_force(physics):
+        parts.append(("force", len(OFFSETS) * 3))
+    if physics in ("full", "resistance-contacts"):
+        parts.append(("resistance", 1))
+    if has_contacts(physics):
+        parts.append(("contacts", len(OFFSETS) * 2))
+    return Layout(parts)
+
+
+def output_layout(physics: str) -> Layout:
+    parts = [("pose", 2 * J * 3), ("root", 3), ("future", len(FUTURE) * 4),
+             ("object_joints", J * 3), ("object", 9), ("phase", PHASE_DIM)]
+    if has_force(physics):
+        parts.append(("force", (1 + len(FUTURE)) * 3))
+    if has_contacts(physics):
+        parts.append(("contacts", (1 + len(FUTURE)) * 2))
+    return Layout(parts)
+
+
+@dataclass
+class Geometry:
+    """An object's voxel sensor. centres : (512, 3) metres, object frame (the box's
+    8x8x8 cell centres, 10 % margin); occupancy : (512,) 1 inside the object."""
+
+    centres: np.ndarray
+    occupancy: np.ndarray
+
+
+def object_geometry(extent: np.ndarray, sdf) -> Geometry:
+    """extent : (3,) the mesh's box size (m); sdf : a callable (N, 3) -> (N,) signed
+    distance (m, negative inside) in the object frame (``DistanceField.query``)."""
+    half = 0.55 * np.asarray(extent, dtype=np.float64)
+    axes = [(np.arange(VOXELS) + 0.5) / VOXELS * 2 * h - h for h in half]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return Geometry(centres, (np.asarray(sdf(centres)) < 0).astype(np.float32))
+
+
+@dataclass
+class Tracks:
+    """Per-episode time series the features read, batched: B episodes, T frames
+    (padded to the longest; ``length`` (B,) the real frame counts).
+
+    origin (B, T, 3) root on the floor, world; yaw (B, T) facing, radians;
+    joints (B, T, 22, 3) world; actions (B, T, 5); force (B, T, 3) N world;
+    contacts (B, T, 2) 0/1; resistance (B, T) N; phase (B, T, 8);
+    obj_trans (B, T, 3) world; obj_rot (B, T, 3, 3) object to world;
+    geometry: one per episode.
+    """
+
+    origin: np.ndarray
+    yaw: np.ndarray
+    joints: np.ndarray
+    actions: np.ndarray
+    force: np.ndarray
+    contacts: np.ndarray
+    resistance: np.ndarray
+    phase: np.ndarray
+    obj_trans: np.ndarray
+    obj_rot: np.ndarray
+    length: np.ndarray
+    fps: np.ndarray
+    geometry: list[Geometry]
+    velocity: np.ndarray | None = None
+    """(B, T, 22, 3) m/s world joint velocities, where known (a rollout's own predicted
+    velocities); None: finite differences of ``joints``"""
+
+
+def sensed(vectors: np.ndarray) -> np.ndarray:
+    """Root-to-object vectors (..., 3) as the character senses them: length capped at
+    SENSOR_M (direction kept), so a far object looks like one at the sensor's edge
+    rather than like nothing in the training data."""
+    n = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    return vectors * np.minimum(1.0, SENSOR_M / np.maximum(n, 1e-9))
+
+
+def _rotate(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """World vectors (B, ..., 3) into root frames of yaw (B,) (rotation only)."""
+    r = yaw_matrix(yaw).reshape((len(yaw),) + (1,) * (vectors.ndim - 2) + (3, 3))
+    return np.einsum("...ji,...j->...i", r, vectors)
+
+
+def _samples(t: np.ndarray, length: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    return np.clip(t[:, None] + offsets[None], 0, length[:, None] - 1)
+
+
+def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
+                 layout: Layout | None = None) -> np.ndarray:
+    """Inputs at frames ``t`` (N,) of episodes ``ep`` (N,) -> (N, Din) float32."""
+    layout = layout or input_layout(physics)
+    o, yw = tr.origin[ep, t], tr.yaw[ep, t]
+    jt = tr.joints[ep, t]
+    if tr.velocity is None:
+        vel = (jt - tr.joints[ep, np.maximum(t - 1, 0)]) * tr.fps[ep][:, None, None]
+    else:
+        vel = tr.velocity[ep, t]
+    vals = {"pose": np.concatenate([to_root(jt, o, yw).reshape(len(t), -1),
+                                    _rotate(vel, yw).reshape(len(t), -1)], axis=1)}
+    s = _samples(t, tr.length[ep], OFFSETS)
+    e2 = ep[:, None]
+    pos = to_root(tr.origin[e2, s], o, yw)[..., [0, 2]]
+    vals["trajectory"] = np.concatenate([pos, direction(tr.yaw[e2, s], yw),
+                                         tr.actions[e2, s]], axis=-1)
+    ot, orot = tr.obj_trans[ep, t], tr.obj_rot[ep, t]
+    rel_rot = np.einsum("nji,njk->nik", yaw_matrix(yw), orot)
+    vals["object"] = np.concatenate([sensed(to_root(ot[:, None], o, yw)[:, 0]),
+                                     matrix_to_rot6d(rel_rot)], axis=1)
+    centres = np.stack([tr.geometry[e].centres for e in ep])
+    occ = np.stack([tr.geometry[e].occupancy for e in ep])
+    world = np.einsum("nij,nvj->nvi", orot, centres) + ot[:, None]
+    vals["geometry"] = np.concatenate([occ, sensed(to_root(world, o, yw)).reshape(len(t), -1)],
+                                      1)
+    vals["phase"] = tr.phase[ep, t]
+    if "force" in layout:
+        vals["force"] = _rotate(tr.force[e2, s], yw)
+    if "resistance" in layout:
+        vals["resistance"] = tr.resistance[ep, t][:, None]
+    if "contacts" in layout:
+        vals["contacts"] = tr.contacts[e2, s]
+    return layout.assemble(vals)
+
+
+def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
+                  layout: Layout | None = None) -> np.ndarray:
+    """Targets for frame t+1 given frame t (``t`` < length - 1) -> (N, Dout) float32."""
+    layout = layout or output_layout(physics)
+    n = len(t)
+    t1 = t + 1
+    o0, y0 = tr.origin[ep, t], tr.yaw[ep, t]
+    o1, y1 = tr.origin[ep, t1], tr.yaw[ep, t1]
+    j1, j0 = tr.joints[ep, t1], tr.joints[ep, t]
+    fps = tr.fps[ep]
+    vals = {"pose": np.concatenate([to_root(j1, o1, y1).reshape(n, -1),
+                                    (_rotate(j1 - j0, y1) * fps[:, None, None]).reshape(n, -1)],
+                                   axis=1)}
+    step = to_root(o1[:, None], o0, y0)[:, 0, [0, 2]]
+    vals["root"] = np.concatenate([step * fps[:, None], wrap(y1 - y0)[:, None] * fps[:, None]],
+                                  axis=1)
+    s = _samples(t1, tr.length[ep], FUTURE)
+    e2 = ep[:, None]
+    vals["future"] = np.concatenate([to_root(tr.origin[e2, s], o1, y1)[..., [0, 2]],
+                                     direction(tr.yaw[e2, s], y1)], axis=-1)
+    ot, orot = tr.obj_trans[ep, t1], tr.obj_rot[ep, t1]
+    vals["object_joints"] = np.einsum("nji,nkj->nki", orot, j1 - ot[:, None]).reshape(n, -1)
+    rel_rot = np.einsum("nji,njk->nik", yaw_matrix(y1), orot)
+    vals["object"] = np.concatenate([to_root(ot[:, None], o1, y1)[:, 0],
+                                     matrix_to_rot6d(rel_rot)], axis=1)
+    vals["phase"] = tr.phase[ep, t1]
+    s1 = np.concatenate([t1[:, None], s], axis=1)
+    if "force" in layout:
+        vals["force"] = _rotate(tr.force[e2, s1], y1)
+    if "contacts" in layout:
+        vals["contacts"] = tr.contacts[e2, s1]
+    return layout.assemble(vals)

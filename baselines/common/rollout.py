@@ -1,0 +1,450 @@
+"""Autoregressive rollout of a trained method over benchmark episodes, batched, and
+the benchmark's controller interface on top of it.
+
+Every step builds the inputs of frame t from the rollout's own history (pose,
+facing, phase, predicted force) and the episode's control signals, runs the
+network, and writes frame t+1:
+
+- offline: the root follows the ground-truth root trajectory (translation, and the
+  facing of the root orientation); pose and phase are the method's. The object
+  the method sees is the given one; the object trajectory it submits is its own
+  prediction, moved only while the hands touch it (and, for methods with the
+  physics encoding, while the predicted force, capped at the strongest force in
+  the training data, overcomes the resistance);
+- online: a task planner (approach the object, then carry / push / pull it) gives
+  the trajectory and action channels; the root moves by the predicted root update
+  blended half and half with the planned path (as NSM blends the user's control);
+  the object moves by the same rule as above, else stays (or falls back to rest).
+
+FORCE's contact network samples the hand contact points once the person nears the
+object, and arm IK makes the wrists meet them. InterDiff's interaction correction
+pushes joints out of the object and puts hands that nearly touch it onto it.
+All sampling noise is per episode (seeded by the episode's name), so batching does
+not change the result.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from baselines.common.checkpoint import Bundle
+from baselines.common.data import MODEL_FPS, geometry_for, interp, nearest, resample_times
+from baselines.common.features import (
+    FUTURE,
+    Tracks,
+    build_inputs,
+    has_contacts,
+    has_force,
+    input_layout,
+    output_layout,
+)
+from baselines.common.frames import from_root, orient_yaw, yaw_matrix
+from baselines.common.ik import ARMS, reach
+from baselines.common.phase import windows_for
+from benchmark.controller import Episode, Step
+from benchmark.data import Dataset
+from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+TOUCH_M = 0.15
+"""a wrist this close to the object's surface can move it (the palm lies ~8 cm on)"""
+PALM_M = 0.07
+"""wrist target: the contact point moved this far towards the shoulder"""
+NEAR_M = 1.2
+"""contacts are sampled and IK engages within this distance of the object's box"""
+MAX_OBJ_SPEED = 2.0
+FALL_M_S = 2.0
+INPUT_CLIP = 5.0
+CONTROL_BLEND = 0.5
+"""online: share of the planned path in each root update (NSM's trajectory blending)"""
+IDLE, WALK, CARRY, PUSH, PULL = range(5)
+DEFAULT_SPEEDS = {WALK: 0.5, CARRY: 0.3, PUSH: 0.5, PULL: 0.5}
+"""m/s, where a checkpoint does not record its data's median speed per action"""
+ACTION_INDEX = {"carry": CARRY, "push": PUSH, "pull": PULL}
+
+
+@dataclass
+class _Episode:
+    ep: Episode
+    frames: int
+    hands: tuple[int, ...]
+    action: str
+    rest_h: float
+    half: float
+    field: object
+    rng: np.random.Generator
+    ctrl: dict | None = None
+    contact_points: np.ndarray | None = None
+    mode: str = "approach"
+    interact_yaw: float = 0.0
+    interact_t: int = 0
+
+
+def _seed(seed: int, name: str) -> int:
+    return (seed * 1_000_003 + zlib.crc32(name.encode())) % (2 ** 32)
+
+
+def surface_distance(field, points: np.ndarray) -> np.ndarray:
+    """Unsigned distance (m) of object-frame points (N, 3) to the object's surface, from
+    its distance field (beyond the field's box: box distance plus the edge value)."""
+    lo, hi = field.bounds
+    clamped = np.clip(points, lo, hi)
+    return np.abs(field.query(clamped)) + np.linalg.norm(points - clamped, axis=-1)
+
+
+class Rollout:
+    """Runs a trained method on episodes in batches."""
+
+    def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True):
+        self.b = bundle
+        self.spec = bundle.spec
+        self.ds = dataset
+        self.seed = seed
+        self.ik = ik and bundle.cnet is not None
+        self.lin, self.lout = input_layout(self.spec.physics), output_layout(self.spec.physics)
+        self.table = {o["name"]: o["action"] for o in dataset.object_table()["objects"]}
+        # the planner commands the root speeds the training data shows per action
+        speeds = {int(k): v for k, v in bundle.info.get("speeds", {}).items()}
+        self.speed = {a: speeds.get(a, d) for a, d in DEFAULT_SPEEDS.items()}
+
+    # ------------------------------------------------------------------ network
+    @torch.no_grad()
+    def predict(self, x: np.ndarray, eps: list[_Episode]) -> np.ndarray:
+        # a state far outside the training data (z-score beyond INPUT_CLIP) is clipped to
+        # its edge, so that one odd frame cannot run the rollout away
+        xn = torch.from_numpy(np.clip(self.b.x_stats.norm(x), -INPUT_CLIP, INPUT_CLIP
+                                      ).astype(np.float32))
+        net = self.b.net
+        if self.spec.family == "moe":
+            yn = net(xn)
+        elif self.spec.family == "cvae":
+            z = np.stack([e.rng.standard_normal(net.latent) for e in eps]).astype(np.float32)
+            yn = net.decode(xn, torch.from_numpy(z))
+        else:
+            d = net.window * net.n_out
+            noise = np.stack([e.rng.standard_normal(d) for e in eps]).astype(np.float32)
+            yn = net.sample(xn, torch.from_numpy(noise), self.spec.sample_steps)[:, :net.n_out]
+        return self.b.y_stats.denorm(yn.numpy()).astype(np.float64)
+
+    # ------------------------------------------------------------------ set-up
+    def _episode(self, ep: Episode) -> _Episode:
+        mesh = self.ds.object_mesh(ep.object)
+        ext = mesh.extent
+        rng = np.random.default_rng(_seed(self.seed, ep.name))
+        if ep.protocol == "online":
+            tr = ep.trial
+            hands = {"both": (0, 1), "left": (0,), "right": (1,)}[tr.hands]
+            return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
+                            0.5 * max(ext[0], ext[2]), self.ds.distance_field(ep.object), rng)
+        times = resample_times(ep.frames, ep.fps)
+        c = ep.control
+        ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
+                                                          "resistance")}
+        ctrl["obj_rot"] = nearest(axis_angle_to_matrix(np.asarray(c["obj_rot"], np.float64)),
+                                  ep.fps, times)
+        ctrl["contacts"] = nearest(np.asarray(c["contacts"], np.float64), ep.fps, times)
+        ctrl["yaw"] = interp(orient_yaw(c["root_orient"]), ep.fps, times)
+        act = np.asarray(c["actions"])[:, 2:].sum(axis=0)
+        action = ("carry", "push", "pull")[int(np.argmax(act))]
+        return _Episode(ep, len(times), (0, 1), action, 0.5 * ext[1], 0.5 * max(ext[0], ext[2]),
+                        self.ds.distance_field(ep.object), rng, ctrl)
+
+    def _tracks(self, eps: list[_Episode]) -> tuple[Tracks, np.ndarray, np.ndarray]:
+        n = len(eps)
+        t = max(e.frames for e in eps)
+        tr = Tracks(origin=np.zeros((n, t, 3)), yaw=np.zeros((n, t)),
+                    joints=np.zeros((n, t, 22, 3)), actions=np.zeros((n, t, 5)),
+                    force=np.zeros((n, t, 3)), contacts=np.zeros((n, t, 2)),
+                    resistance=np.zeros((n, t)), phase=np.zeros((n, t, 8)),
+                    obj_trans=np.zeros((n, t, 3)), obj_rot=np.tile(np.eye(3), (n, t, 1, 1)),
+                    length=np.array([e.frames for e in eps]), fps=np.full(n, MODEL_FPS),
+                    geometry=[geometry_for(self.ds, e.ep.object) for e in eps],
+                    velocity=np.zeros((n, t, 22, 3)))
+        sub_trans, sub_rot = np.zeros((n, t, 3)), np.tile(np.eye(3), (n, t, 1, 1))
+        still = windows_for(np.repeat(self.b.rest_pose[None], 61, 0), np.zeros((61, 3)),
+                            np.zeros(61), MODEL_FPS, np.array([30]))
+        phase0 = self.b.pae.features(torch.from_numpy(still)).detach().numpy()[0]
+        for i, e in enumerate(eps):
+            tr.phase[i, 0] = phase0
+            if e.ctrl is not None:
+                c = e.ctrl
+                j0 = np.asarray(e.ep.init_joints, np.float64)
+                offset = j0[0] - c["trans"][0]
+                org = c["trans"] + offset
+                org[:, 1] = 0.0
+                tr.origin[i, :e.frames] = org
+                tr.joints[i, 0] = j0
+                tr.yaw[i, :e.frames] = c["yaw"]
+                for k in ("actions", "obj_trans", "obj_rot", "contacts", "resistance"):
+                    getattr(tr, k)[i, :e.frames] = c[k]
+                sub_trans[i, :] = c["obj_trans"][0]
+                sub_rot[i, :] = c["obj_rot"][0]
+            else:
+                trial = e.ep.trial
+                start = np.array(trial.start_root, np.float64)
+                start[1] = 0.0
+                tr.origin[i, :] = start
+                tr.joints[i, 0] = from_root(self.b.rest_pose[None], start[None], np.zeros(1))[0]
+                tr.actions[i, :, IDLE] = 1.0
+                pos = np.array(trial.object_position, np.float64)
+                pos[1] = e.rest_h
+                tr.obj_trans[i, :] = pos
+                tr.obj_rot[i, :] = yaw_matrix(np.array(trial.object_yaw))
+                tr.resistance[i, :] = trial.resistance_N
+                sub_trans[i], sub_rot[i] = tr.obj_trans[i], tr.obj_rot[i]
+        return tr, sub_trans, sub_rot
+
+    # ------------------------------------------------------------------ planner
+    def _plan(self, tr: Tracks, i: int, e: _Episode, t: int) -> None:
+        """Online task planner: trajectory and action channels at t and t+5k."""
+        o, yaw = tr.origin[i, t], tr.yaw[i, t]
+        obj = tr.obj_trans[i, t]
+        to_obj = (obj - o)[[0, 2]]
+        dist = float(np.linalg.norm(to_obj))
+        stop = e.half + 0.45
+        if e.mode == "approach" and dist <= stop + 0.1:
+            e.mode, e.interact_yaw, e.interact_t = "interact", float(
+                np.arctan2(to_obj[0], to_obj[1])), t
+        last = e.frames - 1
+        for k in np.r_[0, FUTURE]:
+            f = min(t + int(k), last)
+            dt = k / MODEL_FPS
+            if e.mode == "approach":
+                heading = np.arctan2(to_obj[0], to_obj[1])
+                step = min(self.speed[WALK] * dt, max(dist - stop, 0.0))
+                d = np.array([np.sin(heading), 0.0, np.cos(heading)])
+                act = WALK if dist - stop > 0.05 else IDLE
+            else:
+                heading = e.interact_yaw
+                fwd = np.array([np.sin(heading), 0.0, np.cos(heading)])
+                lift = (t + k - e.interact_t) / MODEL_FPS - 1.0
+                speed = {"push": self.speed[PUSH], "pull": -self.speed[PULL]}.get(
+                    e.action, self.speed[CARRY] if lift > 0 else 0.0)
+                step, d = speed * dt, fwd
+                act = ACTION_INDEX[e.action]
+            if k > 0:
+                tr.origin[i, f] = o + step * d
+                tr.yaw[i, f] = yaw + np.angle(np.exp(1j * (heading - yaw)))
+            tr.actions[i, f] = 0.0
+            tr.actions[i, f, act] = 1.0
+
+    # ------------------------------------------------------------------ contacts
+    def _contact_targets(self, tr: Tracks, i: int, e: _Episode, t1: int,
+                         joints: np.ndarray) -> np.ndarray | None:
+        """(2, 3) world wrist targets from CNet's contact points, sampled once."""
+        rot, trans = tr.obj_rot[i, t1], tr.obj_trans[i, t1]
+        if e.contact_points is None:
+            local_j = (joints - trans) @ rot
+            state = np.concatenate([[tr.resistance[i, t1] / 100.0], local_j.reshape(-1),
+                                    tr.actions[i, t1]])
+            st = self.b.cnet_stats["state"].norm(state[None]).astype(np.float32)
+            occ = tr.geometry[i].occupancy[None].astype(np.float32)
+            z = e.rng.standard_normal((1, self.b.cnet.latent)).astype(np.float32)
+            pts = self.b.cnet.sample(torch.from_numpy(occ), torch.from_numpy(st),
+                                     torch.from_numpy(z)).numpy()[0].reshape(2, 3)
+            _, surf = self.ds.object_mesh(e.ep.object).closest(pts)
+            e.contact_points = surf.astype(np.float64)
+        world = e.contact_points @ rot.T + trans
+        shoulders = joints[[ARMS[0][0], ARMS[1][0]]]
+        toward = shoulders - world
+        return world + PALM_M * toward / np.maximum(
+            np.linalg.norm(toward, axis=1, keepdims=True), 1e-9)
+
+    def _ik_weights(self, tr: Tracks, i: int, e: _Episode, t1: int) -> np.ndarray:
+        w = np.zeros(2)
+        if e.ctrl is not None:
+            c = tr.contacts[i, t1:min(t1 + 10, e.frames)]
+            for h in (0, 1):
+                w[h] = float(c[:, h].mean()) if len(c) else 0.0
+            return w
+        gap = np.linalg.norm((tr.obj_trans[i, t1] - tr.origin[i, t1])[[0, 2]]) - e.half
+        ramp = float(np.clip((NEAR_M - gap) / (NEAR_M - 0.4), 0.0, 1.0))
+        for h in e.hands:
+            w[h] = ramp
+        return w
+
+    def _correct(self, tr: Tracks, i: int, e: _Episode, t1: int, joints: np.ndarray):
+        """InterDiff's interaction correction: joints inside the object are pushed out to
+        its surface; wrists within TOUCH_M of it are put onto the contact band."""
+        rot, trans = tr.obj_rot[i, t1], tr.obj_trans[i, t1]
+        mesh = self.ds.object_mesh(e.ep.object)
+        local = (joints - trans) @ rot
+        sd = e.field.query(local)
+        dist, closest = mesh.closest(local)
+        out = local.copy()
+        inside = sd < 0
+        out[inside] = closest[inside] + 0.01 * (closest[inside] - local[inside]) / np.maximum(
+            dist[inside, None], 1e-9)
+        for h in e.hands:
+            j = ARMS[h][2]
+            if dist[j] < TOUCH_M and not inside[j]:
+                out[j] = closest[j] + PALM_M * (local[j] - closest[j]) / max(dist[j], 1e-9)
+        return out @ rot.T + trans
+
+    # ------------------------------------------------------------------ run
+    def run(self, episodes: list[Episode]) -> list[dict[str, np.ndarray]]:
+        """Roll out every episode; per episode joints (T, 22, 3), obj_trans (T, 3) and
+        obj_rot (T, 3) axis-angle at the episode's own frame times."""
+        eps = [self._episode(ep) for ep in episodes]
+        tr, sub_trans, sub_rot = self._tracks(eps)
+        lo = self.lout
+        online = [e.ctrl is None for e in eps]
+        tmax = max(e.frames for e in eps)
+        tr.joints[:, 1:] = tr.joints[:, :1]
+        for t in range(tmax - 1):
+            act = np.array([i for i, e in enumerate(eps) if t < e.frames - 1])
+            for i in act:
+                if online[i]:
+                    self._plan(tr, i, eps[i], t)
+            x = build_inputs(tr, act, np.full(len(act), t), self.spec.physics, self.lin)
+            y = self.predict(x, [eps[i] for i in act])
+            t1 = t + 1
+            y0 = tr.yaw[act, t]
+            root = y[:, lo["root"]] / MODEL_FPS
+            y1 = y0 + root[:, 2]
+            r0 = yaw_matrix(y0)
+            step = np.einsum("nij,nj->ni", r0, np.stack([root[:, 0], np.zeros(len(act)),
+                                                          root[:, 1]], 1))
+            for n, i in enumerate(act):
+                if not online[i]:  # the given trajectory's facing
+                    y1[n] = tr.yaw[i, t1]
+                if online[i]:  # blend the predicted root update with the planned path
+                    ahead = min(t + 5, eps[i].frames - 1)
+                    k = max(ahead - t, 1)
+                    plan_step = (tr.origin[i, ahead] - tr.origin[i, t]) / k
+                    plan_turn = (tr.yaw[i, ahead] - y0[n]) / k
+                    step[n] = (1 - CONTROL_BLEND) * step[n] + CONTROL_BLEND * plan_step
+                    y1[n] = y0[n] + (1 - CONTROL_BLEND) * root[n, 2] + CONTROL_BLEND * plan_turn
+                    tr.origin[i, t1] = tr.origin[i, t] + step[n]
+                tr.yaw[i, t1] = y1[n]
+            o1 = tr.origin[act, t1]
+            pose = y[:, lo["pose"]]
+            local = pose[:, :66].reshape(-1, 22, 3)
+            vel = pose[:, 66:].reshape(-1, 22, 3)
+            r1 = yaw_matrix(y1)
+            by_pos = from_root(local, o1, y1)
+            vel_world = np.einsum("nij,nkj->nki", r1, vel)
+            by_vel = tr.joints[act, t] + vel_world / MODEL_FPS
+            tr.velocity[act, t1] = vel_world  # the next input's velocity (as NSM feeds back)
+            joints = 0.5 * (by_pos + by_vel)
+            tr.phase[act, t1] = y[:, lo["phase"]]
+            if has_force(self.spec.physics):
+                f = y[:, lo["force"]].reshape(-1, 1 + len(FUTURE), 3)
+                fw = np.einsum("nij,nkj->nki", r1, f)
+            if has_contacts(self.spec.physics):
+                cp = y[:, lo["contacts"]].reshape(-1, 1 + len(FUTURE), 2)
+            obj_local = y[:, lo["object"]]
+            obj_pred = from_root(obj_local[:, None, :3], o1, y1)[:, 0]
+            for n, i in enumerate(act):
+                e = eps[i]
+                last = e.frames - 1
+                future_f = np.minimum(t1 + FUTURE, last)
+                if has_force(self.spec.physics):
+                    tr.force[i, t1] = fw[n, 0]
+                    tr.force[i, future_f] = fw[n, 1:]
+                if has_contacts(self.spec.physics) and online[i]:
+                    tr.contacts[i, t1] = cp[n, 0] > 0.5
+                    tr.contacts[i, future_f] = cp[n, 1:] > 0.5
+                j = joints[n]
+                if self.ik:
+                    w = self._ik_weights(tr, i, e, t1)
+                    if w.max() > 0:
+                        targets = self._contact_targets(tr, i, e, t1, j)
+                        for h in (0, 1):
+                            if w[h] > 0:
+                                j = reach(j[None], h, targets[h][None], w[h:h + 1])[0]
+                if self.spec.family == "diffusion":
+                    j = self._correct(tr, i, e, t1, j)
+                tr.joints[i, t1] = j
+                self._move_object(tr, sub_trans, sub_rot, i, e, t, online[i], obj_pred[n],
+                                  fw[n, 0] if has_force(self.spec.physics) else None,
+                                  cp[n, 0] if has_contacts(self.spec.physics) else None)
+        return [self._output(tr, sub_trans, sub_rot, i, e) for i, e in enumerate(eps)]
+
+    def _move_object(self, tr, sub_trans, sub_rot, i, e, t, online, pred, force, contact):
+        t1 = t + 1
+        cur_t, cur_r = sub_trans[i, t], sub_rot[i, t]
+        wrists = tr.joints[i, t1, [ARMS[0][2], ARMS[1][2]]]
+        dist = surface_distance(e.field, (wrists - cur_t) @ cur_r)
+        hands = e.hands if online else tuple(h for h in (0, 1) if tr.contacts[i, t1, h] > 0.5)
+        gate = bool(hands) and all(dist[h] < TOUCH_M for h in hands)
+        if gate and contact is not None and online:
+            gate = all(contact[h] > 0.5 for h in hands)
+        if gate and force is not None:
+            cls = self.table.get(e.ep.object, "carry")
+            cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
+            mag = np.linalg.norm(force)
+            f = force * (min(mag, cap) / mag if mag > 1e-9 else 0.0)
+            drive = f[1] if e.action == "carry" else np.linalg.norm(f[[0, 2]])
+            gate = drive >= tr.resistance[i, t1]
+        new = cur_t.copy()
+        if gate:
+            d = pred - cur_t
+            if e.action != "carry":
+                d[1] = 0.0
+            lim = MAX_OBJ_SPEED / MODEL_FPS
+            n = np.linalg.norm(d)
+            new = cur_t + (d * lim / n if n > lim else d)
+        else:
+            new[1] = cur_t[1] - FALL_M_S / MODEL_FPS  # let go: back down to rest
+        new[1] = max(new[1], e.rest_h)
+        sub_trans[i, t1], sub_rot[i, t1] = new, cur_r
+        if online:
+            tr.obj_trans[i, t1], tr.obj_rot[i, t1] = new, cur_r
+
+    def _output(self, tr, sub_trans, sub_rot, i, e: _Episode) -> dict[str, np.ndarray]:
+        n = e.frames
+        joints, obj_t = tr.joints[i, :n], sub_trans[i, :n]
+        obj_r = matrix_to_axis_angle(sub_rot[i, :n])
+        if e.ctrl is not None:  # back to the sequence's own frame times
+            times = np.arange(e.ep.frames) / e.ep.fps
+            joints = interp(joints, MODEL_FPS, times)
+            obj_t = interp(obj_t, MODEL_FPS, times)
+            obj_r = nearest(obj_r, MODEL_FPS, times)
+        return {"joints": joints, "obj_trans": obj_t, "obj_rot": obj_r}
+
+
+def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], protocol: str,
+                   seed: int = 0, batch: int = 120, meta: dict[str, str] | None = None,
+                   progress: bool = False) -> dict[str, np.ndarray]:
+    """Roll out ``episodes`` in batches; returns a benchmark submission's arrays."""
+    from tqdm import tqdm
+
+    from schemas import submission
+
+    out: dict[str, np.ndarray] = {"schema_version": np.array(submission.VERSION),
+                                  "meta/method": np.array(bundle.spec.name),
+                                  "meta/protocol": np.array(protocol)}
+    for k, v in (meta or {}).items():
+        out[f"meta/{k}"] = np.array(str(v))
+    roll = Rollout(bundle, dataset, seed)
+    for s in tqdm(range(0, len(episodes), batch), desc=f"{bundle.spec.name} {protocol}",
+                  disable=not progress, leave=False):
+        chunk = episodes[s:s + batch]
+        for ep, res in zip(chunk, roll.run(chunk), strict=True):
+            for k, v in res.items():
+                out[f"{ep.name}/{k}"] = v.astype(np.float32)
+    return out
+
+
+class BaselineController:
+    """A trained method behind the benchmark's controller interface: ``reset`` rolls the
+    episode out (autoregressively, alone), ``step`` hands the frames over in order."""
+
+    def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0):
+        self.bundle = bundle
+        self.name = bundle.spec.name
+        self._roll = Rollout(bundle, dataset, seed)
+        self._res: dict[str, np.ndarray] = {}
+
+    def reset(self, episode: Episode) -> None:
+        self._res = self._roll.run([episode])[0]
+
+    def step(self, t: int) -> Step:
+        r = self._res
+        return Step(r["joints"][t], obj_trans=r["obj_trans"][t], obj_rot=r["obj_rot"][t])
+
+

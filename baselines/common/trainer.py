@@ -1,0 +1,368 @@
+"""Training a method on a processed dataset's split.
+
+One trainer for every method: the phase autoencoder first (its phases become an
+input), then the motion network (Adam, cosine learning rate 1e-4 -> 5e-6, batch
+32), and FORCE's contact network where the method has one. Deterministic for a
+seed on a given machine and thread count.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from baselines.common import checkpoint
+from baselines.common.checkpoint import Bundle, Stats, build_motion_net
+from baselines.common.data import (
+    MODEL_FPS,
+    capacity,
+    data_hash,
+    geometry_for,
+    nearest,
+    resample_sequence,
+    resample_times,
+    tracks_from,
+)
+from baselines.common.features import (
+    Tracks,
+    build_inputs,
+    build_outputs,
+    input_layout,
+    output_layout,
+)
+from baselines.common.frames import to_root
+from baselines.common.phase import PeriodicAutoencoder, windows_for
+from baselines.methods import MethodSpec
+from baselines.networks import ContactVAE, kl_normal
+from benchmark.data import Dataset
+from core.config import option
+from core.errors import ConfigError
+from core.provenance import code_version
+
+CNET_KL = 0.1
+
+
+@dataclass
+class TrainConfig:
+    """Training settings (the defaults are the paper's optimiser settings)."""
+
+    epochs: int = option(20, "passes over the training samples")
+    batch_size: int = option(32, "samples per optimiser step")
+    lr: float = option(1e-4, "initial learning rate (Adam), decayed by a cosine")
+    lr_min: float = option(5e-6, "final learning rate")
+    seed: int = option(0, "seed of initialisation, sample order and noise")
+    pae_epochs: int = option(8, "passes of the phase autoencoder")
+    pae_lr: float = option(1e-3, "learning rate of the phase autoencoder")
+    samples_per_epoch: int = option(0, "cap on samples per pass (0: all), for small runs")
+    threads: int = option(0, "torch CPU threads (0: torch's default)", affects_output=False)
+
+
+def _cosine(step: int, total: int, lr: float, lr_min: float) -> float:
+    return lr_min + 0.5 * (lr - lr_min) * (1 + math.cos(math.pi * min(step, total) / max(total, 1)))
+
+
+class _Progress:
+    def __init__(self, total: int, desc: str, enabled: bool):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False)
+
+    def update(self, loss: float):
+        self.bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+        self.bar.update(1)
+
+    def close(self):
+        self.bar.close()
+
+
+def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, bar: _Progress) -> float:
+    """One optimiser step on ``loss``; returns its value."""
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    value = loss.item()
+    bar.update(value)
+    return value
+
+
+def train_pae(tracks: Tracks, cfg: TrainConfig, progress: bool = False
+              ) -> tuple[PeriodicAutoencoder, list[float]]:
+    """Fit the phase autoencoder on every other frame's velocity window."""
+    wins = np.concatenate([windows_for(tracks.joints[b, :n], tracks.origin[b, :n],
+                                       tracks.yaw[b, :n], MODEL_FPS, np.arange(0, n, 2))
+                           for b, n in enumerate(tracks.length)])
+    x = torch.from_numpy(wins)
+    pae = PeriodicAutoencoder()
+    opt = torch.optim.Adam(pae.parameters(), lr=cfg.pae_lr)
+    rng = np.random.default_rng(cfg.seed + 1)
+    steps = max(1, len(x) // 64)
+    bar = _Progress(cfg.pae_epochs * steps, "phase autoencoder", progress)
+    history = []
+    for _ in range(cfg.pae_epochs):
+        order = rng.permutation(len(x))
+        total = 0.0
+        for i in range(steps):
+            xb = x[order[i * 64:(i + 1) * 64]]
+            total += _step(opt, ((pae(xb) - xb) ** 2).mean(), bar)
+        history.append(total / steps)
+    bar.close()
+    return pae.eval(), history
+
+
+@torch.no_grad()
+def fill_phases(pae: PeriodicAutoencoder, tracks: Tracks) -> None:
+    """Phase features of every frame of ``tracks`` (in place)."""
+    for b, n in enumerate(tracks.length):
+        for s in range(0, n, 512):
+            frames = np.arange(s, min(n, s + 512))
+            w = windows_for(tracks.joints[b, :n], tracks.origin[b, :n], tracks.yaw[b, :n],
+                            MODEL_FPS, frames)
+            tracks.phase[b, frames] = pae.features(torch.from_numpy(w)).numpy()
+        tracks.phase[b, n:] = tracks.phase[b, n - 1]
+
+
+def training_tracks(dataset: Dataset, split: str):
+    """Ground-truth Tracks of a split at the model rate, plus the resampled arrays."""
+    seqs = [s for s in dataset.sequences(split)]
+    if not seqs:
+        raise ConfigError(f"{dataset.root}: split {split!r} has no sequences to train on")
+    arrays = [resample_sequence(s) for s in seqs]
+    geoms = {}
+    for s in seqs:
+        obj = str(s["obj_id"])
+        if obj not in geoms:
+            geoms[obj] = geometry_for(dataset, obj)
+    return seqs, arrays, tracks_from(arrays, [geoms[str(s["obj_id"])] for s in seqs])
+
+
+def sample_index(tracks: Tracks) -> tuple[np.ndarray, np.ndarray]:
+    """(episode, frame) of every training sample (frames with a next frame)."""
+    ep = np.concatenate([np.full(n - 1, b) for b, n in enumerate(tracks.length)])
+    t = np.concatenate([np.arange(n - 1) for n in tracks.length])
+    return ep, t
+
+
+def _batches(rng, n: int, cfg: TrainConfig, starts: np.ndarray | None = None,
+             per_epoch: int = 0):
+    pool = np.arange(n) if starts is None else starts
+    order = rng.permutation(pool)
+    if per_epoch:
+        order = order[:per_epoch]
+    for i in range(0, len(order) - cfg.batch_size + 1, cfg.batch_size):
+        yield order[i:i + cfg.batch_size]
+
+
+def _epoch_samples(n: int, cfg: TrainConfig) -> int:
+    return min(n, cfg.samples_per_epoch) if cfg.samples_per_epoch else n
+
+
+def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
+                 ep: np.ndarray, t: np.ndarray, cfg: TrainConfig, progress: bool = False
+                 ) -> list[float]:
+    """Train the motion network on normalised samples x (N, Din), y (N, Dout)."""
+    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    clip = spec.scheduled_clip if spec.family == "cvae" else (
+        spec.window if spec.family == "diffusion" else 1)
+    # windows of consecutive samples of one sequence (SAMP's clips, InterDiff's windows)
+    nxt = np.r_[ep[1:] == ep[:-1], False] & np.r_[t[1:] == t[:-1] + 1, False]
+    ok = np.ones(len(ep), bool)
+    for k in range(clip - 1):
+        ok &= np.r_[nxt[k:], np.zeros(k, bool)]
+    starts = np.flatnonzero(ok)
+    if len(starts) < cfg.batch_size:
+        raise ConfigError(f"{len(starts)} training samples: too few for batch size "
+                          f"{cfg.batch_size}")
+    # a pass covers each frame once: SAMP's clips of ``clip`` frames count as ``clip``
+    per_epoch = len(starts) // clip if spec.family == "cvae" else len(starts)
+    if cfg.samples_per_epoch:
+        per_epoch = min(per_epoch, cfg.samples_per_epoch)
+    total = cfg.epochs * max(1, per_epoch // cfg.batch_size)
+    bar = _Progress(total, spec.name, progress)
+    history, step = [], 0
+    pose_in, pose_out = lin["pose"], lout["pose"]
+    ph_in, ph_out = lin["phase"], lout["phase"]
+    for epoch in range(cfg.epochs):
+        net.train()
+        losses = []
+        for idx in _batches(rng, len(ep), cfg, starts, per_epoch):
+            for g in opt.param_groups:
+                g["lr"] = _cosine(step, total, cfg.lr, cfg.lr_min)
+            if spec.family == "moe":
+                loss = ((net(x[idx]) - y[idx]) ** 2).mean()
+            elif spec.family == "cvae":
+                p = spec.scheduled_max * min(1.0, epoch / max(1, cfg.epochs - 1) * 1.5)
+                loss = _scheduled_cvae(net, x, y, idx, clip, p, pose_in, pose_out, ph_in,
+                                       ph_out, gen)
+            else:
+                win = torch.cat([y[idx + k] for k in range(clip)], dim=1)
+                tt = torch.randint(0, net.steps, (len(idx),), generator=gen)
+                noise = torch.randn(win.shape, generator=gen)
+                loss = net.loss(x[idx], win, tt, noise)
+            losses.append(_step(opt, loss, bar))
+            step += 1
+        history.append(float(np.mean(losses)))
+    bar.close()
+    net.eval()
+    return history
+
+
+def _scheduled_cvae(net, x, y, idx, clip, p, pose_in, pose_out, ph_in, ph_out, gen):
+    """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's pose
+    and phase are the network's own prediction instead of the ground truth. Inputs and
+    outputs share the pose / phase definitions, so the prediction drops in; the
+    normalisation statistics convert (see ``_ScheduledStats``)."""
+    stats = net._scheduled_stats
+    cur = x[idx]
+    loss = 0.0
+    for k in range(clip):
+        noise = torch.randn((len(idx), net.latent), generator=gen)
+        pred, mu, logvar = net(cur, y[idx + k], noise)
+        loss = loss + ((pred - y[idx + k]) ** 2).mean() + 0.1 * kl_normal(mu, logvar)
+        if k == clip - 1:
+            break
+        nxt = x[idx + k + 1].clone()
+        use = (torch.rand((len(idx), 1), generator=gen) < p).float()
+        own = stats.convert(pred, pose_in, pose_out, ph_in, ph_out)
+        nxt[:, pose_in] = use * own[0] + (1 - use) * nxt[:, pose_in]
+        nxt[:, ph_in] = use * own[1] + (1 - use) * nxt[:, ph_in]
+        cur = nxt
+    return loss / clip
+
+
+class _ScheduledStats:
+    """Converts normalised outputs' pose / phase into normalised inputs."""
+
+    def __init__(self, xs: Stats, ys: Stats):
+        self.xs, self.ys = xs, ys
+
+    def convert(self, pred, pose_in, pose_out, ph_in, ph_out):
+        def conv(sl_in, sl_out):
+            raw = pred[:, sl_out] * torch.from_numpy(self.ys.std[sl_out]) + \
+                torch.from_numpy(self.ys.mean[sl_out])
+            return (raw - torch.from_numpy(self.xs.mean[sl_in])) / torch.from_numpy(
+                self.xs.std[sl_in])
+        return conv(pose_in, pose_out), conv(ph_in, ph_out)
+
+
+def cnet_samples(tracks: Tracks, arrays: list[dict], ep: np.ndarray, t: np.ndarray
+                 ) -> dict[str, np.ndarray]:
+    """CNet's training samples: frames with a hand contact. geometry (N, 512);
+    state (N, 72) = resistance / 100, joints in the object frame, actions;
+    points (N, 6) contact points (object frame, zero where absent); mask (N, 6)."""
+    sel = tracks.contacts[ep, t].any(axis=1)
+    ep, t = ep[sel], t[sel]
+    occ = np.stack([tracks.geometry[e].occupancy for e in ep])
+    rot, trans = tracks.obj_rot[ep, t], tracks.obj_trans[ep, t]
+    joints = np.einsum("nji,nkj->nki", rot, tracks.joints[ep, t] - trans[:, None])
+    state = np.concatenate([tracks.resistance[ep, t][:, None] / 100.0,
+                            joints.reshape(len(ep), -1), tracks.actions[ep, t]], axis=1)
+    pts = np.zeros((len(ep), 2, 3))
+    for i, (e, f) in enumerate(zip(ep, t, strict=True)):
+        pts[i] = arrays[e]["contact_points"][f]
+    mask = np.repeat(tracks.contacts[ep, t][:, :, None], 3, axis=2).reshape(len(ep), 6)
+    pts = np.nan_to_num(pts).reshape(len(ep), 6)
+    return {"geometry": occ, "state": state, "points": pts * mask, "mask": mask}
+
+
+def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool = False
+               ) -> tuple[ContactVAE, dict[str, Stats], list[float]]:
+    stats = {"state": Stats.of(samples["state"])}
+    g = torch.from_numpy(samples["geometry"].astype(np.float32))
+    s = torch.from_numpy(stats["state"].norm(samples["state"]).astype(np.float32))
+    p = torch.from_numpy(samples["points"].astype(np.float32))
+    m = torch.from_numpy(samples["mask"].astype(np.float32))
+    net = ContactVAE()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr * 10)
+    rng = np.random.default_rng(cfg.seed + 2)
+    gen = torch.Generator().manual_seed(cfg.seed + 2)
+    if len(g) < cfg.batch_size:
+        raise ConfigError(f"{len(g)} contact frames: too few to train the contact network")
+    per_epoch = _epoch_samples(len(g), cfg)
+    steps = cfg.epochs * max(1, per_epoch // cfg.batch_size)
+    bar = _Progress(steps, "contact network", progress)
+    history, step = [], 0
+    for _ in range(cfg.epochs):
+        losses = []
+        for idx in _batches(rng, len(g), cfg, None, per_epoch):
+            for grp in opt.param_groups:
+                grp["lr"] = _cosine(step, steps, cfg.lr * 10, cfg.lr_min)
+            noise = torch.randn((len(idx), net.latent), generator=gen)
+            pred, mu, logvar = net(g[idx], s[idx], p[idx], noise)
+            rec = (((pred - p[idx]) ** 2) * m[idx]).sum() / m[idx].sum().clamp_min(1)
+            loss = rec + CNET_KL * kl_normal(mu, logvar)
+            losses.append(_step(opt, loss, bar))
+            step += 1
+        history.append(float(np.mean(losses)))
+    bar.close()
+    return net.eval(), stats, history
+
+
+def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
+          cfg: TrainConfig | None = None, progress: bool = False) -> Bundle:
+    """Train ``spec`` on ``dataset``'s ``split``; returns the trained Bundle."""
+    cfg = cfg or TrainConfig()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    start = time.perf_counter()
+    seqs, arrays, tracks = training_tracks(dataset, split)
+    for a, s in zip(arrays, seqs, strict=True):
+        a["contact_points"] = nearest(np.asarray(s["contact_points"], np.float64), s.fps,
+                                      resample_times(s.frames, s.fps))
+    pae, pae_hist = train_pae(tracks, cfg, progress)
+    fill_phases(pae, tracks)
+    ep, t = sample_index(tracks)
+    xa = build_inputs(tracks, ep, t, spec.physics)
+    ya = build_outputs(tracks, ep, t, spec.physics)
+    xs, ys = Stats.of(xa), Stats.of(ya)
+    x = torch.from_numpy(xs.norm(xa).astype(np.float32))
+    y = torch.from_numpy(ys.norm(ya).astype(np.float32))
+    del xa, ya
+    torch.manual_seed(cfg.seed)
+    net = build_motion_net(spec)
+    if spec.family == "cvae":
+        net._scheduled_stats = _ScheduledStats(xs, ys)
+    hist = train_motion(spec, net, x, y, ep, t, cfg, progress)
+    if hasattr(net, "_scheduled_stats"):
+        del net._scheduled_stats
+    cnet, cstats, chist = None, {}, []
+    if spec.contacts:
+        cnet, cstats, chist = train_cnet(cnet_samples(tracks, arrays, ep, t), cfg, progress)
+    first = np.stack([to_root(tracks.joints[b, :1], tracks.origin[b, :1], tracks.yaw[b, :1])[0]
+                      for b in range(len(seqs))]).mean(axis=0)
+    table = {o["name"]: o["action"] for o in dataset.object_table()["objects"]}
+    info = {"train": asdict(cfg), "data": str(dataset.root), "split": split,
+            "speeds": action_speeds(tracks),
+            "data_hash": data_hash(dataset, split), "code_version": code_version(),
+            "sequences": len(seqs), "samples": len(ep), "model_fps": MODEL_FPS,
+            "loss": hist, "pae_loss": pae_hist, "cnet_loss": chist,
+            "seconds": round(time.perf_counter() - start, 1)}
+    return Bundle(spec, net, pae, xs, ys, first, capacity(
+        arrays, table, [str(s["obj_id"]) for s in seqs]), cnet, cstats, info).eval()
+
+
+def action_speeds(tracks: Tracks, min_frames: int = 30) -> dict[str, float]:
+    """Median root speed (m/s) per dominant action channel (index as a string) over the
+    data's frames, for channels with at least ``min_frames`` frames."""
+    speed, act = [], []
+    for b, n in enumerate(tracks.length):
+        speed.append(np.linalg.norm(np.diff(tracks.origin[b, :n], axis=0), axis=1)
+                     * tracks.fps[b])
+        act.append(tracks.actions[b, :n - 1].argmax(axis=1))
+    speed, act = np.concatenate(speed), np.concatenate(act)
+    return {str(a): round(float(np.median(speed[act == a])), 3)
+            for a in range(tracks.actions.shape[-1]) if (act == a).sum() >= min_frames}
+
+
+def train_and_save(spec: MethodSpec, dataset: Dataset, out, split: str = "train",
+                   cfg: TrainConfig | None = None, progress: bool = False) -> Bundle:
+    bundle = train(spec, dataset, split, cfg, progress)
+    checkpoint.save(bundle, out)
+    return bundle

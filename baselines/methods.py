@@ -1,0 +1,85 @@
+"""The methods that ship with the benchmark: FORCE, its ablations, and the
+baselines of the FORCE paper's comparison, as settings of shared parts.
+
+| method | network | physics inputs | contacts (CNet + arm IK) |
+|---|---|---|---|
+| force | MNet: 8 experts, gating 128, experts 512 | force, resistance, contacts | yes |
+| force-no-physics | MNet | none | yes |
+| force-no-contact | MNet | force, resistance, contacts | no |
+| force-no-resistance | MNet | force, contacts | yes |
+| nsm | 10 experts, phase-gated | none | no |
+| nsm+ | 10 experts | resistance, contacts | no |
+| samp | conditional VAE over 6 experts, scheduled sampling | none | no |
+| samp+ | as samp | resistance, contacts | no |
+| interdiff | diffusion over 8-frame windows + interaction correction | none | no |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from baselines.common.features import has_force
+from core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method's architecture and run-time behaviour."""
+
+    name: str
+    family: str
+    """moe (FORCE, NSM) | cvae (SAMP) | diffusion (InterDiff)"""
+    physics: str = "none"
+    """which physics features it sees (features.PHYSICS_MODES)"""
+    contacts: bool = False
+    """FORCE's contact network and arm inverse kinematics at run time"""
+    experts: int = 8
+    hidden: int = 512
+    gate_hidden: int = 128
+    latent: int = 32
+    window: int = 8
+    diffusion_steps: int = 50
+    sample_steps: int = 10
+    scheduled_clip: int = 8
+    scheduled_max: float = 0.5
+    description: str = ""
+    paper: str = ""
+
+    @property
+    def force_gated(self) -> bool:
+        """Whether the object moves only when the predicted force overcomes the resistance."""
+        return has_force(self.physics)
+
+
+FORCE_PAPER = "FORCE: Physics-aware Human-object Interaction (3DV 2025)"
+METHODS = {m.name: m for m in [
+    MethodSpec("force", "moe", "full", True, description="FORCE: MNet with the "
+               "intuitive-physics encoding, CNet contacts and arm IK", paper=FORCE_PAPER),
+    MethodSpec("force-no-physics", "moe", "none", True,
+               description="FORCE without the physics encoding", paper=FORCE_PAPER),
+    MethodSpec("force-no-contact", "moe", "full", False,
+               description="FORCE without contact prediction", paper=FORCE_PAPER),
+    MethodSpec("force-no-resistance", "moe", "no-resistance", True,
+               description="FORCE without the resistance input", paper=FORCE_PAPER),
+    MethodSpec("nsm", "moe", "none", False, experts=10, description="Neural State Machine: "
+               "phase-gated mixture of 10 experts", paper="Starke et al., SIGGRAPH Asia 2019"),
+    MethodSpec("nsm+", "moe", "resistance-contacts", False, experts=10,
+               description="NSM with resistance and binary contacts (FORCE paper's variant)",
+               paper="Starke et al., SIGGRAPH Asia 2019"),
+    MethodSpec("samp", "cvae", "none", False, experts=6, description="SAMP: conditional VAE "
+               "over a mixture of experts, scheduled sampling",
+               paper="Hassan et al., ICCV 2021"),
+    MethodSpec("samp+", "cvae", "resistance-contacts", False, experts=6,
+               description="SAMP with resistance and binary contacts (FORCE paper's variant)",
+               paper="Hassan et al., ICCV 2021"),
+    MethodSpec("interdiff", "diffusion", "none", False, description="InterDiff: diffusion "
+               "over short future windows with interaction correction",
+               paper="Xu et al., ICCV 2023"),
+]}
+
+
+def method(name: str) -> MethodSpec:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ConfigError(f"unknown method {name!r}: one of {', '.join(METHODS)}") from None
