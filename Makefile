@@ -24,7 +24,7 @@ PYTEST_ARGS ?=
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
         import-force splits export plot render check-submission score trials reference sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
-        fit-bodies fuse-imu label track \
+        fit-bodies fuse-imu label track train predict online baselines \
         clean help
 
 help:
@@ -46,6 +46,10 @@ help:
 	@echo "make fuse-imu SESSION=dir        (suit + fits fused, after fit-bodies)"
 	@echo "make label SESSION=dir           (labels + processed sequences, after fuse-imu)"
 	@echo "make track SESSION=dir           (track-objects, fit-bodies, fuse-imu, label)"
+	@echo "make train METHOD=force DATA=dir CKPT=out.pt [EPOCHS=20]"
+	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
+	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
+	@echo "make baselines [DATA=dir] [EPOCHS=3] [RESULTS=dir]  (all methods, one table)"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -163,6 +167,29 @@ fit-bodies fuse-imu label track: setup
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }
 	$(FK) evaluate-capture --session $(SESSION) $(if $(JSON),--json,)
+
+train: setup
+	@test -n "$(METHOD)" -a -n "$(CKPT)" || { echo "usage: make train METHOD=force DATA=dir CKPT=out.pt [EPOCHS=20]" >&2; exit 2; }
+	$(FK) train $(METHOD) --data $(DATA) --out $(CKPT) $(if $(EPOCHS),--train-epochs $(EPOCHS),)
+
+predict: setup
+	@test -n "$(METHOD)" -a -n "$(CKPT)" -a -n "$(FILE)" || { echo "usage: make predict METHOD=force CKPT=ckpt.pt DATA=dir FILE=sub.npz [SPLIT=test]" >&2; exit 2; }
+	$(FK) predict $(METHOD) --checkpoint $(CKPT) --data $(DATA) --split $(SPLIT) --out $(FILE)
+
+online: setup
+	@test -n "$(METHOD)" -a -n "$(CKPT)" -a -n "$(FILE)" -a -n "$(TRIALS)" || { echo "usage: make online METHOD=force CKPT=ckpt.pt DATA=dir TRIALS=trials.json FILE=sub.npz" >&2; exit 2; }
+	$(FK) online $(METHOD) --checkpoint $(CKPT) --trials $(TRIALS) --data $(DATA) --out $(FILE)
+
+# Every shipped method trained on the FORCE sample's train split (imported on first use)
+# and scored offline + online into one table. RESULTS=baselines rewrites the committed
+# baselines/results.json and baselines/RESULTS.md.
+BASELINE_DATA ?= $(OUT)/force_sample
+baselines: setup
+	@test -f $(BASELINE_DATA)/splits.json || { \
+	  $(FK) import-force --release $(RELEASE) --out $(BASELINE_DATA) --workers 2 --no-progress && \
+	  $(FK) splits --data $(BASELINE_DATA); }
+	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),3) \
+	  $(if $(RESULTS),--results $(RESULTS),)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

@@ -31,6 +31,7 @@ class Command:
 
 def all_commands() -> list[Command]:
     from forcekit.commands import (
+        baselines,
         benchmark,
         body,
         capture,
@@ -46,8 +47,8 @@ def all_commands() -> list[Command]:
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
-            *plot_render.COMMANDS, *benchmark.COMMANDS, *sim.COMMANDS, *inspect.COMMANDS,
-            *capture.COMMANDS, *track.COMMANDS,
+            *plot_render.COMMANDS, *benchmark.COMMANDS, *baselines.COMMANDS, *sim.COMMANDS,
+            *inspect.COMMANDS, *capture.COMMANDS, *track.COMMANDS,
             *validate.COMMANDS, *demo.COMMANDS]
 
 
