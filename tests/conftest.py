@@ -137,6 +137,25 @@ def imported_sample(force_sample, tmp_path_factory):
     return result
 
 
+@pytest.fixture(scope="session")
+def bench_data(tmp_path_factory) -> Path:
+    """A small processed dataset (5 synthetic sequences, 200 frames at 60 Hz) with
+    splits: the benchmark's and the baselines' tests score and train on it."""
+    from forcekit.commands.import_force import import_force
+    from processing.import_force import ImportForceConfig
+    from processing.splits import SplitsConfig, run_splits
+    from tests.processing.release_builder import synthetic_sequence, write_release
+
+    root = tmp_path_factory.mktemp("bench")
+    seqs = {f"s{i}": synthetic_sequence(frames=200, seed=i) for i in range(5)}
+    ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
+    release = write_release(root / "release", seqs, ann)
+    out = root / "data"
+    import_force(ImportForceConfig(release=release, out=out, model="standin", progress=False))
+    run_splits(SplitsConfig(data=out, test_fraction=0.4, val_fraction=0.2))
+    return out
+
+
 # --- simulated sessions shared by the capture and tracking tests -----------------------
 
 @pytest.fixture(scope="session")

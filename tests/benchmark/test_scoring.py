@@ -23,20 +23,8 @@ from forcekit.cli import main
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
-    from processing.splits import SplitsConfig, run_splits
-    from tests.processing.release_builder import synthetic_sequence, write_release
-
-    root = tmp_path_factory.mktemp("bench")
-    seqs = {f"s{i}": synthetic_sequence(frames=200, seed=i) for i in range(5)}
-    ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
-    release = write_release(root / "release", seqs, ann)
-    out = root / "data"
-    import_force(ImportForceConfig(release=release, out=out, model="standin", progress=False))
-    run_splits(SplitsConfig(data=out, test_fraction=0.4, val_fraction=0.2))
-    return Dataset(out)
+def dataset(bench_data):
+    return Dataset(bench_data)
 
 
 def _submit(tmp_path, ctl, ds, protocol="offline", name="sub.npz"):

@@ -1,0 +1,220 @@
+"""The shipped methods: blending, features, IK, training, checkpoints, rollouts, CLI.
+
+Training runs with tiny settings on the small synthetic dataset (``bench_data``) and
+on the imported FORCE sample where it is present.
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.common import checkpoint
+from baselines.common.features import build_inputs, build_outputs, input_layout, output_layout
+from baselines.common.ik import ARMS, reach
+from baselines.common.moe import ExpertLinear, MixtureOfExperts
+from baselines.common.rollout import BaselineController, Rollout, rollout_arrays
+from baselines.common.trainer import (
+    TrainConfig,
+    fill_phases,
+    sample_index,
+    train,
+    train_pae,
+    training_tracks,
+)
+from baselines.methods import METHODS, method
+from benchmark.checker import check_against, check_submission
+from benchmark.controller import offline_episode, online_episode, run_protocol
+from benchmark.data import Dataset
+from benchmark.protocols import write_trials
+from benchmark.scoring import online_trials, score
+from core.atomic_io import atomic_save_npz
+from forcekit.cli import main
+
+TINY = TrainConfig(epochs=1, samples_per_epoch=96, pae_epochs=1, seed=3)
+
+
+@pytest.fixture(scope="module")
+def ds(bench_data):
+    return Dataset(bench_data)
+
+
+@pytest.fixture(scope="module")
+def force_bundle(ds):
+    return train(method("force"), ds, cfg=TINY)
+
+
+def test_expert_blending_equals_an_explicit_weighted_sum():
+    torch.manual_seed(0)
+    layer = ExpertLinear(5, 7, 4)
+    with torch.no_grad():
+        layer.bias.normal_()
+    x = torch.randn(3, 7)
+    g = torch.softmax(torch.randn(3, 5), dim=1)
+    explicit = torch.stack([
+        x[b] @ sum(g[b, k] * layer.weight[:, k] for k in range(5))
+        + sum(g[b, k] * layer.bias[k] for k in range(5)) for b in range(3)])
+    torch.testing.assert_close(layer(x, g), explicit, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(layer.forward_blended(x, g), explicit, rtol=1e-5, atol=1e-6)
+    # one expert with all the weight is that expert's plain linear layer
+    one = torch.zeros(3, 5)
+    one[:, 2] = 1
+    torch.testing.assert_close(layer(x, one), x @ layer.weight[:, 2] + layer.bias[2])
+    net = MixtureOfExperts(7, 4, [0, 1], experts=5, hidden=16)
+    a = net(x)
+    net.blend_weights = True
+    torch.testing.assert_close(net(x), a, rtol=1e-5, atol=1e-6)
+
+
+def test_output_pose_is_the_next_input_pose(ds):
+    """Inputs and outputs share the pose / phase definitions (the rollout feeds one into
+    the other): the target of frame t equals the input of frame t+1."""
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    for physics in ("full", "none"):
+        lin, lout = input_layout(physics), output_layout(physics)
+        x = build_inputs(tracks, ep, t, physics)
+        y = build_outputs(tracks, ep, t, physics)
+        same = np.flatnonzero(ep[1:] == ep[:-1])
+        np.testing.assert_allclose(y[same, lout["pose"]], x[same + 1, lin["pose"]], atol=1e-4)
+        assert x.shape[1] == lin.size and y.shape[1] == lout.size
+    geometry = input_layout("full")["geometry"]
+    assert geometry.stop - geometry.start == 2048
+    # the root update integrates to the next root position
+    nxt = tracks.origin[ep[same + 1], t[same + 1]]
+    step = y[same, lout["root"]][:, :2] / 30.0
+    yaw = tracks.yaw[ep[same], t[same]]
+    world = np.stack([np.cos(yaw) * step[:, 0] + np.sin(yaw) * step[:, 1],
+                      -np.sin(yaw) * step[:, 0] + np.cos(yaw) * step[:, 1]], 1)
+    np.testing.assert_allclose(tracks.origin[ep[same], t[same]][:, [0, 2]] + world,
+                               nxt[:, [0, 2]], atol=1e-6)
+
+
+def test_arm_ik_reaches_and_keeps_bone_lengths(ds):
+    seq = ds.sequences("train")[0]
+    j = np.asarray(seq["joints"][:4], np.float64)
+    s, e, w = ARMS[1]
+    target = j[:, s] + np.array([0.2, -0.3, 0.25])
+    out = reach(j, 1, target, np.ones(4))
+    np.testing.assert_allclose(out[:, w], target, atol=1e-6)
+    for a, b in ((s, e), (e, w)):
+        np.testing.assert_allclose(np.linalg.norm(out[:, a] - out[:, b], axis=1),
+                                   np.linalg.norm(j[:, a] - j[:, b], axis=1), atol=1e-9)
+    np.testing.assert_array_equal(out[:, :16], j[:, :16])  # nothing else moves
+    np.testing.assert_allclose(reach(j, 1, target, np.zeros(4)), j, atol=1e-9)
+
+
+def test_phase_autoencoder_reconstructs(ds):
+    _, _, tracks = training_tracks(ds, "train")
+    pae, history = train_pae(tracks, dataclasses.replace(TINY, pae_epochs=4))
+    assert history[-1] < history[0]
+    fill_phases(pae, tracks)
+    assert np.isfinite(tracks.phase).all() and tracks.phase.std() > 0
+
+
+def test_training_is_deterministic_for_a_seed(ds):
+    a = train(method("samp+"), ds, cfg=TINY)
+    b = train(method("samp+"), ds, cfg=TINY)
+    for k, v in a.net.state_dict().items():
+        torch.testing.assert_close(v, b.net.state_dict()[k], rtol=0, atol=0)
+    c = train(method("samp+"), ds, cfg=dataclasses.replace(TINY, seed=4))
+    assert not torch.equal(c.net.decoder.layers[0].weight, a.net.decoder.layers[0].weight)
+
+
+def test_checkpoint_reloads_to_identical_predictions(ds, force_bundle, tmp_path):
+    path = checkpoint.save(force_bundle, tmp_path / "force.pt")
+    back = checkpoint.load(path, "force")
+    assert back.info["data_hash"] == force_bundle.info["data_hash"]
+    assert back.info["code_version"] and back.info["train"]["seed"] == 3
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    a = rollout_arrays(force_bundle, ds, eps, "offline")
+    b = rollout_arrays(back, ds, eps, "offline")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    with pytest.raises(Exception, match="a checkpoint of 'nsm'"):
+        checkpoint.load(path, "nsm")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(Exception, match="bad.pt"):
+        checkpoint.load(tmp_path / "bad.pt")
+
+
+def test_controller_interface_equals_the_batched_rollout(ds, force_bundle):
+    seq = ds.sequences("test")[0]
+    ep = offline_episode(seq)
+    via_protocol = run_protocol(BaselineController(force_bundle, ds), [ep], "offline")
+    batched = rollout_arrays(force_bundle, ds, [ep, offline_episode(ds.sequences("test")[1])],
+                             "offline")
+    for key in ("joints", "obj_trans"):
+        np.testing.assert_allclose(via_protocol[f"{seq.name}/{key}"],
+                                   batched[f"{seq.name}/{key}"], atol=1e-4)
+
+
+def test_resistance_above_capacity_never_lifts_the_object(ds, force_bundle):
+    trials = online_trials(ds).trials
+    carry = [t for t in trials if t.action == "carry"][:4]
+    cap = max(force_bundle.capacity.values())
+    heavy = [dataclasses.replace(t, resistance_N=3 * cap + 100, feasible=False) for t in carry]
+    out = Rollout(force_bundle, ds).run([online_episode(t) for t in heavy])
+    for t, res in zip(heavy, out, strict=True):
+        rest = 0.5 * ds.object_mesh(t.object).extent[1]
+        assert res["obj_trans"][:, 1].max() <= rest + 1e-6
+        np.testing.assert_allclose(res["obj_trans"][:, [0, 2]],
+                                   np.tile(np.array(t.object_position)[[0, 2]], (t.frames, 1)),
+                                   atol=1e-6)
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_every_method_trains_and_predicts_valid_submissions(ds, name, tmp_path):
+    spec = method(name)
+    if spec.family == "diffusion":  # fewer denoising steps keep the test short
+        spec = dataclasses.replace(spec, sample_steps=3)
+    bundle = train(spec, ds, cfg=TINY)
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    sub = atomic_save_npz(tmp_path / "off.npz", rollout_arrays(bundle, ds, eps, "offline"))
+    res = score(sub, ds.root)
+    assert res["method"] == name and np.isfinite(res["mpjpe_cm"])
+    assert res["mpjpe_cm"] < 200
+    trials = online_trials(ds).trials[::30]  # one of each kind
+    arrays = rollout_arrays(bundle, ds, [online_episode(t) for t in trials], "online")
+    assert not check_against(arrays, "online.npz", {t.trial_id: t.frames for t in trials},
+                             "online")
+    for t in trials:
+        assert np.isfinite(arrays[f"{t.trial_id}/joints"]).all()
+
+
+def test_cli_train_predict_online_score(bench_data, tmp_path, capsys):
+    ckpt, off, on = tmp_path / "nsm.pt", tmp_path / "off.npz", tmp_path / "on.npz"
+    trials = write_trials(online_trials(Dataset(bench_data)), tmp_path / "trials.json")
+    assert main(["train", "nsm", "--data", str(bench_data), "--out", str(ckpt),
+                 "--train-epochs", "1", "--train-samples-per-epoch", "64",
+                 "--train-pae-epochs", "1", "--no-progress"]) == 0
+    assert "trained nsm" in capsys.readouterr().out
+    assert main(["predict", "nsm", "--checkpoint", str(ckpt), "--data", str(bench_data),
+                 "--out", str(off), "--no-progress"]) == 0
+    assert main(["online", "nsm", "--checkpoint", str(ckpt), "--trials", str(trials),
+                 "--data", str(bench_data), "--out", str(on), "--no-progress"]) == 0
+    for path, protocol in ((off, "offline"), (on, "online")):
+        data, errors = check_submission(path)
+        assert not errors and str(data["meta/protocol"]) == protocol
+        assert str(data["meta/method"]) == "nsm"
+        capsys.readouterr()
+        assert main(["score", str(path), "--data", str(bench_data)]) == 0
+        out = json.loads(capsys.readouterr().out)
+        key = "mpjpe_cm" if protocol == "offline" else "success_rate_pct"
+        assert out[key] is not None
+    assert main(["predict", "force", "--checkpoint", str(ckpt), "--data", str(bench_data),
+                 "--out", str(tmp_path / "x.npz")]) != 0  # wrong method for the checkpoint
+
+
+def test_trains_on_the_imported_force_sample(imported_sample, tmp_path):
+    ds = Dataset(imported_sample["root"])
+    bundle = train(method("force"), ds, cfg=dataclasses.replace(TINY, samples_per_epoch=64))
+    assert bundle.info["sequences"] == len(ds.split("train"))
+    assert set(bundle.capacity) <= {"carry", "push_pull"} and bundle.capacity
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    sub = atomic_save_npz(tmp_path / "sub.npz", rollout_arrays(bundle, ds, eps, "offline"))
+    data, errors = check_submission(sub, {s.name: s.frames for s in ds.sequences("test")},
+                                    "offline")
+    assert not errors
