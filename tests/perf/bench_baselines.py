@@ -1,0 +1,121 @@
+"""Baselines: FORCE's per-step inference time on CPU at batch 1 (network alone, where
+the time goes, and a whole rollout step with features, IK and object update), steps
+per second at batch 120 (the online protocol's trials together), and training
+throughput. Timings do not depend on the weights' values, so the network is trained
+only briefly on a small synthetic dataset."""
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tests.perf.timing import best_of
+
+
+def _dataset(root: Path):
+    from forcekit.commands.import_force import import_force
+    from processing.import_force import ImportForceConfig
+    from processing.splits import SplitsConfig, run_splits
+    from tests.processing.release_builder import synthetic_sequence, write_release
+
+    seqs = {f"s{i}": synthetic_sequence(frames=200, seed=i) for i in range(5)}
+    ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
+    release = write_release(root / "release", seqs, ann)
+    import_force(ImportForceConfig(release=release, out=root / "data", model="standin",
+                                   progress=False))
+    run_splits(SplitsConfig(data=root / "data", test_fraction=0.4, val_fraction=0.2))
+    return root / "data"
+
+
+def _per_call(fn, calls: int) -> float:
+    def many():
+        for _ in range(calls):
+            fn()
+    return best_of(many, 3) / calls
+
+
+def run():
+    os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
+    from baselines.common.rollout import Rollout
+    from baselines.common.trainer import TrainConfig, train
+    from baselines.methods import method
+    from benchmark.controller import online_episode
+    from benchmark.data import Dataset
+    from benchmark.scoring import online_trials
+
+    ds = Dataset(_dataset(Path(tempfile.mkdtemp())))
+    bundle = train(method("force"), ds, cfg=TrainConfig(epochs=1, samples_per_epoch=64,
+                                                        pae_epochs=1))
+    net = bundle.net
+    din = net.layers[0].n_in
+    params = sum(p.numel() for p in net.parameters())
+    x1 = torch.randn(1, din)
+    figures = []
+    with torch.no_grad():
+        t_out = _per_call(lambda: net(x1), 200)
+        net.blend_weights = True
+        t_blend = _per_call(lambda: net(x1), 50)
+        net.blend_weights = False
+        g = net.gate(x1)
+        t_gate = _per_call(lambda: net.gate(x1), 500)
+        h = x1
+        layer_times = []
+        for i, layer in enumerate(net.layers):
+            hh = h
+            layer_times.append(_per_call(lambda hh=hh, layer=layer: layer(hh, g), 200))
+            h = layer(h, g)
+            if i < len(net.layers) - 1:
+                h = torch.nn.functional.elu(h)
+    figures += [
+        {"figure": "FORCE MNet: parameters (8 experts)", "value": params, "unit": "",
+         "note": f"{params * 4 / 2**20:.1f} MiB of float32 weights read every step"},
+        {"figure": "FORCE MNet forward, batch 1 (experts' outputs blended)",
+         "value": round(t_out * 1e3, 3), "unit": "ms", "target": "< 5 ms"},
+        {"figure": "FORCE MNet forward, batch 1 (weights blended first, textbook form)",
+         "value": round(t_blend * 1e3, 3), "unit": "ms"},
+        {"figure": "  of which gating network", "value": round(t_gate * 1e3, 3), "unit": "ms"},
+    ] + [{"figure": f"  of which expert layer {i + 1} ({layer.n_in} -> {layer.n_out})",
+          "value": round(t * 1e3, 3), "unit": "ms"}
+         for i, (layer, t) in enumerate(zip(net.layers, layer_times, strict=True))]
+
+    trials = online_trials(ds).trials
+    roll = Rollout(bundle, ds)
+    one = [online_episode(trials[60])]
+    t = time.perf_counter()
+    roll.run(one)
+    step1 = (time.perf_counter() - t) / (one[0].frames - 1)
+    eps = [online_episode(tr) for tr in trials]
+    t = time.perf_counter()
+    roll.run(eps)
+    total = time.perf_counter() - t
+    figures += [
+        {"figure": "FORCE rollout step, batch 1 (features, network, IK, object update)",
+         "value": round(step1 * 1e3, 2), "unit": "ms"},
+        {"figure": "FORCE online rollout, batch 120 (the 120 trials together)",
+         "value": round(len(eps) * (eps[0].frames - 1) / total, 1), "unit": "steps/s",
+         "note": f"{total:.1f} s for 120 trials x {eps[0].frames} frames"},
+    ]
+
+    x = torch.randn(32, din)
+    y = torch.randn(32, net.layers[-1].n_out)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+
+    def train_step():
+        loss = ((net(x) - y) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    t_step = best_of(lambda: [train_step() for _ in range(10)], 2) / 10
+    info = bundle.info
+    figures += [
+        {"figure": "FORCE MNet training throughput (batch 32, Adam)",
+         "value": round(32 / t_step, 1), "unit": "samples/s"},
+        {"figure": "torch CPU threads", "value": torch.get_num_threads(), "unit": ""},
+        {"figure": "training samples of the synthetic set", "value": info["samples"],
+         "unit": ""},
+    ]
+    np.random.seed(0)
+    return figures
