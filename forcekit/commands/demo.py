@@ -13,7 +13,8 @@ It grows with the toolkit. Today:
    truth (``evaluate-capture``);
 3. the tracked sequences as a processed dataset, split, exported to AMASS /
    USD / BVH, plotted and rendered;
-4. the benchmark's two reference methods scored on it, offline and online;
+4. the benchmark's two reference methods scored on it, offline and online, and
+   FORCE and NSM trained briefly on its train split and scored the same way;
 5. with ``--release`` (the FORCE release or its sample): the ``body pose``
    stage (run twice: the rerun skips up-to-date work), the import of a few
    sequences with every label, the same dataset steps and benchmark, and a
@@ -75,7 +76,7 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): augmentation, trained baselines, the server.")
+    print("      Not in the demo yet (later issues): augmentation, the server.")
     return 0 if ok else 1
 
 
@@ -212,8 +213,36 @@ def _force_pipeline(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) ->
     return not res["failures"] and not errors
 
 
+def _baselines(ds, bench: Path, trials, steps: list[tuple[str, str]]) -> list[dict]:
+    """Train FORCE and NSM briefly on the train split, roll them out offline and online,
+    score them (small settings: the point is the pipeline, not the numbers)."""
+    from baselines.common.checkpoint import save
+    from baselines.common.rollout import rollout_arrays
+    from baselines.common.trainer import TrainConfig, train
+    from baselines.methods import method
+    from benchmark.controller import offline_episode
+    from benchmark.scoring import score
+
+    scores = []
+    for name in ("force", "nsm"):
+        t = time.perf_counter()
+        bundle = train(method(name), ds, cfg=TrainConfig(epochs=2, pae_epochs=2))
+        ckpt = save(bundle, bench / "checkpoints" / f"{name}.pt")
+        print(f"      trained {name} on {bundle.info['samples']} samples in "
+              f"{time.perf_counter() - t:.0f} s (loss {bundle.info['loss'][0]:.3f} -> "
+              f"{bundle.info['loss'][-1]:.3f})")
+        for protocol, eps in (("offline", [offline_episode(s) for s in ds.sequences("test")]),
+                              ("online", trials)):
+            sub = atomic_save_npz(bench / f"{name}_{protocol}.npz",
+                                  rollout_arrays(bundle, ds, eps, protocol))
+            scores.append(score(sub, ds.root))
+        steps.append((f"sim: trained {name}", str(ckpt)))
+    return scores
+
+
 def _benchmark(data: Path, bench: Path, steps: list[tuple[str, str]], label: str) -> None:
-    """Score the two reference methods on the test split and the online trials."""
+    """Score the two reference methods on the test split and the online trials (and,
+    on the simulated data, two briefly trained baselines)."""
     from benchmark.controller import (
         ConstantVelocity,
         GroundTruthReplay,
@@ -236,6 +265,8 @@ def _benchmark(data: Path, bench: Path, steps: list[tuple[str, str]], label: str
             sub = atomic_save_npz(bench / f"{slug}_{protocol}.npz",
                                   run_protocol(ctl, eps, protocol))
             scores.append(score(sub, data))
+    if label == "sim":
+        scores += _baselines(ds, bench, trials, steps)
     paths = write_reports(scores, bench)
     for s in scores:
         main = (f"MPJPE {s['mpjpe_cm']:.1f} cm" if s["protocol"] == "offline"
