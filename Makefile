@@ -49,7 +49,7 @@ help:
 	@echo "make train METHOD=force DATA=dir CKPT=out.pt [EPOCHS=20]"
 	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
 	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
-	@echo "make baselines [DATA=dir] [EPOCHS=3] [RESULTS=dir]  (all methods, one table)"
+	@echo "make baselines [BASELINE_DATA=dir] [EPOCHS=4] [RESULTS=dir]  (all methods, one table)"
 
 # Debian packages that the Python wheels need at run time (open3d: libusb).
 system-deps:
@@ -188,7 +188,7 @@ baselines: setup
 	@test -f $(BASELINE_DATA)/splits.json || { \
 	  $(FK) import-force --release $(RELEASE) --out $(BASELINE_DATA) --workers 2 --no-progress && \
 	  $(FK) splits --data $(BASELINE_DATA); }
-	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),3) \
+	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),4) \
 	  $(if $(RESULTS),--results $(RESULTS),)
 
 clean:

@@ -128,7 +128,7 @@ class BaselinesConfig:
                                   "(default: in --out)")
     methods: list[str] = option(default_factory=lambda: list(METHODS),
                                 help="methods to train and score")
-    train: TrainConfig = option(default_factory=lambda: TrainConfig(epochs=3),
+    train: TrainConfig = option(default_factory=lambda: TrainConfig(epochs=4),
                                 help="training (small by default)")
     seed: int = option(0, "seed of the sampling noise at run time")
     progress: bool = option(True, "show progress bars", affects_output=False)

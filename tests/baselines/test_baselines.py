@@ -218,3 +218,21 @@ def test_trains_on_the_imported_force_sample(imported_sample, tmp_path):
     data, errors = check_submission(sub, {s.name: s.frames for s in ds.sequences("test")},
                                     "offline")
     assert not errors
+
+
+def test_trains_on_a_simulated_session(rig_session, tmp_path):
+    """The simulator's ground truth is a processed dataset like any other."""
+    import shutil
+
+    from processing.splits import SplitsConfig, run_splits
+
+    data = tmp_path / "sim"
+    for sub in ("sequences", "objects"):
+        shutil.copytree(rig_session / "ground_truth" / sub, data / sub)
+    run_splits(SplitsConfig(data=data, test_fraction=0.34, val_fraction=0.0))
+    ds = Dataset(data)
+    bundle = train(method("nsm+"), ds, cfg=TINY)
+    assert bundle.info["sequences"] == len(ds.split("train")) >= 1
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    sub = atomic_save_npz(tmp_path / "sub.npz", rollout_arrays(bundle, ds, eps, "offline"))
+    assert np.isfinite(score(sub, data)["mpjpe_cm"])
