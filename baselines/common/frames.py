@@ -48,10 +48,11 @@ def root_origin(joints: np.ndarray) -> np.ndarray:
 
 def yaw_matrix(yaw: np.ndarray) -> np.ndarray:
     """(...,) radians -> (..., 3, 3) rotation about +y (root frame to world)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
     c, s = np.cos(yaw), np.sin(yaw)
-    z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1),
-                     np.stack([-s, z, c], -1)], -2)
+    m = np.zeros(yaw.shape + (3, 3))
+    m[..., 0, 0], m[..., 0, 2], m[..., 1, 1], m[..., 2, 0], m[..., 2, 2] = c, s, 1.0, -s, c
+    return m
 
 
 def to_root(points: np.ndarray, origin: np.ndarray, yaw: np.ndarray) -> np.ndarray:

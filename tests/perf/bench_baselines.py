@@ -84,16 +84,30 @@ def run():
     trials = online_trials(ds).trials
     roll = Rollout(bundle, ds)
     one = [online_episode(trials[60])]
+    roll.run(one)  # warm-up (object geometry and distance field loaded)
+    in_net = [0.0]
+    predict = roll.predict
+
+    def timed(x, eps):
+        t0 = time.perf_counter()
+        y = predict(x, eps)
+        in_net[0] += time.perf_counter() - t0
+        return y
+    roll.predict = timed
     t = time.perf_counter()
     roll.run(one)
-    step1 = (time.perf_counter() - t) / (one[0].frames - 1)
+    steps = one[0].frames - 1
+    step1 = (time.perf_counter() - t) / steps
+    roll.predict = predict
     eps = [online_episode(tr) for tr in trials]
     t = time.perf_counter()
     roll.run(eps)
     total = time.perf_counter() - t
     figures += [
         {"figure": "FORCE rollout step, batch 1 (features, network, IK, object update)",
-         "value": round(step1 * 1e3, 2), "unit": "ms"},
+         "value": round(step1 * 1e3, 2), "unit": "ms", "target": "< 5 ms"},
+        {"figure": "  of which the network inside the rollout (weights not in cache)",
+         "value": round(in_net[0] / steps * 1e3, 2), "unit": "ms"},
         {"figure": "FORCE online rollout, batch 120 (the 120 trials together)",
          "value": round(len(eps) * (eps[0].frames - 1) / total, 1), "unit": "steps/s",
          "note": f"{total:.1f} s for 120 trials x {eps[0].frames} frames"},
