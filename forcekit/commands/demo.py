@@ -255,7 +255,9 @@ def _benchmark(data: Path, bench: Path, steps: list[tuple[str, str]], label: str
     from benchmark.scoring import online_trials, score
 
     ds = Dataset(data)
-    print(f"      benchmark on the {label} test split: two reference methods, offline + online")
+    extra = " and two briefly trained baselines" if label == "sim" else ""
+    print(f"      benchmark on the {label} test split: two reference methods{extra}, "
+          "offline + online")
     scores = []
     trials = [online_episode(t) for t in online_trials(ds).trials]
     for ctl in (GroundTruthReplay(ds), ConstantVelocity()):
