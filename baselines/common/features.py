@@ -19,8 +19,9 @@ Inputs at frame t (``input_layout``)
                 sees is its ``physics`` mode
 Outputs for frame t+1 (``output_layout``)
     pose, root update (x/z in frame t, yaw change), future trajectory (6 samples
-    x position/direction in frame t+1), joints in the object frame, object pose,
-    phase; with physics also the force and contacts at t+1 and 6 future samples.
+    x position/direction in frame t+1), joints and the future trajectory's positions
+    in the object frame, object pose, phase; with physics also the force and
+    contacts at t+1 and 6 future samples.
 """
 
 from __future__ import annotations
@@ -91,7 +92,8 @@ def input_layout(physics: str) -> Layout:
 
 def output_layout(physics: str) -> Layout:
     parts = [("pose", 2 * J * 3), ("root", 3), ("future", len(FUTURE) * 4),
-             ("object_joints", J * 3), ("object", 9), ("phase", PHASE_DIM)]
+             ("object_joints", J * 3), ("object_trajectory", len(FUTURE) * 3),
+             ("object", 9), ("phase", PHASE_DIM)]
     if has_force(physics):
         parts.append(("force", (1 + len(FUTURE)) * 3))
     if has_contacts(physics):
@@ -223,6 +225,7 @@ def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
                                      direction(tr.yaw[e2, s], y1)], axis=-1)
     ot, orot = tr.obj_trans[ep, t1], tr.obj_rot[ep, t1]
     vals["object_joints"] = np.einsum("nji,nkj->nki", orot, j1 - ot[:, None]).reshape(n, -1)
+    vals["object_trajectory"] = np.einsum("nji,nkj->nki", orot, tr.origin[e2, s] - ot[:, None])
     rel_rot = np.einsum("nji,njk->nik", yaw_matrix(y1), orot)
     vals["object"] = np.concatenate([to_root(ot[:, None], o1, y1)[:, 0],
                                      matrix_to_rot6d(rel_rot)], axis=1)

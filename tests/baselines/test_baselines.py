@@ -90,6 +90,15 @@ def test_output_pose_is_the_next_input_pose(ds):
                       -np.sin(yaw) * step[:, 0] + np.cos(yaw) * step[:, 1]], 1)
     np.testing.assert_allclose(tracks.origin[ep[same], t[same]][:, [0, 2]] + world,
                                nxt[:, [0, 2]], atol=1e-6)
+    # the future trajectory in the object frame maps back onto the future root positions
+    lout = output_layout("none")
+    y = build_outputs(tracks, ep, t, "none")
+    local = y[:, lout["object_trajectory"]].reshape(-1, 6, 3)
+    t1 = t + 1
+    back = np.einsum("nij,nkj->nki", tracks.obj_rot[ep, t1], local) + \
+        tracks.obj_trans[ep, t1][:, None]
+    future = np.clip(t1[:, None] + np.arange(5, 31, 5), 0, tracks.length[ep][:, None] - 1)
+    np.testing.assert_allclose(back, tracks.origin[ep[:, None], future], atol=1e-4)
 
 
 def test_arm_ik_reaches_and_keeps_bone_lengths(ds):
