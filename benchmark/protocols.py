@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic_io import atomic_write_json
+from core.errors import SchemaError
 
 ONLINE_SEED = 0
 ONLINE_FPS = 30.0
@@ -125,7 +126,25 @@ def write_trials(trials: TrialSet, path: str | Path) -> Path:
 
 
 def read_trials(path: str | Path) -> TrialSet:
-    doc = json.loads(Path(path).read_text())
-    return TrialSet(doc["seed"], doc["capacity_N"], doc["objects"],
-                    [Trial(**{**t, "object_position": tuple(t["object_position"]),
-                              "start_root": tuple(t["start_root"])}) for t in doc["trials"]])
+    """Trial specs written by :func:`write_trials`; a missing, unreadable or incomplete
+    file raises a SchemaError naming it and the key."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SchemaError(path, None, "online trial specs (forcekit benchmark trials)",
+                          "no such file") from None
+    except (OSError, ValueError) as exc:
+        raise SchemaError(path, None, "a JSON file of trial specs", f"unreadable: {exc}"
+                          ) from exc
+    key = None
+    try:
+        for key in ("seed", "capacity_N", "objects", "trials"):
+            doc[key]
+        return TrialSet(doc["seed"], doc["capacity_N"], doc["objects"],
+                        [Trial(**{**t, "object_position": tuple(t["object_position"]),
+                                  "start_root": tuple(t["start_root"])})
+                         for t in doc["trials"]])
+    except (KeyError, TypeError) as exc:
+        raise SchemaError(path, key, "the trial-spec fields of forcekit.benchmark trials",
+                          f"{type(exc).__name__}: {exc}") from exc

@@ -128,10 +128,17 @@ def load(path: str | Path, expect_method: str | None = None) -> Bundle:
         raise SchemaError(path, "method", f"a checkpoint of {expect_method!r}",
                           f"one of {doc['method']!r}")
     spec = MethodSpec(**json.loads(doc["spec"]))
+    info = json.loads(doc["info"])
     net = build_motion_net(spec)
-    net.load_state_dict(doc["net"])
     pae = PeriodicAutoencoder()
-    pae.load_state_dict(doc["pae"])
+    for key, module in (("net", net), ("pae", pae)):
+        try:
+            module.load_state_dict(doc[key])
+        except RuntimeError as exc:  # written by a code version with other feature sizes
+            raise SchemaError(path, key, "weights of this code version's network layout "
+                              "(retrain the method)", f"a checkpoint of "
+                              f"{info.get('code_version', 'another version')}: "
+                              f"{str(exc).splitlines()[-1].strip()}") from None
     t = doc["tensors"]
 
     def stats(prefix):
@@ -144,5 +151,4 @@ def load(path: str | Path, expect_method: str | None = None) -> Bundle:
         cnet.load_state_dict(doc["cnet"])
         cnet_stats = {k: stats(f"cnet.{k}") for k in json.loads(doc["cnet_stats"])}
     return Bundle(spec, net, pae, stats("x"), stats("y"), t["rest_pose"].numpy().astype(
-        np.float64), json.loads(doc["capacity"]), cnet, cnet_stats,
-        json.loads(doc["info"])).eval()
+        np.float64), json.loads(doc["capacity"]), cnet, cnet_stats, info).eval()

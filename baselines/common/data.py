@@ -14,7 +14,6 @@ from benchmark.data import Dataset, TestSequence
 
 MODEL_FPS = 30.0
 """Rate the networks run at (the online protocol's); sequences are resampled to it."""
-INTERACTION = slice(2, 5)
 
 
 def resample_times(frames: int, fps: float, rate: float = MODEL_FPS) -> np.ndarray:
@@ -55,10 +54,10 @@ def geometry_for(dataset: Dataset, obj: str) -> Geometry:
 
 
 def tracks_from(arrays: list[dict[str, np.ndarray]], geometry: list[Geometry],
-                rate: float = MODEL_FPS, pad: int = 0) -> Tracks:
+                rate: float = MODEL_FPS) -> Tracks:
     """Stack resampled sequences (ground truth) into padded Tracks (phase zero)."""
     b = len(arrays)
-    t = max(len(a["joints"]) for a in arrays) + pad
+    t = max(len(a["joints"]) for a in arrays)
 
     def stack(key, shape, fill=0.0):
         out = np.full((b, t) + shape, fill)
@@ -94,14 +93,3 @@ def data_hash(dataset: Dataset, split: str) -> str:
     doc.update({f"object:{o}": sha256_file(dataset.root / "objects" / f"{o}.ply")
                 for o in objs})
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def capacity(arrays: list[dict[str, np.ndarray]], table: dict[str, str],
-             objects: list[str]) -> dict[str, float]:
-    """Largest |human force| (N) per action class (carry, push_pull) in the data: the
-    strength the rollout lets a predicted force reach."""
-    cap: dict[str, float] = {}
-    for a, o in zip(arrays, objects, strict=True):
-        cls = table.get(o, "carry")
-        cap[cls] = max(cap.get(cls, 0.0), float(np.linalg.norm(a["human_force"], axis=1).max()))
-    return cap

@@ -19,7 +19,6 @@ from baselines.common import checkpoint
 from baselines.common.checkpoint import Bundle, Stats, build_motion_net
 from baselines.common.data import (
     MODEL_FPS,
-    capacity,
     data_hash,
     geometry_for,
     nearest,
@@ -39,6 +38,7 @@ from baselines.common.phase import PeriodicAutoencoder, windows_for
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE, kl_normal
 from benchmark.data import Dataset
+from benchmark.scoring import capacity_from
 from core.config import option
 from core.errors import ConfigError
 from core.provenance import code_version
@@ -161,9 +161,10 @@ def _epoch_samples(n: int, cfg: TrainConfig) -> int:
 
 
 def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
-                 ep: np.ndarray, t: np.ndarray, cfg: TrainConfig, progress: bool = False
-                 ) -> list[float]:
-    """Train the motion network on normalised samples x (N, Din), y (N, Dout)."""
+                 ep: np.ndarray, t: np.ndarray, cfg: TrainConfig, stats: tuple[Stats, Stats],
+                 progress: bool = False) -> list[float]:
+    """Train the motion network on normalised samples x (N, Din), y (N, Dout); ``stats``
+    are their (input, output) normalisation statistics."""
     lin, lout = input_layout(spec.physics), output_layout(spec.physics)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -188,6 +189,7 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
     history, step = [], 0
     pose_in, pose_out = lin["pose"], lout["pose"]
     ph_in, ph_out = lin["phase"], lout["phase"]
+    convert = _ScheduledStats(*stats)
     for epoch in range(cfg.epochs):
         net.train()
         losses = []
@@ -198,8 +200,8 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
                 loss = ((net(x[idx]) - y[idx]) ** 2).mean()
             elif spec.family == "cvae":
                 p = spec.scheduled_max * min(1.0, epoch / max(1, cfg.epochs - 1) * 1.5)
-                loss = _scheduled_cvae(net, x, y, idx, clip, p, pose_in, pose_out, ph_in,
-                                       ph_out, gen)
+                loss = _scheduled_cvae(net, x, y, idx, clip, p, convert, pose_in, pose_out,
+                                       ph_in, ph_out, gen)
             else:
                 win = torch.cat([y[idx + k] for k in range(clip)], dim=1)
                 tt = torch.randint(0, net.steps, (len(idx),), generator=gen)
@@ -213,12 +215,11 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
     return history
 
 
-def _scheduled_cvae(net, x, y, idx, clip, p, pose_in, pose_out, ph_in, ph_out, gen):
+def _scheduled_cvae(net, x, y, idx, clip, p, stats, pose_in, pose_out, ph_in, ph_out, gen):
     """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's pose
     and phase are the network's own prediction instead of the ground truth. Inputs and
     outputs share the pose / phase definitions, so the prediction drops in; the
     normalisation statistics convert (see ``_ScheduledStats``)."""
-    stats = net._scheduled_stats
     cur = x[idx]
     loss = 0.0
     for k in range(clip):
@@ -327,25 +328,20 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     del xa, ya
     torch.manual_seed(cfg.seed)
     net = build_motion_net(spec)
-    if spec.family == "cvae":
-        net._scheduled_stats = _ScheduledStats(xs, ys)
-    hist = train_motion(spec, net, x, y, ep, t, cfg, progress)
-    if hasattr(net, "_scheduled_stats"):
-        del net._scheduled_stats
+    hist = train_motion(spec, net, x, y, ep, t, cfg, (xs, ys), progress)
     cnet, cstats, chist = None, {}, []
     if spec.contacts:
         cnet, cstats, chist = train_cnet(cnet_samples(tracks, arrays, ep, t), cfg, progress)
     first = np.stack([to_root(tracks.joints[b, :1], tracks.origin[b, :1], tracks.yaw[b, :1])[0]
                       for b in range(len(seqs))]).mean(axis=0)
-    table = {o["name"]: o["action"] for o in dataset.object_table()["objects"]}
     info = {"train": asdict(cfg), "data": str(dataset.root), "split": split,
             "speeds": action_speeds(tracks),
             "data_hash": data_hash(dataset, split), "code_version": code_version(),
             "sequences": len(seqs), "samples": len(ep), "model_fps": MODEL_FPS,
             "loss": hist, "pae_loss": pae_hist, "cnet_loss": chist,
             "seconds": round(time.perf_counter() - start, 1)}
-    return Bundle(spec, net, pae, xs, ys, first, capacity(
-        arrays, table, [str(s["obj_id"]) for s in seqs]), cnet, cstats, info).eval()
+    return Bundle(spec, net, pae, xs, ys, first, capacity_from(dataset, split), cnet, cstats,
+                  info).eval()
 
 
 def action_speeds(tracks: Tracks, min_frames: int = 30) -> dict[str, float]:

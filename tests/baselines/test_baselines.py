@@ -31,6 +31,7 @@ from benchmark.data import Dataset
 from benchmark.protocols import write_trials
 from benchmark.scoring import online_trials, score
 from core.atomic_io import atomic_save_npz
+from core.errors import SchemaError
 from forcekit.cli import main
 
 TINY = TrainConfig(epochs=1, samples_per_epoch=96, pae_epochs=1, seed=3)
@@ -147,6 +148,12 @@ def test_checkpoint_reloads_to_identical_predictions(ds, force_bundle, tmp_path)
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(Exception, match="bad.pt"):
         checkpoint.load(tmp_path / "bad.pt")
+    doc = torch.load(path, weights_only=True)  # a layout another code version wrote
+    doc["net"]["layers.2.bias"] = doc["net"]["layers.2.bias"][:, :-1]
+    torch.save(doc, tmp_path / "old.pt")
+    with pytest.raises(SchemaError, match="network layout") as err:
+        checkpoint.load(tmp_path / "old.pt")
+    assert err.value.key == "net" and "old.pt" in str(err.value.file)
 
 
 def test_controller_interface_equals_the_batched_rollout(ds, force_bundle):
@@ -215,6 +222,13 @@ def test_cli_train_predict_online_score(bench_data, tmp_path, capsys):
         assert out[key] is not None
     assert main(["predict", "force", "--checkpoint", str(ckpt), "--data", str(bench_data),
                  "--out", str(tmp_path / "x.npz")]) != 0  # wrong method for the checkpoint
+    for bad in (tmp_path / "none.json", tmp_path / "broken.json"):
+        if bad.name == "broken.json":
+            bad.write_text('{"seed": 0}')
+        assert main(["online", "nsm", "--checkpoint", str(ckpt), "--trials", str(bad),
+                     "--data", str(bench_data), "--out", str(tmp_path / "y.npz")]) != 0
+        assert bad.name in capsys.readouterr().err
+    assert not (tmp_path / "y.npz").exists()
 
 
 def test_trains_on_the_imported_force_sample(imported_sample, tmp_path):
