@@ -16,9 +16,14 @@ def submission_names(data: dict[str, np.ndarray]) -> list[str]:
                    and not k.startswith(submission.META)})
 
 
-def load_submission(path: str | Path) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
-    """Load ``path`` without pickle and check it against the submission contract."""
-    data, errors = submission.CONTRACT.load(path)
+def load_submission(path: str | Path, max_unpacked_bytes: int | None = None
+                    ) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
+    """Load ``path`` without pickle and check it against the submission contract.
+
+    max_unpacked_bytes : refuse (before decompressing anything) an archive whose arrays
+        would take more than this (see :func:`schemas.npz_contract.inspect_archive`)
+    """
+    data, errors = submission.CONTRACT.load(path, max_unpacked_bytes)
     if errors and not data:
         return data, errors
     return data, errors + submission.CONTRACT.validate(data, str(path))

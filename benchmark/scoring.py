@@ -267,3 +267,20 @@ def score(path: str | Path, data_root: str | Path, split: str = "test",
             "submission": str(path), "meta": meta, "tolerance_m": tolerance_m,
             "sequences": len(rows), **res, "seconds": round(time.perf_counter() - start, 3)}
 
+
+
+def targets_sha256(data_root: str | Path, protocol: str, split: str = "test") -> str:
+    """SHA-256 over the files a protocol's scores depend on: the split's sequences
+    (offline) or the train split that sets the trials' capacities (online), plus the
+    object table and meshes. Recorded with every score the server keeps."""
+    import hashlib
+
+    dataset = Dataset(data_root)
+    names = dataset.split(split if protocol == "offline" else "train")
+    files = [dataset.root / "sequences" / f"{n}.npz" for n in sorted(names)]
+    files += sorted((dataset.root / "objects").glob("*"))
+    h = hashlib.sha256(f"{protocol}:{split}\n".encode())
+    for p in files:
+        if p.is_file():
+            h.update(f"{p.relative_to(dataset.root).as_posix()}:{sha256_file(p)}\n".encode())
+    return h.hexdigest()

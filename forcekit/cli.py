@@ -41,6 +41,7 @@ def all_commands() -> list[Command]:
         import_force,
         inspect,
         plot_render,
+        server,
         sim,
         track,
         validate,
@@ -49,7 +50,7 @@ def all_commands() -> list[Command]:
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
             *plot_render.COMMANDS, *benchmark.COMMANDS, *baselines.COMMANDS, *sim.COMMANDS,
             *inspect.COMMANDS, *capture.COMMANDS, *track.COMMANDS,
-            *validate.COMMANDS, *demo.COMMANDS]
+            *validate.COMMANDS, *server.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

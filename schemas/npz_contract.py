@@ -96,11 +96,20 @@ class NpzContract:
         return next(f for f in self.fields if f.key == key)
 
     # -------------------------------------------------------------- reading
-    def load(self, path: str | Path) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
-        """Read every array of ``path`` without pickle; unreadable keys become errors."""
+    def load(self, path: str | Path, max_unpacked_bytes: int | None = None
+             ) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
+        """Read every array of ``path`` without pickle; unreadable keys become errors.
+
+        max_unpacked_bytes : when given, the archive is first inspected with
+            :func:`inspect_archive` and nothing is decompressed if it fails
+        """
         path = Path(path)
         errors: list[SchemaError] = []
         data: dict[str, np.ndarray] = {}
+        if max_unpacked_bytes is not None:
+            errors = inspect_archive(path, max_unpacked_bytes)
+            if errors:
+                return data, errors
         try:
             with np.load(path, allow_pickle=False) as z:
                 for key in z.files:
@@ -247,3 +256,55 @@ class NpzContract:
             rows.append(f"| `{f.key}` | {_shape_text(f.shape)} | {f.dtype} | {f.units} | "
                         f"{f.frame} | {'yes' if f.required else 'no'} | {f.doc} |")
         return "\n".join(rows)
+
+
+MAX_MEMBERS = 100_000
+
+
+def inspect_archive(path: str | Path, max_unpacked_bytes: int) -> list[SchemaError]:
+    """Problems of an NPZ archive found from its zip directory and ``.npy`` headers
+    alone, before any array is decompressed: members that are not ``.npy``, object
+    (pickle) arrays, headers whose shape disagrees with the member's size, and a
+    total decompressed size above ``max_unpacked_bytes`` (a compressed bomb)."""
+    path = Path(path)
+    errors: list[SchemaError] = []
+    total = 0
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            if len(infos) > MAX_MEMBERS:
+                return [SchemaError(path, None, f"at most {MAX_MEMBERS} arrays",
+                                    f"{len(infos)} zip members")]
+            for info in infos:
+                key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if not info.filename.endswith(".npy") or info.is_dir():
+                    errors.append(SchemaError(path, info.filename, "only .npy members",
+                                              "another kind of zip member"))
+                    continue
+                total += info.file_size
+                if total > max_unpacked_bytes:
+                    return errors + [SchemaError(
+                        path, key, f"at most {max_unpacked_bytes / 2**20:.0f} MiB of arrays "
+                        "once decompressed", f"more than that (declared {total / 2**20:.0f}"
+                        " MiB so far; a compressed bomb?)")]
+                with zf.open(info) as f:
+                    version = np.lib.format.read_magic(f)
+                    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                            else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read(f, max_header_size=10_000)
+                    header = f.tell()
+                if dtype.hasobject:
+                    errors.append(SchemaError(path, key, "a numeric or string array "
+                                              "(no pickle)", "a pickled object array"))
+                    continue
+                nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+                if nbytes != info.file_size - header:
+                    errors.append(SchemaError(path, key, f"{nbytes} bytes of data for shape "
+                                              f"{shape} {dtype}",
+                                              f"{info.file_size - header} bytes"))
+    except FileNotFoundError:
+        return [SchemaError(path, None, "an existing .npz file", "no such file")]
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, SyntaxError) as exc:
+        return [SchemaError(path, None, "an NPZ (zip of .npy) archive",
+                            f"unreadable data ({exc})")]
+    return errors

@@ -1,0 +1,171 @@
+"""Administration: users and tokens, phases, downloadable splits, baseline entries and
+re-scoring. Run through ``forcekit admin ...`` against the server's database."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from benchmark.server import auth, queue
+from benchmark.server.db import Database
+from benchmark.server.downloads import split_files, verify
+from benchmark.server.models import (
+    DownloadSplit,
+    Phase,
+    Score,
+    Submission,
+    User,
+    utcnow,
+)
+from benchmark.server.settings import ServerSettings
+from core.errors import ConfigError, SchemaError
+
+BASELINE_TEAM = "forcekit-baselines"
+BASELINE_LINKS = {
+    "force": ("https://arxiv.org/abs/2403.11237", "FORCE (3DV 2025)"),
+    "nsm": ("https://doi.org/10.1145/3355089.3356505", "NSM (SIGGRAPH Asia 2019)"),
+    "samp": ("https://samp.is.tue.mpg.de/", "SAMP (ICCV 2021)"),
+    "interdiff": ("https://arxiv.org/abs/2308.16905", "InterDiff (ICCV 2023)"),
+}
+"""Paper links of the shipped methods, by the method family (the name before '-' / '+')."""
+
+
+def create_user(db: Database, name: str, team: str, admin: bool = False,
+                scopes=auth.DEFAULT_SCOPES, expires_days: float | None = 90) -> str:
+    with db.write() as s:
+        return auth.create_user(s, name, team, admin, scopes, expires_days)[1]
+
+
+def create_token(db: Database, name: str, scopes=auth.DEFAULT_SCOPES,
+                 expires_days: float | None = 90) -> str:
+    from sqlalchemy import select
+
+    with db.write() as s:
+        user = s.scalar(select(User).where(User.name == name))
+        if user is None:
+            raise ConfigError(f"no user {name!r} (admin create-user first)")
+        return auth.issue_token(s, user, scopes, expires_days)
+
+
+def create_phase(db: Database, settings: ServerSettings, name: str, split: str, hidden: bool,
+                 daily: int, total: int, description: str = "") -> Phase:
+    """Create or update a phase; its split must exist in the served dataset."""
+    from sqlalchemy import select
+
+    from benchmark.data import Dataset
+
+    Dataset(settings.data).split(split)  # raises naming the splits there are
+    if daily < 1 or total < daily:
+        raise ConfigError(f"quotas daily={daily}, total={total}: need 1 <= daily <= total")
+    with db.write() as s:
+        if hidden and s.scalar(select(DownloadSplit).where(DownloadSplit.name == split)):
+            raise ConfigError(f"split {split!r} is offered for download; a hidden phase "
+                              "cannot score against it")
+        phase = s.scalar(select(Phase).where(Phase.name == name))
+        if phase is None:
+            phase = Phase(name=name, split=split)
+            s.add(phase)
+        phase.split, phase.hidden = split, hidden
+        phase.daily_quota, phase.total_quota = daily, total
+        phase.description = description
+        s.flush()
+        return phase
+
+
+def add_split(db: Database, settings: ServerSettings, name: str, license_text: str) -> int:
+    """Offer split ``name`` for download under ``license_text``; checks every file
+    against the manifest. A split a hidden phase scores against is refused."""
+    from sqlalchemy import select
+
+    if not license_text.strip():
+        raise ConfigError("a downloadable split needs a license text (--license FILE)")
+    files = split_files(settings.data, name)
+    verify(settings.data, files)
+    digest = hashlib.sha256(license_text.encode()).hexdigest()
+    with db.write() as s:
+        if s.scalar(select(Phase).where(Phase.split == name, Phase.hidden.is_(True))):
+            raise ConfigError(f"split {name!r} is the hidden ground truth of a phase and is "
+                              "never served")
+        row = s.scalar(select(DownloadSplit).where(DownloadSplit.name == name))
+        if row is None:
+            row = DownloadSplit(name=name, license_text=license_text, license_sha256=digest)
+            s.add(row)
+        row.license_text, row.license_sha256 = license_text, digest
+    return len(files)
+
+
+def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase: str) -> int:
+    """Leaderboard entries for the shipped methods from a ``forcekit baselines`` results
+    file (method -> protocol -> figures). Each is marked as a baseline and imported, with
+    the file and the training data's hash as its source. Returns entries added."""
+    from sqlalchemy import select
+
+    from benchmark.scoring import targets_sha256
+    from benchmark.server.score_job import numbers_only
+    from benchmark.server.worker import scorer_version
+
+    results = Path(results)
+    try:
+        doc = json.loads(results.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{results}: not a readable results file ({exc})") from exc
+    added = 0
+    with db.write() as s:
+        p = s.scalar(select(Phase).where(Phase.name == phase))
+        if p is None:
+            raise ConfigError(f"no phase {phase!r} (admin create-phase first)")
+        team = auth.team_named(s, BASELINE_TEAM)
+        user = s.scalar(select(User).where(User.name == BASELINE_TEAM))
+        if user is None:
+            user = User(name=BASELINE_TEAM, team_id=team.id)
+            s.add(user)
+            s.flush()
+        for method, entry in sorted(doc.items()):
+            if not isinstance(entry, dict):
+                raise SchemaError(results, method, "an object of protocol -> figures",
+                                  type(entry).__name__)
+            for protocol in ("offline", "online"):
+                if not isinstance(entry.get(protocol), dict):
+                    continue
+                values = numbers_only(entry[protocol])
+                digest = hashlib.sha256(json.dumps([method, protocol, values],
+                                                   sort_keys=True).encode()).hexdigest()
+                if s.scalar(select(Submission).where(Submission.team_id == team.id,
+                                                     Submission.phase_id == p.id,
+                                                     Submission.sha256 == digest)):
+                    continue
+                family = method.split("-")[0].rstrip("+")
+                url = BASELINE_LINKS.get(family, ("", ""))[0]
+                sub = Submission(team_id=team.id, user_id=user.id, phase_id=p.id,
+                                 sha256=digest, method=method, protocol=protocol,
+                                 paper_url=url, baseline=True, state="scored")
+                s.add(sub)
+                s.flush()
+                data_hash = str(entry.get("training", {}).get("data_hash", ""))[:12]
+                s.add(Score(submission_id=sub.id, version=1, values=values,
+                            scorer_version=f"{scorer_version()} (imported)",
+                            gt_sha256=targets_sha256(settings.data, protocol, p.split),
+                            settings={"protocol": protocol, "split": p.split},
+                            source=f"{results.name}; trained on data {data_hash}"))
+                added += 1
+    return added
+
+
+def rescore(db: Database, settings: ServerSettings, submission_ids: list[int] | None = None,
+            phase: str | None = None) -> list[int]:
+    """Queue scored / failed / dead submissions again; each new score is a new version."""
+    from sqlalchemy import select
+
+    with db.write() as s:
+        q = select(Submission).where(Submission.stored_name.is_not(None),
+                                     Submission.state.in_(("scored", "failed", "dead")))
+        if submission_ids:
+            q = q.where(Submission.id.in_(submission_ids))
+        if phase:
+            q = q.join(Phase, Phase.id == Submission.phase_id).where(Phase.name == phase)
+        subs = list(s.scalars(q))
+        for sub in subs:
+            sub.reason, sub.updated_at = "", utcnow()
+            queue.enqueue(s, sub, settings.max_attempts)
+        return [x.id for x in subs]

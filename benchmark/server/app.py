@@ -1,0 +1,305 @@
+"""The HTTP API and the leaderboard page (FastAPI).
+
+``create_app(settings)`` builds the application; ``forcekit serve`` runs it
+with uvicorn beside scoring workers. Routes (``/docs`` shows the schema):
+
+- ``GET /api/health``, ``GET /api/phases``, ``GET /api/leaderboard``, ``GET /leaderboard``:
+  public.
+- ``POST /api/submissions`` (scope submit): the .npz as the request body.
+- ``GET /api/submissions``, ``GET /api/submissions/{id}``, ``GET /api/phases/{name}/quota``
+  (scope read): a team sees only its own submissions.
+- ``GET /api/splits``, ``GET|POST /api/splits/{name}/license``,
+  ``GET /api/splits/{name}/manifest``, ``GET /api/splits/{name}/files/{path}``
+  (scope download; the license accepted first; HTTP range requests).
+"""
+
+# no "from __future__ import annotations": FastAPI reads the routes' annotations at run time
+
+
+import threading
+from pathlib import Path
+from typing import Annotated
+
+from benchmark.server import leaderboard, queue
+from benchmark.server.auth import AuthError, authenticate
+from benchmark.server.db import Database
+from benchmark.server.downloads import resolve, split_files
+from benchmark.server.models import (
+    DownloadSplit,
+    Job,
+    LicenseAcceptance,
+    Phase,
+    Score,
+    Submission,
+    User,
+)
+from benchmark.server.quotas import quota_of
+from benchmark.server.settings import ServerSettings
+from benchmark.server.submissions import UploadError, check, clean_incoming, receive, store
+from core.optional import require
+
+MAX_TEXT = 300
+
+
+def create_app(settings: ServerSettings, db: Database | None = None):
+    require("fastapi", "the benchmark server", "forcekit[server]")
+    from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
+    from fastapi.concurrency import run_in_threadpool
+    from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse
+    from sqlalchemy import func, select
+
+    db = db or Database(settings.database_url)
+    clean_incoming(settings)
+    Path(settings.uploads).mkdir(parents=True, exist_ok=True)
+    app = FastAPI(title="forcekit benchmark server", version="1",
+                  description="Submissions, scoring queue, leaderboard and downloads of the "
+                  "forcekit (FORCE) benchmark.")
+    app.state.db, app.state.settings = db, settings
+    targets: dict[tuple[str, str], dict[str, int]] = {}
+    lock = threading.Lock()
+
+    def expected(split: str, protocol: str) -> dict[str, int]:
+        """Names and frame counts a submission for ``split`` / ``protocol`` must have."""
+        from benchmark.data import Dataset
+        from benchmark.scoring import protocol_targets
+
+        with lock:
+            if (split, protocol) not in targets:
+                targets[(split, protocol)] = protocol_targets(Dataset(settings.data),
+                                                              protocol, split)[1]
+            return targets[(split, protocol)]
+
+    def hidden_splits() -> set[str]:
+        with db.read() as s:
+            return set(s.scalars(select(Phase.split).where(Phase.hidden.is_(True))))
+
+    @app.exception_handler(UploadError)
+    async def _upload_error(_request, exc: UploadError):
+        body = {"detail": exc.message, "problems": exc.problems}
+        if exc.quota is not None:
+            body["quota"] = exc.quota.as_dict()
+        return JSONResponse(body, status_code=exc.status, headers=exc.headers)
+
+    def auth(scope: str):
+        def dep(authorization: Annotated[str | None, Header()] = None) -> User:
+            with db.read() as s:
+                try:
+                    user, _ = authenticate(s, authorization, scope)
+                except AuthError as exc:
+                    raise HTTPException(exc.status, exc.message,
+                                        headers={"WWW-Authenticate": "Bearer"}) from exc
+                s.expunge(user)
+                return user
+        return dep
+
+    def phase_named(s, name: str) -> Phase:
+        phase = s.scalar(select(Phase).where(Phase.name == name))
+        if phase is None:
+            known = ", ".join(s.scalars(select(Phase.name))) or "none"
+            raise HTTPException(404, f"no phase {name!r} (phases: {known})")
+        return phase
+
+    # ----------------------------------------------------------------- public
+    @app.get("/api/health")
+    def health() -> dict:
+        with db.read() as s:
+            queued = s.scalar(select(func.count()).select_from(Job)
+                              .where(Job.state == "queued"))
+        return {"status": "ok", "queued_jobs": queued}
+
+    @app.get("/api/phases")
+    def phases() -> list[dict]:
+        with db.read() as s:
+            return [{"name": p.name, "split": p.split, "hidden": p.hidden,
+                     "daily_quota": p.daily_quota, "total_quota": p.total_quota,
+                     "description": p.description}
+                    for p in s.scalars(select(Phase).order_by(Phase.id))]
+
+    Protocol = Annotated[str, Query(pattern="^(offline|online)$")]
+
+    @app.get("/api/leaderboard")
+    def leaderboard_json(phase: Annotated[str, Query(max_length=50)] = "test",
+                         protocol: Protocol = "offline") -> dict:
+        with db.read() as s:
+            p = phase_named(s, phase)
+            rows = leaderboard.entries(s, p, protocol)
+        return {"phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
+                "metrics": [{"key": m.key, "label": m.label,
+                             "lower_is_better": m.lower_is_better}
+                            for m in leaderboard.METRICS[protocol]],
+                "entries": rows}
+
+    @app.get("/leaderboard", response_class=HTMLResponse)
+    def leaderboard_page(phase: Annotated[str, Query(max_length=50)] = "test",
+                         protocol: Protocol = "offline",
+                         sort: Annotated[str | None, Query(max_length=50)] = None,
+                         order: Annotated[str | None, Query(pattern="^(asc|desc)$")] = None):
+        with db.read() as s:
+            p = phase_named(s, phase)
+            all_phases = list(s.scalars(select(Phase).order_by(Phase.id)))
+            rows = leaderboard.entries(s, p, protocol)
+        key = sort or leaderboard.METRICS[protocol][0].key
+        rows = leaderboard.sort_entries(rows, protocol, key, order)
+        return HTMLResponse(leaderboard.render_page(p, all_phases, protocol, rows, key, order))
+
+    @app.get("/", include_in_schema=False)
+    def root():
+        return RedirectResponse("/leaderboard")
+
+    # ------------------------------------------------------------ submissions
+    @app.post("/api/submissions", status_code=201, openapi_extra={"requestBody": {
+        "required": True, "content": {"application/octet-stream": {
+            "schema": {"type": "string", "format": "binary"}}}}})
+    async def submit(request: Request, user: Annotated[User, Depends(auth("submit"))],
+                     phase: Annotated[str, Query(max_length=50)],
+                     method: Annotated[str | None, Query(max_length=100)] = None,
+                     paper_url: Annotated[str, Query(max_length=MAX_TEXT)] = "",
+                     code_url: Annotated[str, Query(max_length=MAX_TEXT)] = "",
+                     anonymous: bool = False):
+        """Upload a submission .npz as the request body (streamed; size-capped)."""
+        with db.read() as s:
+            p = phase_named(s, phase)
+            quota = quota_of(s, p, user.team_id)
+        if not quota.available:
+            from benchmark.server.submissions import _quota_error
+
+            raise _quota_error(quota)
+        declared = request.headers.get("content-length")
+        upload = await receive(request.stream(), settings,
+                               int(declared) if declared and declared.isdigit() else None)
+        try:
+            with db.read() as s:
+                from benchmark.server.submissions import find_duplicate
+
+                dup = find_duplicate(s, user.team_id, p.id, upload.sha256)
+            if dup is None:
+                meta = await run_in_threadpool(check, upload, settings, None,
+                                               lambda proto: expected(p.split, proto))
+                fields = {"method": (method or meta.get("method") or "unnamed")[:100],
+                          "protocol": meta["protocol"], "paper_url": _url(paper_url),
+                          "code_url": _url(code_url), "anonymous": anonymous}
+                sub, duplicate = await run_in_threadpool(store, db, settings, upload,
+                                                         user.id, p.id, fields)
+            else:
+                sub, duplicate = dup, True
+        finally:
+            upload.path.unlink(missing_ok=True)
+        body = _submission_view(sub)
+        body["duplicate"] = duplicate
+        with db.read() as s:
+            body["queue_position"] = queue.position(s, sub.id)
+            body["quota"] = quota_of(s, p, user.team_id).as_dict()
+        return JSONResponse(body, status_code=200 if duplicate else 201)
+
+    @app.get("/api/submissions")
+    def my_submissions(user: Annotated[User, Depends(auth("read"))]) -> list[dict]:
+        with db.read() as s:
+            subs = s.scalars(select(Submission).where(Submission.team_id == user.team_id)
+                             .order_by(Submission.id))
+            return [_submission_view(x) for x in subs]
+
+    @app.get("/api/submissions/{submission_id}")
+    def submission_status(submission_id: int, user: Annotated[User, Depends(auth("read"))]
+                          ) -> dict:
+        with db.read() as s:
+            sub = s.get(Submission, submission_id)
+            if sub is None or (sub.team_id != user.team_id and not user.is_admin
+                               and not sub.baseline):
+                raise HTTPException(404, f"no submission {submission_id} of your team")
+            body = _submission_view(sub)
+            body["queue_position"] = queue.position(s, sub.id)
+            job = s.scalar(select(Job).where(Job.submission_id == sub.id)
+                           .order_by(Job.id.desc()))
+            body["attempts"] = job.attempts if job else 0
+            scores = list(s.scalars(select(Score).where(Score.submission_id == sub.id)
+                                    .order_by(Score.version)))
+            body["scores"] = scores[-1].values if scores else None
+            body["score_versions"] = [
+                {"version": x.version, "scorer_version": x.scorer_version,
+                 "gt_sha256": x.gt_sha256, "settings": x.settings, "seconds": x.seconds,
+                 "source": x.source, "created_at": x.created_at.isoformat() + "Z"}
+                for x in scores]
+            body["phase"] = s.get(Phase, sub.phase_id).name
+        return body
+
+    @app.get("/api/phases/{name}/quota")
+    def phase_quota(name: str, user: Annotated[User, Depends(auth("read"))]
+                    ) -> dict:
+        with db.read() as s:
+            return quota_of(s, phase_named(s, name), user.team_id).as_dict()
+
+    # -------------------------------------------------------------- downloads
+    def offered(name: str) -> tuple[DownloadSplit, list[dict]]:
+        if name in hidden_splits():
+            raise HTTPException(403, f"split {name!r} is scored in a hidden phase and is "
+                                "never served")
+        with db.read() as s:
+            row = s.scalar(select(DownloadSplit).where(DownloadSplit.name == name))
+        if row is None:
+            raise HTTPException(404, f"no downloadable split {name!r}")
+        return row, split_files(settings.data, name)
+
+    def accepted(user: User, row: DownloadSplit) -> bool:
+        with db.read() as s:
+            return s.scalar(select(LicenseAcceptance).where(
+                LicenseAcceptance.user_id == user.id, LicenseAcceptance.split_id == row.id,
+                LicenseAcceptance.license_sha256 == row.license_sha256)) is not None
+
+    @app.get("/api/splits")
+    def splits(user: Annotated[User, Depends(auth("download"))]) -> list[dict]:
+        with db.read() as s:
+            rows = list(s.scalars(select(DownloadSplit).order_by(DownloadSplit.id)))
+        hidden = hidden_splits()
+        return [{"name": r.name, "license_sha256": r.license_sha256,
+                 "license_accepted": accepted(user, r)} for r in rows if r.name not in hidden]
+
+    @app.get("/api/splits/{name}/license")
+    def license_text(name: str, user: Annotated[User, Depends(auth("download"))]) -> dict:
+        row, _ = offered(name)
+        return {"split": name, "license": row.license_text,
+                "license_sha256": row.license_sha256, "accepted": accepted(user, row)}
+
+    @app.post("/api/splits/{name}/license")
+    def accept_license(name: str, user: Annotated[User, Depends(auth("download"))]) -> dict:
+        row, _ = offered(name)
+        if not accepted(user, row):
+            with db.write() as s:
+                s.add(LicenseAcceptance(user_id=user.id, split_id=row.id,
+                                        license_sha256=row.license_sha256))
+        return {"split": name, "accepted": True, "license_sha256": row.license_sha256}
+
+    def need_license(user: User, row: DownloadSplit) -> None:
+        if not accepted(user, row):
+            raise HTTPException(403, f"accept the license of split {row.name!r} first "
+                                f"(POST /api/splits/{row.name}/license)")
+
+    @app.get("/api/splits/{name}/manifest")
+    def manifest(name: str, user: Annotated[User, Depends(auth("download"))]) -> dict:
+        row, files = offered(name)
+        need_license(user, row)
+        return {"split": name, "files": files, "bytes": sum(f["size"] for f in files)}
+
+    @app.get("/api/splits/{name}/files/{path:path}")
+    def download(name: str, path: str, user: Annotated[User, Depends(auth("download"))]):
+        row, files = offered(name)
+        need_license(user, row)
+        target = resolve(settings.data, files, path)
+        if target is None:
+            raise HTTPException(404, f"split {name!r} offers no file {path[:100]!r} (see its "
+                                "manifest)")
+        entry = next(f for f in files if f["path"] == path)
+        return FileResponse(target, filename=Path(path).name,
+                            headers={"X-Checksum-SHA256": entry["sha256"]})
+
+    return app
+
+
+def _url(u: str) -> str:
+    return u if u.startswith(("https://", "http://")) else ""
+
+
+def _submission_view(sub: Submission) -> dict:
+    return {"id": sub.id, "method": sub.method, "protocol": sub.protocol, "state": sub.state,
+            "reason": sub.reason, "refunded": sub.refunded, "sha256": sub.sha256,
+            "size_bytes": sub.size_bytes, "anonymous": sub.anonymous, "baseline": sub.baseline,
+            "created_at": sub.created_at.isoformat(timespec="seconds") + "Z"}

@@ -1,0 +1,171 @@
+"""Leaderboard entries (JSON) and the server-rendered HTML page with its chart."""
+
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass
+from urllib.parse import urlencode
+
+from benchmark.server.models import Phase, Score, Submission, Team
+
+
+@dataclass(frozen=True)
+class Metric:
+    key: str
+    label: str
+    lower_is_better: bool
+
+
+METRICS = {
+    "offline": (Metric("mpjpe_cm", "MPJPE (cm)", True),
+                Metric("mpjpe_root_relative_cm", "Root-rel. MPJPE (cm)", True),
+                Metric("foot_slide_cm", "Foot slide (cm)", True),
+                Metric("non_collision_pct", "Non-collision (%)", False),
+                Metric("penetration_cm", "Penetration (cm)", True),
+                Metric("diversity", "Diversity", False),
+                Metric("force_feasibility_pct", "Force feasibility (%)", False)),
+    "online": (Metric("success_rate_pct", "Success (%)", False),
+               Metric("execution_time_s", "Exec. time (s)", True),
+               Metric("foot_slide_cm", "Foot slide (cm)", True),
+               Metric("non_collision_pct", "Non-collision (%)", False),
+               Metric("penetration_cm", "Penetration (cm)", True),
+               Metric("force_feasibility_pct", "Force feasibility (%)", False)),
+}
+"""Columns per protocol; the first is the default ranking."""
+DISPLAY_DECIMALS = 2
+
+
+def entries(session, phase: Phase, protocol: str) -> list[dict]:
+    """Every scored submission of ``phase`` / ``protocol`` with its latest score version,
+    ranked by the protocol's first metric."""
+    from sqlalchemy import func, select
+
+    latest = (select(Score.submission_id, func.max(Score.version).label("v"))
+              .group_by(Score.submission_id).subquery())
+    rows = session.execute(
+        select(Submission, Score, Team.name)
+        .join(latest, latest.c.submission_id == Submission.id)
+        .join(Score, (Score.submission_id == Submission.id) & (Score.version == latest.c.v))
+        .join(Team, Team.id == Submission.team_id)
+        .where(Submission.phase_id == phase.id, Submission.protocol == protocol,
+               Submission.state == "scored")).all()
+    out = []
+    for sub, score, team in rows:
+        kind = "baseline" if sub.baseline else ("anonymous" if sub.anonymous else "method")
+        out.append({
+            "id": sub.id, "method": sub.method, "team": None if sub.anonymous else team,
+            "kind": kind, "paper_url": sub.paper_url, "code_url": sub.code_url,
+            "submitted_at": sub.created_at.isoformat(timespec="seconds") + "Z",
+            "score_version": score.version, "scorer_version": score.scorer_version,
+            "gt_sha256": score.gt_sha256, "source": score.source,
+            "scores": {m.key: score.values.get(m.key) for m in METRICS[protocol]},
+        })
+    return sort_entries(out, protocol, METRICS[protocol][0].key)
+
+
+def sort_entries(rows: list[dict], protocol: str, key: str, order: str | None = None
+                 ) -> list[dict]:
+    """Sort by metric ``key`` (missing values last) and number the ranks."""
+    metric = next((m for m in METRICS[protocol] if m.key == key), METRICS[protocol][0])
+    descending = (order == "desc") if order in ("asc", "desc") else not metric.lower_is_better
+    have = [r for r in rows if r["scores"].get(metric.key) is not None]
+    missing = [r for r in rows if r["scores"].get(metric.key) is None]
+    have.sort(key=lambda r: (r["scores"][metric.key], r["id"]), reverse=descending)
+    ranked = have + sorted(missing, key=lambda r: r["id"])
+    return [{**r, "rank": i + 1} for i, r in enumerate(ranked)]
+
+
+def _fmt(v) -> str:
+    return "–" if v is None else f"{v:.{DISPLAY_DECIMALS}f}"
+
+
+def _chart(rows: list[dict], metric: Metric) -> str:
+    """An inline SVG bar chart of ``metric`` per entry, coloured by kind."""
+    vals = [(r, r["scores"].get(metric.key)) for r in rows]
+    vals = [(r, v) for r, v in vals if v is not None][:30]
+    if not vals:
+        return "<p>No scores to chart yet.</p>"
+    top = max(abs(v) for _, v in vals) or 1.0
+    bar_h, label_w, width = 18, 220, 640
+    h = bar_h * len(vals) + 30
+    parts = [f'<svg class="chart" role="img" aria-label="{html.escape(metric.label)}" '
+             f'width="{label_w + width + 80}" height="{h}">']
+    for i, (r, v) in enumerate(vals):
+        y = 5 + i * bar_h
+        w = max(1.0, width * abs(v) / top)
+        parts.append(f'<text x="{label_w - 6}" y="{y + 13}" text-anchor="end">'
+                     f'{html.escape(r["method"])[:32]}</text>'
+                     f'<rect class="{r["kind"]}" x="{label_w}" y="{y + 2}" width="{w:.1f}" '
+                     f'height="{bar_h - 4}"/><text x="{label_w + w + 4:.1f}" y="{y + 13}">'
+                     f'{_fmt(v)}</text>')
+    parts.append(f'<text x="{label_w}" y="{h - 4}" class="axis">{html.escape(metric.label)}'
+                 f' ({"lower" if metric.lower_is_better else "higher"} is better)</text></svg>')
+    return "".join(parts)
+
+
+STYLE = """
+body{font-family:system-ui,sans-serif;margin:2rem;color:#222}
+table{border-collapse:collapse;margin:1rem 0}th,td{padding:.3rem .6rem;border-bottom:1px solid #ddd}
+th a{color:inherit}td.num{text-align:right;font-variant-numeric:tabular-nums}
+tr.baseline td{color:#555}.tag{font-size:.75rem;padding:0 .3rem;border-radius:3px;background:#eee}
+svg text{font-size:12px}rect.method{fill:#1f77b4}rect.baseline{fill:#999}
+rect.anonymous{fill:#ff7f0e}.legend span{display:inline-block;width:.8rem;height:.8rem;
+margin:0 .3rem 0 1rem}nav a{margin-right:1rem}
+"""
+
+
+def render_page(phase: Phase, phases: list[Phase], protocol: str, rows: list[dict],
+                sort: str, order: str | None) -> str:
+    """The leaderboard page: table (sortable by any column), chart and legend."""
+    metrics = METRICS[protocol]
+    metric = next((m for m in metrics if m.key == sort), metrics[0])
+    e = html.escape
+
+    def link(**q) -> str:
+        return "/leaderboard?" + urlencode({"phase": phase.name, "protocol": protocol, **q})
+
+    nav = " ".join(f'<a href="/leaderboard?{urlencode({"phase": p.name, "protocol": pr})}">'
+                   f'{e(p.name)} / {pr}</a>' for p in phases for pr in METRICS)
+    head = "".join(
+        f'<th><a href="{e(link(sort=m.key, order=_flip(m, metric, order)))}" '
+        f'data-key="{m.key}">{e(m.label)}{_arrow(m, metric, order)}</a></th>' for m in metrics)
+    body = []
+    for r in rows:
+        links = " ".join(f'<a href="{e(u)}" rel="nofollow">{t}</a>' for t, u in
+                         (("paper", r["paper_url"]), ("code", r["code_url"]))
+                         if u and u.startswith(("https://", "http://")))
+        tag = "" if r["kind"] == "method" else f' <span class="tag">{r["kind"]}</span>'
+        cells = "".join(f'<td class="num" data-key="{m.key}">{_fmt(r["scores"].get(m.key))}'
+                        "</td>" for m in metrics)
+        body.append(f'<tr class="{r["kind"]}" data-id="{r["id"]}"><td>{r["rank"]}</td>'
+                    f'<td class="method">{e(r["method"])}{tag}</td>'
+                    f'<td>{e(r["team"] or "anonymous")}</td>{cells}<td>{links}</td>'
+                    f'<td>v{r["score_version"]}</td></tr>')
+    hidden = "hidden test split" if phase.hidden else "public ground truth"
+    return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<title>forcekit leaderboard: {e(phase.name)} ({protocol})</title><style>{STYLE}</style></head>
+<body><h1>forcekit benchmark: {e(phase.name)} phase, {protocol} protocol</h1>
+<nav>{nav}</nav><p>Split <code>{e(phase.split)}</code> ({hidden}). {len(rows)} entries, sorted by
+{e(metric.label)}. Scores rounded to {DISPLAY_DECIMALS} decimals; the JSON API
+(<a href="/api/leaderboard?{urlencode({"phase": phase.name, "protocol": protocol})}">here</a>)
+has full precision.</p>
+<table id="leaderboard"><thead><tr><th>#</th><th>Method</th><th>Team</th>{head}
+<th>Links</th><th>Score</th></tr></thead><tbody>{"".join(body)}</tbody></table>
+<h2>{e(metric.label)}</h2><p class="legend"><span style="background:#1f77b4"></span>method
+<span style="background:#999"></span>baseline<span style="background:#ff7f0e"></span>anonymous</p>
+{_chart(rows, metric)}</body></html>"""
+
+
+def _flip(m: Metric, current: Metric, order: str | None) -> str:
+    default = "asc" if m.lower_is_better else "desc"
+    if m.key != current.key:
+        return default
+    now = order or default
+    return "desc" if now == "asc" else "asc"
+
+
+def _arrow(m: Metric, current: Metric, order: str | None) -> str:
+    if m.key != current.key:
+        return ""
+    now = order or ("asc" if m.lower_is_better else "desc")
+    return " ▲" if now == "asc" else " ▼"

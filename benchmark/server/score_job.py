@@ -1,0 +1,62 @@
+"""The scoring subprocess: ``python -m benchmark.server.score_job SUB DATA SPLIT TOL OUT``.
+
+Runs :func:`benchmark.scoring.score` under the CPU, memory and time limits the
+worker sets, and writes only numbers to ``OUT`` (JSON). Exit codes: 0 scored;
+3 the submission cannot be scored (``{"error": message}``); 4 out of memory;
+anything else is a server-side failure.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+SUMMARY_KEYS = ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
+                "foot_slide_cm", "diversity", "success_rate_pct", "execution_time_s",
+                "force_feasibility_pct", "com_resistance_r", "sequences")
+"""The figures a score keeps (aggregates only: no per-sequence rows of a hidden split)."""
+BREAKDOWN_GROUPS = ("carry", "push", "pull")
+
+
+def _number(v):
+    if isinstance(v, bool) or v is None:
+        return None if v is None else float(v)
+    if isinstance(v, int | float) and math.isfinite(float(v)):
+        return float(v)
+    return None
+
+
+def numbers_only(res: dict) -> dict:
+    """The aggregate figures of a scoring result, as numbers (or None) and nothing else."""
+    out = {k: _number(res.get(k)) for k in SUMMARY_KEYS if k in res}
+    ds = res.get("dataset")
+    if isinstance(ds, dict):
+        out["dataset"] = {k: _number(ds.get(k)) for k in SUMMARY_KEYS if k in ds}
+    pa = res.get("per_action")
+    if isinstance(pa, dict):
+        out["per_action"] = {a: {k: _number(v) for k, v in pa[a].items()
+                                 if isinstance(k, str) and k.isidentifier()}
+                             for a in BREAKDOWN_GROUPS if isinstance(pa.get(a), dict)}
+    return out
+
+
+def main(argv: list[str]) -> int:
+    sub, data, split, tol, out = argv
+    from core.atomic_io import atomic_write_json
+    from core.errors import SchemaError
+
+    try:
+        from benchmark.scoring import score
+
+        res = score(sub, data, split, float(tol))
+    except SchemaError as exc:
+        atomic_write_json(out, {"error": exc.message()})
+        return 3
+    except MemoryError:
+        return 4
+    atomic_write_json(out, {"scores": numbers_only(res), "seconds": res["seconds"]})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,181 @@
+"""Receiving a submission: stream to a temp file under a size cap, inspect and check
+it, then store it and queue it in one transaction (idempotent on content hash).
+
+Nothing is stored until every check passed: the upload is written to
+``<state>/incoming/<pid>-<random>.part`` and moved into
+``<state>/submissions/<sha256>.npz`` only when the database row is made, so a
+server killed mid-upload leaves at most a ``.part`` file that the next start
+removes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from benchmark.server import queue
+from benchmark.server.models import Phase, Submission, Team, User
+from benchmark.server.quotas import Quota, quota_of
+from benchmark.server.settings import ServerSettings
+from core.errors import SchemaError
+
+CHUNK = 1 << 20
+
+
+class UploadError(Exception):
+    """An upload refused: HTTP status, message, and the checker's problems if any."""
+
+    def __init__(self, status: int, message: str, problems: list[str] | None = None,
+                 headers: dict | None = None, quota: Quota | None = None):
+        super().__init__(message)
+        self.status, self.message = status, message
+        self.problems = problems or []
+        self.headers = headers or {}
+        self.quota = quota
+
+
+@dataclass
+class Upload:
+    path: Path
+    sha256: str
+    size: int
+    meta: dict = field(default_factory=dict)
+
+
+def incoming_path(settings: ServerSettings) -> Path:
+    d = Path(settings.incoming)
+    d.mkdir(parents=True, exist_ok=True)
+    return d / f"{os.getpid()}-{uuid.uuid4().hex}.part"
+
+
+def clean_incoming(settings: ServerSettings) -> int:
+    """Remove ``.part`` files of API processes that are no longer running."""
+    d = Path(settings.incoming)
+    removed = 0
+    for p in d.glob("*.part") if d.is_dir() else ():
+        try:
+            pid = int(p.name.split("-", 1)[0])
+            os.kill(pid, 0)
+            alive = pid != os.getpid()  # a file of our own pid is a reused, stale pid
+        except (ValueError, ProcessLookupError):
+            alive = False
+        except PermissionError:
+            alive = True
+        if not alive:
+            p.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
+async def receive(stream, settings: ServerSettings, declared: int | None) -> Upload:
+    """Write the request body to a temp file, hashing it; 413 past the size cap."""
+    cap = int(settings.max_upload_mb * 2**20)
+    if declared is not None and declared > cap:
+        raise UploadError(413, f"upload of {declared} bytes is over the "
+                          f"{settings.max_upload_mb:g} MB limit")
+    path = incoming_path(settings)
+    h, size = hashlib.sha256(), 0
+    try:
+        with open(path, "wb") as fh:
+            async for chunk in stream:
+                size += len(chunk)
+                if size > cap:
+                    raise UploadError(413, f"upload is over the {settings.max_upload_mb:g} MB "
+                                      "limit")
+                h.update(chunk)
+                fh.write(chunk)
+        if size == 0:
+            raise UploadError(400, "empty upload: send the submission .npz as the body")
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
+    return Upload(path, h.hexdigest(), size)
+
+
+def check(upload: Upload, settings: ServerSettings, expected: dict[str, int] | None,
+          protocol_of_phase=None) -> dict:
+    """Inspect (bomb / pickle), load and check the upload; its ``meta/*`` on success.
+
+    expected : name -> frame count for the submission's protocol (from ``protocol_of_phase``)
+    """
+    from benchmark.checker import check_against, load_submission
+
+    limit = int(settings.max_unpacked_mb * 2**20)
+    data, errors = load_submission(upload.path, max_unpacked_bytes=limit)
+    if not errors:
+        protocol = str(data["meta/protocol"])
+        exp = protocol_of_phase(protocol) if protocol_of_phase else expected
+        errors = check_against(data, upload.path, exp, protocol)
+    if errors:
+        raise UploadError(422, f"the submission has {len(errors)} problem(s)",
+                          [_public(e) for e in errors[:50]])
+    return {k[5:]: str(v) for k, v in data.items() if k.startswith("meta/")}
+
+
+def _public(err: SchemaError) -> str:
+    """A checker problem without the server's temp path."""
+    where = "submission.npz" + (f": key '{err.key}'" if err.key is not None else "")
+    if err.frame is not None:
+        where += f", frame {err.frame}"
+    return f"{where}: expected {err.expected}, found {err.actual}"
+
+
+def find_duplicate(session, team_id: int, phase_id: int, sha256: str) -> Submission | None:
+    from sqlalchemy import select
+
+    return session.scalar(select(Submission).where(
+        Submission.team_id == team_id, Submission.phase_id == phase_id,
+        Submission.sha256 == sha256))
+
+
+def store(db, settings: ServerSettings, upload: Upload, user_id: int, phase_id: int,
+          fields: dict) -> tuple[Submission, bool]:
+    """Count the quota, move the file into place and insert the submission and its job
+    in one transaction. Returns ``(submission, duplicate)``."""
+    from sqlalchemy import select
+    from sqlalchemy.exc import IntegrityError
+
+    final = Path(settings.uploads) / f"{upload.sha256}.npz"
+    final.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with db.write() as s:
+            user = s.get(User, user_id)
+            # serialise this team's submissions (SQLite: the IMMEDIATE transaction does)
+            s.scalar(select(Team).where(Team.id == user.team_id).with_for_update())
+            phase = s.get(Phase, phase_id)
+            dup = find_duplicate(s, user.team_id, phase.id, upload.sha256)
+            if dup is not None:
+                return dup, True
+            quota = quota_of(s, phase, user.team_id)
+            if not quota.available:
+                raise _quota_error(quota)
+            sub = Submission(team_id=user.team_id, user_id=user.id, phase_id=phase.id,
+                             sha256=upload.sha256, size_bytes=upload.size,
+                             stored_name=final.name, **fields)
+            s.add(sub)
+            s.flush()
+            queue.enqueue(s, sub, settings.max_attempts)
+            os.replace(upload.path, final)  # the row commits only after the file is there
+        return sub, False
+    except IntegrityError:  # the same file raced in from another request
+        with db.read() as s:
+            user = s.get(User, user_id)
+            return find_duplicate(s, user.team_id, phase_id, upload.sha256), True
+    finally:
+        upload.path.unlink(missing_ok=True)
+
+
+def _quota_error(quota: Quota) -> UploadError:
+    d = quota.as_dict()
+    if d["exhausted"]:
+        return UploadError(429, f"the total quota of {quota.total_quota} submissions for this "
+                           "phase is used up", quota=quota)
+    from benchmark.server.models import utcnow
+
+    wait = int((quota.next_slot_at - utcnow()).total_seconds()) + 1
+    return UploadError(429, f"the daily quota of {quota.daily_quota} is used up; the next slot "
+                       f"opens at {d['next_slot_at']}", headers={"Retry-After": str(wait)},
+                       quota=quota)

@@ -1,0 +1,180 @@
+"""A scoring worker: claims jobs, scores each in a limited subprocess, records numbers.
+
+Several workers (processes, machines) may share one database; see
+:mod:`benchmark.server.queue` for how a job is claimed once and re-run when
+its worker dies.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from benchmark.server import queue
+from benchmark.server.db import Database
+from benchmark.server.models import Phase, Submission
+from benchmark.server.settings import ServerSettings
+
+EXIT_INVALID, EXIT_MEMORY = 3, 4
+REASON_CHARS = 500
+
+
+def scorer_version() -> str:
+    from benchmark import metrics
+    from core.provenance import code_version
+
+    return f"{code_version()} metrics v{metrics.METRICS_VERSION}"
+
+
+def sanitise(text: str, secret_paths: tuple[str, ...] = ()) -> str:
+    """A reason safe to show a submitter: server paths replaced, printable, bounded."""
+    for p in secret_paths:
+        if p:
+            text = text.replace(p, "<submission>" if p.endswith(".npz") else "<server>")
+    text = "".join(c if c.isprintable() else " " for c in text)
+    return text[:REASON_CHARS]
+
+
+def _limits(cpu_s: int, memory_mb: int):
+    def apply() -> None:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu_s, cpu_s + 5))
+        mem = int(memory_mb) * 2**20
+        resource.setrlimit(resource.RLIMIT_AS, (mem, mem))
+        try:  # die with the worker, even when it is SIGKILLed
+            import ctypes
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+    return apply
+
+
+class Worker:
+    """One scoring worker process."""
+
+    def __init__(self, settings: ServerSettings, worker_id: str | None = None):
+        self.settings = settings
+        self.db = Database(settings.database_url)
+        self.worker_id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+        self._gt_cache: dict[tuple, str] = {}
+        self.handled = 0
+
+    # ------------------------------------------------------------------ loop
+    def run(self, stop: threading.Event | None = None, poll_s: float = 1.0,
+            max_jobs: int | None = None) -> int:
+        """Score jobs until ``stop`` is set (or ``max_jobs`` are done); returns the count."""
+        stop = stop or threading.Event()
+        while not stop.is_set() and (max_jobs is None or self.handled < max_jobs):
+            if not self.run_once():
+                stop.wait(poll_s)
+        return self.handled
+
+    def run_once(self) -> bool:
+        """Claim and process one job; ``False`` when the queue is empty."""
+        claim = queue.claim(self.db, self.worker_id, self.settings.lease_s)
+        if claim is None:
+            return False
+        self._process(claim)
+        self.handled += 1
+        return True
+
+    # --------------------------------------------------------------- one job
+    def _process(self, claim: queue.Claim) -> None:
+        s = self.settings
+        with self.db.read() as session:
+            sub = session.get(Submission, claim.submission_id)
+            phase = session.get(Phase, sub.phase_id)
+            stored, protocol, split = sub.stored_name, sub.protocol, phase.split
+        if stored is None:
+            queue.reject(self.db, claim, self.worker_id, "nothing to score: an imported entry")
+            return
+        path = Path(s.uploads) / stored
+        if not path.is_file():
+            queue.retry_or_dead(self.db, claim, self.worker_id, "the stored file is missing")
+            return
+        with tempfile.TemporaryDirectory(prefix="fk-score-") as tmp:
+            out = Path(tmp) / "result.json"
+            cmd = [sys.executable, "-m", "benchmark.server.score_job", str(path),
+                   str(Path(s.data).resolve()), split, repr(s.tolerance_m), str(out)]
+            env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+            start = time.monotonic()
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                    env=env, start_new_session=True,
+                                    preexec_fn=_limits(s.score_cpu_s, s.score_memory_mb))
+            outcome = self._watch(proc, claim, start)
+            stderr = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+            proc.stderr.close()
+            if outcome == "lost":
+                return
+            secrets = (str(path), str(Path(s.data).resolve()), str(Path(s.state).resolve()))
+            if outcome == "timeout":
+                queue.retry_or_dead(self.db, claim, self.worker_id, "scoring exceeded the "
+                                    f"time limit of {s.score_timeout_s:g} s")
+                return
+            rc = proc.returncode
+            if rc == 0:
+                doc = json.loads(out.read_text())
+                gt = self._gt_sha256(protocol, split)
+                queue.complete(self.db, claim, self.worker_id, doc["scores"], scorer_version(),
+                               gt, {"protocol": protocol, "split": split,
+                                    "tolerance_m": s.tolerance_m}, float(doc["seconds"]))
+            elif rc == EXIT_INVALID:
+                msg = json.loads(out.read_text()).get("error", "invalid submission")
+                queue.reject(self.db, claim, self.worker_id, sanitise(str(msg), secrets))
+            else:
+                if rc == EXIT_MEMORY or "MemoryError" in stderr:
+                    why = f"scoring ran out of its {s.score_memory_mb} MB memory limit"
+                elif rc == -signal.SIGXCPU:
+                    why = f"scoring exceeded its CPU-time limit of {s.score_cpu_s} s"
+                elif rc < 0:
+                    why = f"the scoring process was killed by signal {-rc}"
+                else:
+                    why = f"the scoring process failed (exit code {rc})"
+                queue.retry_or_dead(self.db, claim, self.worker_id, why)
+
+    def _watch(self, proc: subprocess.Popen, claim: queue.Claim, start: float) -> str:
+        """Wait for the scorer while heartbeating; ``done``, ``timeout`` or ``lost``."""
+        s = self.settings
+        while True:
+            left = s.score_timeout_s - (time.monotonic() - start)
+            try:
+                proc.wait(timeout=max(0.01, min(s.heartbeat_s, left)))
+                return "done"
+            except subprocess.TimeoutExpired:
+                pass
+            if time.monotonic() - start >= s.score_timeout_s:
+                self._kill(proc)
+                return "timeout"
+            if not queue.heartbeat(self.db, claim, self.worker_id, s.lease_s):
+                self._kill(proc)
+                return "lost"
+
+    @staticmethod
+    def _kill(proc: subprocess.Popen) -> None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+
+    def _gt_sha256(self, protocol: str, split: str) -> str:
+        from benchmark.scoring import targets_sha256
+
+        root = Path(self.settings.data)
+        stamp = tuple(sorted((p.name, p.stat().st_mtime_ns, p.stat().st_size)
+                             for d in ("sequences", "objects") for p in (root / d).glob("*")))
+        key = (protocol, split, stamp)
+        if key not in self._gt_cache:
+            self._gt_cache[key] = targets_sha256(root, protocol, split)
+        return self._gt_cache[key]

@@ -1,0 +1,396 @@
+"""The benchmark server's commands: ``serve``, ``worker``, ``admin ...`` and the client's
+``submit``, ``status``, ``leaderboard``, ``download``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from benchmark.server.settings import DatabaseSettings, ServerSettings
+from core.config import option
+from core.errors import ConfigError
+from forcekit.cli import Command
+
+TOKEN_ENV = "FORCEKIT_TOKEN"
+
+
+def settings_args(cfg: ServerSettings) -> list[str]:
+    """The command-line options that recreate ``cfg``'s server settings (for workers)."""
+    args = []
+    for f in dataclasses.fields(ServerSettings):
+        v = getattr(cfg, f.name)
+        if f.name == "db":
+            v = cfg.database_url
+        if v is not None:
+            args += ["--" + f.name.replace("_", "-"), str(v)]
+    return args
+
+
+# ------------------------------------------------------------------------- serve
+@dataclass
+class ServeConfig(ServerSettings):
+    """Configuration of ``forcekit serve``."""
+
+    host: str = option("127.0.0.1", "address to listen on", affects_output=False)
+    port: int = option(8000, "port to listen on", affects_output=False)
+    workers: int = option(1, "scoring worker processes started beside the API (0: none)")
+    migrate: bool = option(True, "apply the database migrations first")
+
+
+def _check_data(cfg: ServerSettings) -> None:
+    from benchmark.data import Dataset
+
+    Dataset(cfg.data).split("test")
+
+
+def run_serve(cfg: ServeConfig) -> int:
+    import uvicorn
+
+    from benchmark.server.app import create_app
+    from benchmark.server.db import migrate
+
+    _check_data(cfg)
+    if cfg.migrate:
+        migrate(cfg.database_url)
+    procs = [subprocess.Popen([sys.executable, "-m", "forcekit", "worker",
+                               *settings_args(cfg)]) for _ in range(cfg.workers)]
+    print(f"forcekit server: http://{cfg.host}:{cfg.port}/leaderboard (API docs: /docs); "
+          f"database {_safe_url(cfg.database_url)}; {cfg.workers} scoring worker(s); "
+          f"uploads in {Path(cfg.state) / 'submissions'}", flush=True)
+    try:
+        uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    return 0
+
+
+def _safe_url(url: str) -> str:
+    """The URL without its password."""
+    if "@" in url and "://" in url:
+        scheme, rest = url.split("://", 1)
+        creds, host = rest.rsplit("@", 1)
+        return f"{scheme}://{creds.split(':')[0]}:***@{host}"
+    return url
+
+
+# ------------------------------------------------------------------------ worker
+@dataclass
+class WorkerConfig(ServerSettings):
+    """Configuration of ``forcekit worker``."""
+
+    poll_s: float = option(1.0, "seconds between looks at an empty queue", affects_output=False)
+    max_jobs: int | None = option(None, "stop after this many jobs (default: run until "
+                                  "SIGTERM / Ctrl-C)", affects_output=False)
+    exit_when_idle: bool = option(False, "stop when the queue is empty", affects_output=False)
+
+
+def run_worker(cfg: WorkerConfig) -> int:
+    from benchmark.server.worker import Worker
+
+    _check_data(cfg)
+    worker = Worker(cfg)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"forcekit worker {worker.worker_id}: scoring jobs from "
+          f"{_safe_url(cfg.database_url)}", flush=True)
+    while not stop.is_set() and (cfg.max_jobs is None or worker.handled < cfg.max_jobs):
+        if not worker.run_once():
+            if cfg.exit_when_idle:
+                break
+            stop.wait(cfg.poll_s)
+    print(f"forcekit worker {worker.worker_id}: {worker.handled} job(s) done", flush=True)
+    return 0
+
+
+# ------------------------------------------------------------------------- admin
+def _db(cfg: DatabaseSettings):
+    from benchmark.server.db import Database, migrate
+
+    migrate(cfg.database_url)
+    return Database(cfg.database_url)
+
+
+@dataclass(kw_only=True)
+class CreateUserConfig(DatabaseSettings):
+    """Configuration of ``forcekit admin create-user``."""
+
+    name: str = option(help="user name", positional=True)
+    team: str = option(help="team (created if new)")
+    admin: bool = option(False, "an administrator (its token has the admin scope)")
+    scopes: str = option("read,submit,download", "the token's scopes "
+                         "(read, submit, download, admin)")
+    expires_days: float = option(90.0, "the token's lifetime in days (0: never expires)")
+
+
+def run_create_user(cfg: CreateUserConfig) -> int:
+    from benchmark.server import admin
+
+    token = admin.create_user(_db(cfg), cfg.name, cfg.team, cfg.admin, cfg.scopes,
+                              cfg.expires_days or None)
+    print(token)
+    return 0
+
+
+@dataclass(kw_only=True)
+class CreateTokenConfig(DatabaseSettings):
+    """Configuration of ``forcekit admin create-token``."""
+
+    name: str = option(help="user name", positional=True)
+    scopes: str = option("read,submit,download", "the token's scopes")
+    expires_days: float = option(90.0, "the token's lifetime in days (0: never expires)")
+
+
+def run_create_token(cfg: CreateTokenConfig) -> int:
+    from benchmark.server import admin
+
+    print(admin.create_token(_db(cfg), cfg.name, cfg.scopes, cfg.expires_days or None))
+    return 0
+
+
+@dataclass(kw_only=True)
+class CreatePhaseConfig(ServerSettings):
+    """Configuration of ``forcekit admin create-phase``."""
+
+    name: str = option(help="phase name (e.g. val, test)", positional=True)
+    split: str = option(help="the dataset split it scores against")
+    hidden: bool = option(True, "the split's ground truth stays hidden (test); "
+                          "--no-hidden for a validation phase")
+    daily: int = option(5, "submissions per team per UTC day")
+    total: int = option(100, "submissions per team in all")
+    description: str = option("", "shown with the phase")
+
+
+def run_create_phase(cfg: CreatePhaseConfig) -> int:
+    from benchmark.server import admin
+
+    p = admin.create_phase(_db(cfg), cfg, cfg.name, cfg.split, cfg.hidden, cfg.daily,
+                           cfg.total, cfg.description)
+    print(f"phase {p.name}: split {p.split}, {'hidden' if p.hidden else 'public'}, "
+          f"quota {p.daily_quota}/day, {p.total_quota} in all")
+    return 0
+
+
+@dataclass(kw_only=True)
+class AddSplitConfig(ServerSettings):
+    """Configuration of ``forcekit admin add-split``."""
+
+    name: str = option(help="split to offer for download (train, val)", positional=True)
+    license: Path = option(help="text file of the license users accept before downloading")
+
+
+def run_add_split(cfg: AddSplitConfig) -> int:
+    from benchmark.server import admin
+
+    try:
+        text = Path(cfg.license).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{cfg.license}: cannot read the license ({exc})") from exc
+    n = admin.add_split(_db(cfg), cfg, cfg.name, text)
+    print(f"split {cfg.name}: {n} files offered (checked against the manifest)")
+    return 0
+
+
+@dataclass
+class SeedConfig(ServerSettings):
+    """Configuration of ``forcekit admin seed-baselines``."""
+
+    results: Path = option(Path("baselines/results.json"), "results of forcekit baselines")
+    phase: str = option("test", "phase whose leaderboard gets the entries")
+
+
+def run_seed(cfg: SeedConfig) -> int:
+    from benchmark.server import admin
+
+    n = admin.seed_baselines(_db(cfg), cfg, cfg.results, cfg.phase)
+    print(f"{n} baseline entries added to phase {cfg.phase} from {cfg.results}")
+    return 0
+
+
+@dataclass
+class RescoreConfig(ServerSettings):
+    """Configuration of ``forcekit admin rescore``."""
+
+    ids: list[int] | None = option(None, "submission ids (default: every one of the phase)")
+    phase: str | None = option(None, "only this phase")
+
+
+def run_rescore(cfg: RescoreConfig) -> int:
+    from benchmark.server import admin
+
+    ids = admin.rescore(_db(cfg), cfg, cfg.ids, cfg.phase)
+    print(f"{len(ids)} submission(s) queued for a new score version: {ids}")
+    return 0
+
+
+@dataclass
+class MigrateConfig(DatabaseSettings):
+    """Configuration of ``forcekit admin migrate``."""
+
+    revision: str = option("head", "Alembic revision to migrate to")
+
+
+def run_migrate(cfg: MigrateConfig) -> int:
+    from benchmark.server.db import migrate
+
+    migrate(cfg.database_url, cfg.revision)
+    print(f"{_safe_url(cfg.database_url)}: at revision {cfg.revision}")
+    return 0
+
+
+# ------------------------------------------------------------------------ client
+@dataclass
+class ClientConfig:
+    server: str = option("http://127.0.0.1:8000", "the benchmark server's URL")
+    token: str | None = option(None, f"API token (default: ${TOKEN_ENV})")
+
+    def client(self):
+        from benchmark.client import Client
+
+        return Client(self.server, self.token or os.environ.get(TOKEN_ENV))
+
+
+@dataclass(kw_only=True)
+class SubmitConfig(ClientConfig):
+    """Configuration of ``forcekit submit``."""
+
+    file: Path = option(help="submission .npz", positional=True)
+    phase: str = option("test", "phase to submit to")
+    method: str | None = option(None, "method name (default: the file's meta/method)")
+    paper_url: str = option("", "link to the method's paper")
+    code_url: str = option("", "link to the method's code")
+    anonymous: bool = option(False, "hide the team name on the leaderboard")
+    wait: bool = option(False, "wait for the score and print it")
+    json: bool = option(False, "print the server's record as JSON")
+
+
+def run_submit(cfg: SubmitConfig) -> int:
+    with cfg.client() as c:
+        rec = c.submit(cfg.file, cfg.phase, cfg.method, cfg.paper_url, cfg.code_url,
+                       cfg.anonymous)
+        if cfg.wait:
+            rec = c.wait(rec["id"])
+    if cfg.json:
+        print(json.dumps(rec, indent=2))
+    else:
+        print(rec["id"])
+        if rec.get("duplicate"):
+            print("(the same file was submitted before: this is that submission)",
+                  file=sys.stderr)
+    return 0 if rec.get("state") not in ("failed", "dead") else 1
+
+
+@dataclass(kw_only=True)
+class StatusConfig(ClientConfig):
+    """Configuration of ``forcekit status``."""
+
+    id: int = option(help="submission id", positional=True)
+    json: bool = option(False, "print JSON")
+    wait: bool = option(False, "wait until it is scored, failed or dead")
+
+
+def run_status(cfg: StatusConfig) -> int:
+    with cfg.client() as c:
+        st = c.wait(cfg.id) if cfg.wait else c.status(cfg.id)
+    if cfg.json:
+        print(json.dumps(st, indent=2))
+    else:
+        pos = f", queue position {st['queue_position']}" if st.get("queue_position") else ""
+        print(f"submission {st['id']} ({st['method']}, {st['protocol']}): {st['state']}{pos}"
+              + (f": {st['reason']}" if st.get("reason") else ""))
+        for k, v in (st.get("scores") or {}).items():
+            if isinstance(v, float):
+                print(f"  {k}: {v:.3f}")
+    return 0
+
+
+@dataclass
+class LeaderboardConfig:
+    """Configuration of ``forcekit leaderboard``."""
+
+    server: str = option("http://127.0.0.1:8000", "the benchmark server's URL")
+    phase: str = option("test", "phase")
+    protocol: str = option("offline", "offline or online")
+    json: bool = option(False, "print JSON")
+
+
+def run_leaderboard(cfg: LeaderboardConfig) -> int:
+    from benchmark.client import Client
+
+    with Client(cfg.server) as c:
+        board = c.leaderboard(cfg.phase, cfg.protocol)
+    if cfg.json:
+        print(json.dumps(board, indent=2))
+        return 0
+    metrics = board["metrics"]
+    print(f"{board['phase']} / {board['protocol']}")
+    print("  #  " + f"{'method':28s}" + "".join(f"{m['key'][:14]:>16s}" for m in metrics))
+    for e in board["entries"]:
+        cells = "".join("{:>16s}".format("-" if e["scores"][m["key"]] is None
+                                         else f"{e['scores'][m['key']]:.2f}") for m in metrics)
+        print(f"{e['rank']:3d}  {e['method'][:28]:28s}{cells}")
+    return 0
+
+
+@dataclass
+class DownloadConfig(ClientConfig):
+    """Configuration of ``forcekit download``."""
+
+    split: str = option("train", "split to download")
+    out: Path = option(Path("downloads"), "folder to download into")
+    accept_license: bool = option(False, "accept the split's license (printed otherwise)")
+
+
+def run_download(cfg: DownloadConfig) -> int:
+    from tqdm import tqdm
+
+    bars: dict[str, tqdm] = {}
+
+    def progress(name: str, done: int, total: int) -> None:
+        bar = bars.get(name) or bars.setdefault(
+            name, tqdm(total=total, unit="B", unit_scale=True, desc=name, leave=False))
+        bar.n = done
+        bar.refresh()
+
+    with cfg.client() as c:
+        paths = c.download(cfg.split, cfg.out, cfg.accept_license, progress)
+    for bar in bars.values():
+        bar.close()
+    print(f"split {cfg.split}: {len(paths)} files in {cfg.out}, every SHA-256 verified")
+    return 0
+
+
+COMMANDS = [
+    Command(("serve",), ServeConfig, run_serve, "run the benchmark server (API + workers)"),
+    Command(("worker",), WorkerConfig, run_worker, "run a scoring worker"),
+    Command(("admin", "create-user"), CreateUserConfig, run_create_user,
+            "create a user (and team) and print a new API token"),
+    Command(("admin", "create-token"), CreateTokenConfig, run_create_token,
+            "print a new API token for a user"),
+    Command(("admin", "create-phase"), CreatePhaseConfig, run_create_phase,
+            "create or update a phase (split, hidden, quotas)"),
+    Command(("admin", "add-split"), AddSplitConfig, run_add_split,
+            "offer a split for download under a license"),
+    Command(("admin", "seed-baselines"), SeedConfig, run_seed,
+            "add the shipped methods' results to a leaderboard"),
+    Command(("admin", "rescore"), RescoreConfig, run_rescore,
+            "score submissions again (adds a score version)"),
+    Command(("admin", "migrate"), MigrateConfig, run_migrate, "migrate the server database"),
+    Command(("submit",), SubmitConfig, run_submit, "submit a file to a benchmark server"),
+    Command(("status",), StatusConfig, run_status, "a submission's state and scores"),
+    Command(("leaderboard",), LeaderboardConfig, run_leaderboard, "a phase's leaderboard"),
+    Command(("download",), DownloadConfig, run_download,
+            "download a processed split (resumes, verifies SHA-256)"),
+]

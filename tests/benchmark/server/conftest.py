@@ -1,0 +1,131 @@
+"""Fixtures of the server tests: a database per test on SQLite and on the local
+PostgreSQL (127.0.0.1:5432, trust auth; the PostgreSQL cases skip when it is not
+running), a migrated server with phases, users and a downloadable split, and
+submission files built from the benchmark's reference methods."""
+
+from __future__ import annotations
+
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
+from benchmark.data import Dataset
+from core.atomic_io import atomic_save_npz
+
+PG_SERVER = os.environ.get("FORCEKIT_TEST_POSTGRES", "postgresql://127.0.0.1:5432/test")
+LICENSE = "FORCE sample license: research use only.\n"
+
+
+def _pg_available() -> bool:
+    try:
+        import psycopg
+
+        with psycopg.connect(PG_SERVER, connect_timeout=3):
+            return True
+    except Exception:
+        return False
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    """A fresh, empty database: a SQLite file, or a new PostgreSQL database."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'server.db'}"
+        return
+    if not _pg_available():
+        pytest.skip(f"PostgreSQL is not reachable at {PG_SERVER}")
+    import psycopg
+
+    name = f"fk_test_{uuid.uuid4().hex[:12]}"
+    with psycopg.connect(PG_SERVER, autocommit=True) as c:
+        c.execute(f"CREATE DATABASE {name}")
+    base = PG_SERVER.rsplit("/", 1)[0]
+    yield f"postgresql+psycopg://{base.split('://', 1)[1]}/{name}"
+    with psycopg.connect(PG_SERVER, autocommit=True) as c:
+        c.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+
+
+@dataclass
+class Server:
+    """A migrated server: the app under a TestClient plus what the tests need."""
+
+    settings: object
+    db: object
+    client: object
+    tokens: dict
+    data: Path
+
+    def auth(self, user: str) -> dict:
+        return {"Authorization": f"Bearer {self.tokens[user]}"}
+
+    def upload(self, path, user="alice", phase="test", **params):
+        return self.client.post("/api/submissions", params={"phase": phase, **params},
+                                content=Path(path).read_bytes(), headers=self.auth(user))
+
+    def worker(self):
+        from benchmark.server.worker import Worker
+
+        return Worker(self.settings)
+
+
+def make_settings(data: Path, state: Path, db_url: str, **kw):
+    from benchmark.server.settings import ServerSettings
+
+    opts = dict(lease_s=3.0, heartbeat_s=0.5, score_timeout_s=120.0, max_attempts=3)
+    opts.update(kw)
+    return ServerSettings(data=data, state=state, db=db_url, **opts)
+
+
+def prepare(settings) -> dict:
+    """Migrate; phases test (hidden) and val (public); train offered for download;
+    users alice (team A), alex (team A, read only), bob (team B), and an admin."""
+    from benchmark.server import admin
+    from benchmark.server.db import Database, migrate
+
+    migrate(settings.database_url)
+    db = Database(settings.database_url)
+    admin.create_phase(db, settings, "test", "test", True, daily=100, total=200)
+    admin.create_phase(db, settings, "val", "val", False, daily=2, total=3)
+    admin.add_split(db, settings, "train", LICENSE)
+    tokens = {"alice": admin.create_user(db, "alice", "A"),
+              "alex": admin.create_user(db, "alex", "A", scopes=("read",)),
+              "bob": admin.create_user(db, "bob", "B"),
+              "root": admin.create_user(db, "root", "hosts", admin=True)}
+    return {"db": db, "tokens": tokens}
+
+
+@pytest.fixture
+def server(bench_data, tmp_path, db_url):
+    from fastapi.testclient import TestClient
+
+    from benchmark.server.app import create_app
+
+    settings = make_settings(bench_data, tmp_path / "state", db_url)
+    prep = prepare(settings)
+    app = create_app(settings, prep["db"])
+    with TestClient(app) as client:
+        yield Server(settings, prep["db"], client, prep["tokens"], bench_data)
+    prep["db"].dispose()
+
+
+@pytest.fixture(scope="session")
+def reference_submission(bench_data, tmp_path_factory) -> dict[str, np.ndarray]:
+    """The ground-truth replay of the test split (offline), as arrays."""
+    ds = Dataset(bench_data)
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    return run_protocol(GroundTruthReplay(ds), eps, "offline")
+
+
+def variant(reference: dict, tmp_path: Path, i: int, method: str | None = None) -> Path:
+    """A distinct valid submission: the reference with joints offset by ``i`` mm."""
+    data = dict(reference)
+    for k in data:
+        if k.endswith("/joints"):
+            data[k] = np.asarray(data[k]) + 0.001 * i
+    data["meta/method"] = np.array(method or f"method-{i}")
+    return atomic_save_npz(tmp_path / f"sub_{i}.npz", data)
