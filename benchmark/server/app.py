@@ -44,6 +44,7 @@ MAX_TEXT = 300
 def create_app(settings: ServerSettings, db: Database | None = None):
     require("fastapi", "the benchmark server", "forcekit[server]")
     from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
+    from fastapi import Path as PathParam
     from fastapi.concurrency import run_in_threadpool
     from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse
     from sqlalchemy import func, select
@@ -199,7 +200,8 @@ def create_app(settings: ServerSettings, db: Database | None = None):
             return [_submission_view(x) for x in subs]
 
     @app.get("/api/submissions/{submission_id}")
-    def submission_status(submission_id: int, user: Annotated[User, Depends(auth("read"))]
+    def submission_status(submission_id: Annotated[int, PathParam(ge=1, le=2**31 - 1)],
+                          user: Annotated[User, Depends(auth("read"))]
                           ) -> dict:
         with db.read() as s:
             sub = s.get(Submission, submission_id)

@@ -74,7 +74,7 @@ def create_user(session, name: str, team: str, admin: bool = False,
     user = User(name=name, team_id=team_named(session, team).id, is_admin=admin)
     session.add(user)
     session.flush()
-    scopes = tuple(scopes) + (("admin",) if admin else ())
+    scopes = parse_scopes(scopes) + (["admin"] if admin else [])
     return user, issue_token(session, user, scopes, expires_days)
 
 

@@ -129,3 +129,92 @@ def variant(reference: dict, tmp_path: Path, i: int, method: str | None = None) 
             data[k] = np.asarray(data[k]) + 0.001 * i
     data["meta/method"] = np.array(method or f"method-{i}")
     return atomic_save_npz(tmp_path / f"sub_{i}.npz", data)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def forcekit_process(*args: str, log: Path | None = None):
+    """``python -m forcekit ARGS`` in its own process group."""
+    import subprocess
+    import sys
+
+    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
+    return subprocess.Popen([sys.executable, "-m", "forcekit", *args], stdout=out,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def settings_cli(settings) -> list[str]:
+    from forcekit.commands.server import settings_args
+
+    return settings_args(settings)
+
+
+class LiveServer:
+    """``forcekit serve`` (API only) on a free loopback port, plus worker processes."""
+
+    def __init__(self, settings, log_dir: Path):
+        self.settings, self.log_dir = settings, log_dir
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc = None
+        self.workers = []
+
+    def start(self, timeout_s: float = 60.0) -> LiveServer:
+        import time
+
+        import httpx
+
+        self.proc = forcekit_process("serve", "--workers", "0", "--port", str(self.port),
+                                     "--no-migrate", *settings_cli(self.settings),
+                                     log=self.log_dir / "server.log")
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                if httpx.get(self.url + "/api/health", timeout=1).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                time.sleep(0.2)
+            if self.proc.poll() is not None:
+                break
+        raise RuntimeError("the server did not start: " +
+                           (self.log_dir / "server.log").read_text()[-2000:])
+
+    def worker(self, *extra: str):
+        p = forcekit_process("worker", "--poll-s", "0.2", *settings_cli(self.settings), *extra,
+                             log=self.log_dir / f"worker{len(self.workers)}.log")
+        self.workers.append(p)
+        return p
+
+    def kill(self, proc=None) -> None:
+        import os
+        import signal
+
+        proc = proc or self.proc
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+
+    def stop(self) -> None:
+        for p in [self.proc, *self.workers]:
+            if p is not None and p.poll() is None:
+                self.kill(p)
+
+
+@pytest.fixture
+def live(bench_data, tmp_path, db_url):
+    """A migrated database with phases and users, served by a real ``forcekit serve``."""
+    settings = make_settings(bench_data, tmp_path / "state", db_url)
+    prep = prepare(settings)
+    srv = LiveServer(settings, tmp_path)
+    srv.tokens, srv.db = prep["tokens"], prep["db"]
+    yield srv.start()
+    srv.stop()
+    prep["db"].dispose()

@@ -1,0 +1,118 @@
+"""Reliability on real processes: 50 concurrent uploads each scored once, a worker
+SIGKILLed mid-scoring, a server SIGKILLed mid-upload."""
+
+from __future__ import annotations
+
+import socket
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from benchmark.server.models import Job, Score, Submission
+from core.atomic_io import atomic_save_npz
+from tests.benchmark.server.conftest import variant
+
+
+def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.05):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.mark.slow
+def test_fifty_concurrent_uploads_are_stored_and_scored_once(live, reference_submission,
+                                                             tmp_path):
+    files = [variant(reference_submission, tmp_path, i) for i in range(50)]
+    headers = {"Authorization": f"Bearer {live.tokens['alice']}",
+               "Content-Type": "application/octet-stream"}
+
+    def post(path):
+        with httpx.Client(timeout=120) as c:
+            return c.post(f"{live.url}/api/submissions", params={"phase": "test"},
+                          content=path.read_bytes(), headers=headers)
+
+    with ThreadPoolExecutor(50) as pool:
+        responses = list(pool.map(post, files))
+    assert [r.status_code for r in responses] == [201] * 50, [r.text for r in responses
+                                                              if r.status_code != 201][:3]
+    assert len({r.json()["id"] for r in responses}) == 50
+    workers = [live.worker("--exit-when-idle"), live.worker("--exit-when-idle")]
+    for w in workers:
+        assert w.wait(timeout=600) == 0
+    with live.db.read() as s:
+        assert s.scalar(select(func.count()).select_from(Submission)
+                        .where(Submission.state == "scored")) == 50
+        per_sub = s.execute(select(Score.submission_id, func.count())
+                            .group_by(Score.submission_id)).all()
+        assert len(per_sub) == 50 and {n for _, n in per_sub} == {1}
+        assert set(s.scalars(select(Job.attempts))) == {1}
+        assert len(set(s.scalars(select(Job.worker_id)))) == 2  # both workers took jobs
+    assert len(list(live.settings.uploads.glob("*.npz"))) == 50
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submission, tmp_path):
+    # a slow submission: 32 samples with body-model poses (mesh metrics per sample)
+    data = {}
+    for k, v in reference_submission.items():
+        v = np.asarray(v)
+        data[k] = np.repeat(v[None], 32, axis=0) if k.rsplit("/", 1)[-1] in (
+            "joints", "poses", "trans") else v
+    slow = atomic_save_npz(tmp_path / "slow.npz", data)
+    r = httpx.post(f"{live.url}/api/submissions", params={"phase": "test"},
+                   content=slow.read_bytes(),
+                   headers={"Authorization": f"Bearer {live.tokens['alice']}"}, timeout=60)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    first = live.worker()
+
+    def running():
+        with live.db.read() as s:
+            job = s.scalar(select(Job).where(Job.submission_id == sid))
+            return job if job.state == "running" else None
+
+    job = _wait(running, 60, "the first worker to claim the job")
+    time.sleep(1.0)  # well inside scoring (imports done, mesh metrics running)
+    live.kill(first)
+    with live.db.read() as s:
+        assert s.scalar(select(func.count()).select_from(Score)) == 0
+    second = live.worker("--exit-when-idle")
+    assert second.wait(timeout=300) == 0
+    with live.db.read() as s:
+        job2 = s.scalar(select(Job).where(Job.submission_id == sid))
+        scores = list(s.scalars(select(Score).where(Score.submission_id == sid)))
+        sub = s.get(Submission, sid)
+    assert sub.state == "scored" and len(scores) == 1
+    assert job2.attempts == 2 and job2.worker_id != job.worker_id
+    assert scores[0].seconds > 2.0  # the kill (1 s after the claim) came mid-scoring
+
+
+@pytest.mark.slow
+def test_a_server_killed_mid_upload_leaves_no_partial_submission(live, reference_submission,
+                                                                 tmp_path):
+    body = variant(reference_submission, tmp_path, 1).read_bytes()
+    sock = socket.create_connection(("127.0.0.1", live.port))
+    head = (f"POST /api/submissions?phase=test HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+            f"Authorization: Bearer {live.tokens['alice']}\r\n"
+            f"Content-Type: application/octet-stream\r\nContent-Length: {len(body)}\r\n\r\n")
+    sock.sendall(head.encode() + body[: len(body) // 2])
+    _wait(lambda: list(live.settings.incoming.glob("*.part")), 30, "the upload to start")
+    live.kill()
+    sock.close()
+    with live.db.read() as s:
+        assert s.scalar(select(func.count()).select_from(Submission)) == 0
+        assert s.scalar(select(func.count()).select_from(Job)) == 0
+    assert not list(live.settings.uploads.glob("*"))
+    live.start()  # a restart removes the dead process's partial upload
+    assert not list(live.settings.incoming.glob("*"))
+    r = httpx.post(f"{live.url}/api/submissions", params={"phase": "test"}, content=body,
+                   headers={"Authorization": f"Bearer {live.tokens['alice']}"}, timeout=60)
+    assert r.status_code == 201 and r.json()["id"] == 1
