@@ -25,6 +25,7 @@ PYTEST_ARGS ?=
         import-force splits export plot render check-submission score trials reference sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
         fit-bodies fuse-imu label track train predict online baselines \
+        serve worker admin submit status leaderboard download \
         clean help
 
 help:
@@ -50,14 +51,22 @@ help:
 	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
 	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
 	@echo "make baselines [BASELINE_DATA=dir] [EPOCHS=4] [RESULTS=dir]  (all methods, one table)"
+	@echo "make serve [SERVE_DATA=dir] [PORT=8000] [HOST=127.0.0.1] [DB=url] [STATE=server_state] [LICENSE=file]"
+	@echo "make worker [SERVE_DATA=dir] [DB=url] | admin ARGS='create-user NAME --team TEAM'"
+	@echo "make submit FILE=sub.npz TOKEN=t [SERVER=url] [PHASE=test] | status ID=n TOKEN=t"
+	@echo "make leaderboard [SERVER=url] [PHASE=test] [PROTOCOL=offline] | download SPLIT=train TOKEN=t OUT_DIR=dir"
 
-# Debian packages that the Python wheels need at run time (open3d: libusb).
+# Debian packages the toolkit needs at run time: libusb (open3d) and chromium (the
+# server's browser test, through Playwright; no browser is ever downloaded).
 system-deps:
-	@if ldconfig -p | grep -q 'libusb-1.0.so.0'; then :; \
+	@missing=""; \
+	ldconfig -p | grep -q 'libusb-1.0.so.0' || missing="$$missing libusb-1.0-0"; \
+	test -x /usr/bin/chromium || missing="$$missing chromium"; \
+	if [ -z "$$missing" ]; then :; \
 	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
-	  echo "installing libusb-1.0-0 (needed by open3d)"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
-	else echo "warning: libusb-1.0-0 is missing and this is not root; install it for open3d" >&2; fi
+	  echo "installing$$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	else echo "warning: missing Debian packages:$$missing (not root; install them)" >&2; fi
 
 $(STAMP): pyproject.toml constraints.txt
 	$(MAKE) system-deps
@@ -190,6 +199,47 @@ baselines: setup
 	  $(FK) splits --data $(BASELINE_DATA); }
 	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),4) \
 	  $(if $(RESULTS),--results $(RESULTS),)
+
+# The benchmark server on SQLite (or DB=postgresql://...), serving the FORCE sample
+# (imported on first use, as for make baselines) with the baseline entries seeded.
+SERVE_DATA ?= $(BASELINE_DATA)
+STATE  ?= server_state
+PORT   ?= 8000
+HOST   ?= 127.0.0.1
+SERVER ?= http://$(HOST):$(PORT)
+PHASE  ?= test
+SERVER_DB = $(if $(DB),--db $(DB),)
+serve: setup
+	@test -f $(SERVE_DATA)/splits.json || { \
+	  $(FK) import-force --release $(RELEASE) --out $(SERVE_DATA) --workers 2 --no-progress && \
+	  $(FK) splits --data $(SERVE_DATA); }
+	$(FK) admin init --data $(SERVE_DATA) --state $(STATE) $(SERVER_DB) \
+	  --results baselines/results.json $(if $(LICENSE),--license $(LICENSE),)
+	$(FK) serve --data $(SERVE_DATA) --state $(STATE) $(SERVER_DB) --host $(HOST) --port $(PORT) \
+	  --workers $(WORKERS)
+
+worker: setup
+	$(FK) worker --data $(SERVE_DATA) --state $(STATE) $(SERVER_DB)
+
+admin: setup
+	@test -n "$(ARGS)" || { echo "usage: make admin ARGS='create-user NAME --team TEAM' (see forcekit admin --help)" >&2; exit 2; }
+	$(FK) admin $(ARGS) --state $(STATE) $(SERVER_DB)
+
+submit: setup
+	@test -n "$(FILE)" -a -n "$(TOKEN)" || { echo "usage: make submit FILE=sub.npz TOKEN=token [SERVER=url] [PHASE=test]" >&2; exit 2; }
+	$(FK) submit $(FILE) --server $(SERVER) --token $(TOKEN) --phase $(PHASE)
+
+status: setup
+	@test -n "$(ID)" -a -n "$(TOKEN)" || { echo "usage: make status ID=submission-id TOKEN=token [SERVER=url]" >&2; exit 2; }
+	$(FK) status $(ID) --server $(SERVER) --token $(TOKEN) $(if $(JSON),--json,)
+
+leaderboard: setup
+	$(FK) leaderboard --server $(SERVER) --phase $(PHASE) --protocol $(PROTOCOL) $(if $(JSON),--json,)
+
+download: setup
+	@test -n "$(TOKEN)" || { echo "usage: make download SPLIT=train TOKEN=token OUT_DIR=dir [SERVER=url] [ACCEPT=1]" >&2; exit 2; }
+	$(FK) download --split $(or $(SPLIT),train) --server $(SERVER) --token $(TOKEN) \
+	  --out $(or $(OUT_DIR),downloads) $(if $(ACCEPT),--accept-license,)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

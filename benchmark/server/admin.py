@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 from benchmark.server import auth, queue
@@ -150,6 +151,50 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                             source=f"{results.name}; trained on data {data_hash}"))
                 added += 1
     return added
+
+
+LICENSE_TEMPLATE = Path(__file__).with_name("data") / "license_template.txt"
+ADMIN_TOKEN_FILE = "admin.token"
+
+
+def init(db: Database, settings: ServerSettings, license_text: str | None = None,
+         results: Path | None = None, test_quota: tuple[int, int] = (5, 100),
+         val_quota: tuple[int, int] = (20, 1000)) -> dict:
+    """Set up a fresh server in one go (safe to repeat): phase ``test`` (hidden, on the
+    test split) and ``val`` (public, on the val split), the train and val splits offered
+    for download under ``license_text`` (default: the shipped template), baseline
+    entries from ``results``, and a host administrator whose token is written to
+    ``<state>/admin.token`` (mode 600) the first time."""
+    from sqlalchemy import select
+
+    from benchmark.data import Dataset
+    from core.atomic_io import atomic_path
+
+    ds = Dataset(settings.data)
+    create_phase(db, settings, "test", "test", True, *test_quota,
+                 "hidden test split: scores only, the ground truth never leaves the server")
+    offered = ["train"]
+    if ds.split("val"):
+        create_phase(db, settings, "val", "val", False, *val_quota,
+                     "validation split: its ground truth is public")
+        offered.append("val")
+    text = license_text or LICENSE_TEMPLATE.read_text()
+    for split in offered:
+        add_split(db, settings, split, text)
+    seeded = seed_baselines(db, settings, results, "test") if results else 0
+    token_file = Path(settings.state) / ADMIN_TOKEN_FILE
+    with db.read() as s:
+        has_admin = s.scalar(select(User).where(User.is_admin.is_(True))) is not None
+    if not has_admin:
+        token = create_user(db, "host", "hosts", admin=True, expires_days=None)
+        with atomic_path(token_file) as tmp:  # readable by the host only, from the start
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as fh:
+                fh.write(token + "\n")
+    return {"phases": ["test"] + (["val"] if "val" in offered else []),
+            "downloads": offered, "baselines": seeded,
+            "admin_token": str(token_file) if token_file.exists() else None,
+            "license_template": license_text is None}
 
 
 def rescore(db: Database, settings: ServerSettings, submission_ids: list[int] | None = None,

@@ -16,6 +16,7 @@ with uvicorn beside scoring workers. Routes (``/docs`` shows the schema):
 # no "from __future__ import annotations": FastAPI reads the routes' annotations at run time
 
 
+import json
 import threading
 from pathlib import Path
 from typing import Annotated
@@ -46,7 +47,13 @@ def create_app(settings: ServerSettings, db: Database | None = None):
     from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
     from fastapi import Path as PathParam
     from fastapi.concurrency import run_in_threadpool
-    from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse
+    from fastapi.responses import (
+        FileResponse,
+        HTMLResponse,
+        JSONResponse,
+        RedirectResponse,
+        Response,
+    )
     from sqlalchemy import func, select
 
     db = db or Database(settings.database_url)
@@ -118,17 +125,25 @@ def create_app(settings: ServerSettings, db: Database | None = None):
 
     Protocol = Annotated[str, Query(pattern="^(offline|online)$")]
 
-    @app.get("/api/leaderboard")
-    def leaderboard_json(phase: Annotated[str, Query(max_length=50)] = "test",
-                         protocol: Protocol = "offline") -> dict:
-        with db.read() as s:
-            p = phase_named(s, phase)
-            rows = leaderboard.entries(s, p, protocol)
-        return {"phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
+    boards = leaderboard.Cache()
+
+    def board(s, p: Phase, protocol: str) -> tuple[list[dict], bytes]:
+        def render(rows: list[dict]) -> bytes:
+            return json.dumps({
+                "phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
                 "metrics": [{"key": m.key, "label": m.label,
                              "lower_is_better": m.lower_is_better}
                             for m in leaderboard.METRICS[protocol]],
-                "entries": rows}
+                "entries": rows}).encode()
+        return boards.get(s, p, protocol, render)
+
+    @app.get("/api/leaderboard", responses={200: {"content": {"application/json": {}}}})
+    def leaderboard_json(phase: Annotated[str, Query(max_length=50)] = "test",
+                         protocol: Protocol = "offline"):
+        """Ranked entries with full-precision scores (cached until a score changes)."""
+        with db.read() as s:
+            _, doc = board(s, phase_named(s, phase), protocol)
+        return Response(doc, media_type="application/json")
 
     @app.get("/leaderboard", response_class=HTMLResponse)
     def leaderboard_page(phase: Annotated[str, Query(max_length=50)] = "test",
@@ -138,7 +153,7 @@ def create_app(settings: ServerSettings, db: Database | None = None):
         with db.read() as s:
             p = phase_named(s, phase)
             all_phases = list(s.scalars(select(Phase).order_by(Phase.id)))
-            rows = leaderboard.entries(s, p, protocol)
+            rows, _ = board(s, p, protocol)
         key = sort or leaderboard.METRICS[protocol][0].key
         rows = leaderboard.sort_entries(rows, protocol, key, order)
         return HTMLResponse(leaderboard.render_page(p, all_phases, protocol, rows, key, order))

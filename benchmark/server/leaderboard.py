@@ -63,6 +63,43 @@ def entries(session, phase: Phase, protocol: str) -> list[dict]:
     return sort_entries(out, protocol, METRICS[protocol][0].key)
 
 
+def stamp(session, phase: Phase) -> tuple:
+    """A cheap fingerprint of everything :func:`entries` reads for ``phase``: it changes
+    whenever a score is added or a submission of the phase changes state."""
+    from sqlalchemy import func, select
+
+    scores = session.execute(select(func.count(Score.id), func.max(Score.id))
+                             .join(Submission, Submission.id == Score.submission_id)
+                             .where(Submission.phase_id == phase.id)).one()
+    subs = session.execute(select(func.count(Submission.id), func.max(Submission.updated_at))
+                           .where(Submission.phase_id == phase.id)).one()
+    return (phase.id, phase.split, *scores, *subs)
+
+
+class Cache:
+    """Leaderboards by (phase, protocol), rebuilt when their :func:`stamp` changes; safe
+    with several API processes, since the stamp is read from the database each time."""
+
+    def __init__(self):
+        import threading
+
+        self._lock = threading.Lock()
+        self._store: dict[tuple[str, str], tuple[tuple, list[dict], bytes]] = {}
+
+    def get(self, session, phase: Phase, protocol: str, render) -> tuple[list[dict], bytes]:
+        """The entries and their JSON document (``render(entries) -> bytes``)."""
+        key, now = (phase.name, protocol), stamp(session, phase)
+        with self._lock:
+            hit = self._store.get(key)
+        if hit is not None and hit[0] == now:
+            return hit[1], hit[2]
+        rows = entries(session, phase, protocol)
+        doc = render(rows)
+        with self._lock:
+            self._store[key] = (now, rows, doc)
+        return rows, doc
+
+
 def sort_entries(rows: list[dict], protocol: str, key: str, order: str | None = None
                  ) -> list[dict]:
     """Sort by metric ``key`` (missing values last) and number the ranks."""

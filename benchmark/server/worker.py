@@ -89,6 +89,16 @@ class Worker:
         self.handled += 1
         return True
 
+    def pending(self) -> int:
+        """Jobs queued or running (under any worker's lease): work that may still come."""
+        from sqlalchemy import func, select
+
+        from benchmark.server.models import Job
+
+        with self.db.read() as s:
+            return s.scalar(select(func.count()).select_from(Job)
+                            .where(Job.state.in_(("queued", "running"))))
+
     # --------------------------------------------------------------- one job
     def _process(self, claim: queue.Claim) -> None:
         s = self.settings

@@ -94,7 +94,9 @@ class WorkerConfig(ServerSettings):
     poll_s: float = option(1.0, "seconds between looks at an empty queue", affects_output=False)
     max_jobs: int | None = option(None, "stop after this many jobs (default: run until "
                                   "SIGTERM / Ctrl-C)", affects_output=False)
-    exit_when_idle: bool = option(False, "stop when the queue is empty", affects_output=False)
+    exit_when_idle: bool = option(False, "stop once no job is queued or running (a running "
+                                  "job whose worker died is taken over first)",
+                                  affects_output=False)
 
 
 def run_worker(cfg: WorkerConfig) -> int:
@@ -108,7 +110,7 @@ def run_worker(cfg: WorkerConfig) -> int:
           f"{_safe_url(cfg.database_url)}", flush=True)
     while not stop.is_set() and (cfg.max_jobs is None or worker.handled < cfg.max_jobs):
         if not worker.run_once():
-            if cfg.exit_when_idle:
+            if cfg.exit_when_idle and worker.pending() == 0:
                 break
             stop.wait(cfg.poll_s)
     print(f"forcekit worker {worker.worker_id}: {worker.handled} job(s) done", flush=True)
@@ -232,6 +234,37 @@ def run_rescore(cfg: RescoreConfig) -> int:
 
     ids = admin.rescore(_db(cfg), cfg, cfg.ids, cfg.phase)
     print(f"{len(ids)} submission(s) queued for a new score version: {ids}")
+    return 0
+
+
+@dataclass
+class InitConfig(ServerSettings):
+    """Configuration of ``forcekit admin init``."""
+
+    license: Path | None = option(None, "license text users accept before downloading "
+                                  "(default: the shipped template, to be replaced)")
+    results: Path | None = option(None, "a forcekit baselines results file to seed the "
+                                  "test leaderboard with (e.g. baselines/results.json)")
+
+
+def run_init(cfg: InitConfig) -> int:
+    from benchmark.server import admin
+
+    text = None
+    if cfg.license is not None:
+        try:
+            text = Path(cfg.license).read_text()
+        except OSError as exc:
+            raise ConfigError(f"{cfg.license}: cannot read the license ({exc})") from exc
+    res = admin.init(_db(cfg), cfg, text, cfg.results)
+    print(f"phases: {', '.join(res['phases'])}; downloads: {', '.join(res['downloads'])}; "
+          f"{res['baselines']} baseline entries added")
+    if res["license_template"]:
+        print("warning: the downloads use the license template "
+              f"({admin.LICENSE_TEMPLATE}); pass --license with your dataset's license",
+              file=sys.stderr)
+    if res["admin_token"]:
+        print(f"host administrator's token: {res['admin_token']}")
     return 0
 
 
@@ -388,6 +421,8 @@ COMMANDS = [
     Command(("admin", "rescore"), RescoreConfig, run_rescore,
             "score submissions again (adds a score version)"),
     Command(("admin", "migrate"), MigrateConfig, run_migrate, "migrate the server database"),
+    Command(("admin", "init"), InitConfig, run_init,
+            "set up phases, downloads, baseline entries and a host admin (repeatable)"),
     Command(("submit",), SubmitConfig, run_submit, "submit a file to a benchmark server"),
     Command(("status",), StatusConfig, run_status, "a submission's state and scores"),
     Command(("leaderboard",), LeaderboardConfig, run_leaderboard, "a phase's leaderboard"),
