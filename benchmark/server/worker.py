@@ -16,6 +16,7 @@ import sys
 import tempfile
 import threading
 import time
+import traceback
 import uuid
 from pathlib import Path
 
@@ -25,6 +26,9 @@ from benchmark.server.models import Phase, Submission
 from benchmark.server.settings import ServerSettings
 
 EXIT_INVALID, EXIT_MEMORY = 3, 4
+MEMORY_MARKERS = ("memoryerror", "memory allocation", "cannot allocate memory",
+                  "failed to map segment")
+"""What a scorer out of address space prints (Python, OpenBLAS, libc, the loader)."""
 REASON_CHARS = 500
 
 
@@ -85,7 +89,12 @@ class Worker:
         claim = queue.claim(self.db, self.worker_id, self.settings.lease_s)
         if claim is None:
             return False
-        self._process(claim)
+        try:
+            self._process(claim)
+        except Exception as exc:  # a bug or an outage here must not take the worker down
+            traceback.print_exc(file=sys.stderr)
+            queue.retry_or_dead(self.db, claim, self.worker_id,
+                                f"internal error in the worker ({type(exc).__name__})")
         self.handled += 1
         return True
 
@@ -143,7 +152,8 @@ class Worker:
                 msg = json.loads(out.read_text()).get("error", "invalid submission")
                 queue.reject(self.db, claim, self.worker_id, sanitise(str(msg), secrets))
             else:
-                if rc == EXIT_MEMORY or "MemoryError" in stderr:
+                low = stderr.lower()
+                if rc == EXIT_MEMORY or any(m in low for m in MEMORY_MARKERS):
                     why = f"scoring ran out of its {s.score_memory_mb} MB memory limit"
                 elif rc == -signal.SIGXCPU:
                     why = f"scoring exceeded its CPU-time limit of {s.score_cpu_s} s"

@@ -14,7 +14,9 @@ It grows with the toolkit. Today:
 3. the tracked sequences as a processed dataset, split, exported to AMASS /
    USD / BVH, plotted and rendered;
 4. the benchmark's two reference methods scored on it, offline and online, and
-   FORCE and NSM trained briefly on its train split and scored the same way;
+   FORCE and NSM trained briefly on its train split and scored the same way; then
+   the benchmark server hosting it (SQLite), every one of those files submitted
+   through the client, scored by the server's worker and read off its leaderboard;
 5. with ``--release`` (the FORCE release or its sample): the ``body pose``
    stage (run twice: the rerun skips up-to-date work), the import of a few
    sequences with every label, the same dataset steps and benchmark, and a
@@ -76,7 +78,8 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): augmentation, the server.")
+    print("      Not in the demo yet (later issues): augmentation. Host the benchmark with "
+          "make serve (FORCE sample + baseline entries).")
     return 0 if ok else 1
 
 
@@ -138,7 +141,70 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"[3/4] processed dataset tracked from the simulated session: {data}")
     steps.append(("simulated processed dataset", str(data)))
     _dataset_steps(data, out / "sim_render", steps, "sim")
+    _server(data, out, steps)
     return not errors
+
+
+def _server(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
+    """Host the simulated dataset on the benchmark server (SQLite, one scoring worker),
+    submit the demo's benchmark files through the client and read the leaderboard."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    from benchmark.client import Client, ClientError
+    from benchmark.server import admin
+    from benchmark.server.db import Database, migrate
+    from benchmark.server.settings import ServerSettings
+    from forcekit.commands.server import settings_args
+
+    t = time.perf_counter()
+    settings = ServerSettings(data=data, state=out / "server")
+    migrate(settings.database_url)
+    db = Database(settings.database_url)
+    admin.init(db, settings, test_quota=(20, 200))  # the demo submits 8 files at once
+    try:
+        token = admin.create_user(db, "demo", "demo-team")
+    except ConfigError:  # a rerun of the demo
+        token = admin.create_token(db, "demo")
+    db.dispose()
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    url = f"http://127.0.0.1:{port}"
+    log = open(out / "server" / "server.log", "ab")  # noqa: SIM115
+    proc = subprocess.Popen([sys.executable, "-m", "forcekit", "serve", *settings_args(settings),
+                             "--port", str(port), "--workers", "1", "--no-migrate"],
+                            stdout=log, stderr=subprocess.STDOUT)
+    try:
+        with Client(url, token) as client:
+            for _ in range(300):
+                try:
+                    client.leaderboard("test")
+                    break
+                except ClientError:
+                    if proc.poll() is not None:
+                        break
+                    time.sleep(0.2)
+            else:
+                proc.kill()
+            if proc.poll() is not None:
+                raise ConfigError(f"the demo server did not start (see {log.name})")
+            files = sorted((data.parent / "sim_benchmark").glob("*.npz"))
+            ids = [client.submit(f, "test")["id"] for f in files]
+            states = [client.wait(i, timeout_s=300)["state"] for i in ids]
+            boards = {p: client.leaderboard("test", p) for p in ("offline", "online")}
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        log.close()
+    print(f"      benchmark server: {len(ids)} submissions uploaded, "
+          f"{states.count('scored')} scored by its worker in {time.perf_counter() - t:.0f} s; "
+          "leaders: " + ", ".join(
+              f"{p} {b['entries'][0]['method']}" for p, b in boards.items() if b["entries"]))
+    steps += [("sim: server state (SQLite, uploads)", str(settings.state)),
+              ("sim: server host token", str(Path(settings.state) / admin.ADMIN_TOKEN_FILE))]
 
 
 def _dataset_steps(data: Path, render_dir: Path, steps: list[tuple[str, str]],

@@ -108,8 +108,17 @@ def run_worker(cfg: WorkerConfig) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print(f"forcekit worker {worker.worker_id}: scoring jobs from "
           f"{_safe_url(cfg.database_url)}", flush=True)
+    from sqlalchemy.exc import OperationalError
+
     while not stop.is_set() and (cfg.max_jobs is None or worker.handled < cfg.max_jobs):
-        if not worker.run_once():
+        try:
+            worked = worker.run_once()
+        except OperationalError as exc:  # the database is away: wait and try again
+            print(f"forcekit worker: database unavailable ({exc.orig}); retrying",
+                  file=sys.stderr, flush=True)
+            stop.wait(max(5.0, cfg.poll_s))
+            continue
+        if not worked:
             if cfg.exit_when_idle and worker.pending() == 0:
                 break
             stop.wait(cfg.poll_s)

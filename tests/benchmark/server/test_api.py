@@ -96,17 +96,40 @@ def test_daily_quota_next_slot_and_checker_before_quota(server, reference_submis
     assert server.upload(variant(val, tmp_path, 12), phase="val", user="bob").status_code == 201
 
 
+@pytest.mark.parametrize("limit,value,reason", [("score_timeout_s", 0.05, "time limit"),
+                                                ("score_memory_mb", 100, "memory limit")])
 def test_server_side_failures_are_retried_then_dead_and_refunded(server, reference_submission,
-                                                                  tmp_path):
-    server.settings.score_timeout_s = 0.05  # every attempt runs out of time
+                                                                  tmp_path, limit, value,
+                                                                  reason):
+    setattr(server.settings, limit, value)  # every attempt runs out of time / memory
     r = server.upload(variant(reference_submission, tmp_path, 4))
     sid = r.json()["id"]
     assert _score_all(server) == 3
     st = server.client.get(f"/api/submissions/{sid}", headers=server.auth("alice")).json()
     assert st["state"] == "dead" and st["refunded"] and st["attempts"] == 3
-    assert "time limit" in st["reason"] and "/" not in st["reason"].split("(last:")[0]
+    assert reason in st["reason"] and "/" not in st["reason"]
     quota = server.client.get("/api/phases/test/quota", headers=server.auth("alice")).json()
     assert quota["total_used"] == 0
+
+
+def test_an_internal_error_is_retried_without_stopping_the_worker(server, reference_submission,
+                                                                   tmp_path, monkeypatch):
+    from benchmark.server.worker import Worker
+
+    sid = server.upload(variant(reference_submission, tmp_path, 8)).json()["id"]
+    calls = []
+
+    def flaky(self, protocol, split):
+        calls.append(1)
+        if len(calls) == 1:
+            raise OSError("disk hiccup")
+        return "f" * 64
+
+    monkeypatch.setattr(Worker, "_gt_sha256", flaky)
+    assert _score_all(server) == 2  # the first attempt failed, the worker went on
+    st = server.client.get(f"/api/submissions/{sid}", headers=server.auth("alice")).json()
+    assert st["state"] == "scored" and st["attempts"] == 2
+    assert st["score_versions"][0]["gt_sha256"] == "f" * 64
 
 
 def test_a_submission_the_scorer_refuses_fails_and_counts(server, reference_submission,
@@ -144,6 +167,19 @@ def test_rescoring_adds_a_version(server, reference_submission, tmp_path):
         assert first.job_id != second.job_id
     board = server.client.get("/api/leaderboard").json()
     assert board["entries"][0]["score_version"] == 2
+
+
+def test_only_aggregate_numbers_are_read_back():
+    from benchmark.server.score_job import numbers_only
+
+    res = {"mpjpe_cm": 1.5, "foot_slide_cm": float("nan"), "method": "x; DROP TABLE",
+           "sequences": 2, "per_sequence": [{"sequence": "s1", "mpjpe_cm": 1.0}],
+           "dataset": {"foot_slide_cm": 3.0, "note": "text"},
+           "per_action": {"carry": {"n": 2, "mpjpe_cm": 1.5, "bad key": 1},
+                          "<script>": {"n": 1}}}
+    assert numbers_only(res) == {"mpjpe_cm": 1.5, "foot_slide_cm": None, "sequences": 2.0,
+                                 "dataset": {"foot_slide_cm": 3.0},
+                                 "per_action": {"carry": {"n": 2.0, "mpjpe_cm": 1.5}}}
 
 
 def test_lost_lease_writes_nothing(server, reference_submission, tmp_path):
