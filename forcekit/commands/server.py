@@ -59,8 +59,8 @@ def run_serve(cfg: ServeConfig) -> int:
     _check_data(cfg)
     if cfg.migrate:
         migrate(cfg.database_url)
-    procs = [subprocess.Popen([sys.executable, "-m", "forcekit", "worker",
-                               *settings_args(cfg)]) for _ in range(cfg.workers)]
+    procs = [subprocess.Popen([sys.executable, "-m", "forcekit", "worker", *settings_args(cfg)],
+                              preexec_fn=_die_with_parent) for _ in range(cfg.workers)]
     print(f"forcekit server: http://{cfg.host}:{cfg.port}/leaderboard (API docs: /docs); "
           f"database {_safe_url(cfg.database_url)}; {cfg.workers} scoring worker(s); "
           f"uploads in {Path(cfg.state) / 'submissions'}", flush=True)
@@ -75,6 +75,17 @@ def run_serve(cfg: ServeConfig) -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
     return 0
+
+
+def _die_with_parent() -> None:
+    """In a worker started by ``serve``: get SIGTERM when ``serve`` ends, however it ends
+    (uvicorn re-raises the signal that stopped it, so a ``finally`` may never run)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
 
 
 def _safe_url(url: str) -> str:

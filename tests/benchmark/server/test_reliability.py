@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -116,3 +117,44 @@ def test_a_server_killed_mid_upload_leaves_no_partial_submission(live, reference
     r = httpx.post(f"{live.url}/api/submissions", params={"phase": "test"}, content=body,
                    headers={"Authorization": f"Bearer {live.tokens['alice']}"}, timeout=60)
     assert r.status_code == 201 and r.json()["id"] == 1
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_serve_takes_its_workers_with_it(bench_data, tmp_path, sig):
+    import os
+    import signal
+
+    from tests.benchmark.server.conftest import (
+        forcekit_process,
+        free_port,
+        make_settings,
+        prepare,
+        settings_cli,
+    )
+
+    settings = make_settings(bench_data, tmp_path / "state", f"sqlite:///{tmp_path / 'w.db'}")
+    prepare(settings)["db"].dispose()
+    proc = forcekit_process("serve", "--workers", "2", "--port", str(free_port()),
+                            *settings_cli(settings), log=tmp_path / "serve.log")
+    workers = _wait(lambda: (lambda c: c if len(c) == 2 else None)(_children(proc.pid)), 60,
+                    "two workers")
+    os.kill(proc.pid, getattr(signal, sig))
+    proc.wait(timeout=30)
+    _wait(lambda: not any(Path(f"/proc/{w}").exists() and "Z" not in
+                          Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
+                          for w in workers), 30, "the workers to end")
