@@ -31,6 +31,7 @@ class Command:
 
 def all_commands() -> list[Command]:
     from forcekit.commands import (
+        augment,
         baselines,
         benchmark,
         body,
@@ -50,7 +51,8 @@ def all_commands() -> list[Command]:
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
             *plot_render.COMMANDS, *benchmark.COMMANDS, *baselines.COMMANDS, *sim.COMMANDS,
             *inspect.COMMANDS, *capture.COMMANDS, *track.COMMANDS,
-            *validate.COMMANDS, *server.COMMANDS, *demo.COMMANDS]
+            *validate.COMMANDS, *augment.COMMANDS, *server.COMMANDS,
+            *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:
