@@ -25,7 +25,7 @@ PYTEST_ARGS ?=
         import-force splits export plot render check-submission score trials reference sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
         fit-bodies fuse-imu label track train predict online baselines \
-        serve worker admin submit status leaderboard download \
+        serve worker admin submit status leaderboard download augment shapes \
         clean help
 
 help:
@@ -51,6 +51,7 @@ help:
 	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
 	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
 	@echo "make baselines [BASELINE_DATA=dir] [EPOCHS=4] [RESULTS=dir]  (all methods, one table)"
+	@echo "make augment IN=dir OUT_DIR=dir [VARIANTS=10] [SEED=0] [LIBRARY=meshes-dir] | shapes LIB=dir [LIBRARY=meshes-dir]"
 	@echo "make serve [SERVE_DATA=dir] [PORT=8000] [HOST=127.0.0.1] [DB=url] [STATE=server_state] [LICENSE=file]"
 	@echo "make worker [SERVE_DATA=dir] [DB=url] | admin ARGS='create-user NAME --team TEAM'"
 	@echo "make submit FILE=sub.npz TOKEN=t [SERVER=url] [PHASE=test] | status ID=n TOKEN=t"
@@ -199,6 +200,15 @@ baselines: setup
 	  $(FK) splits --data $(BASELINE_DATA); }
 	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),4) \
 	  $(if $(RESULTS),--results $(RESULTS),)
+
+augment: setup
+	@test -n "$(IN)" -a -n "$(OUT_DIR)" || { echo "usage: make augment IN=dataset-dir OUT_DIR=dir [VARIANTS=10] [SEED=0] [LIBRARY=meshes-dir]" >&2; exit 2; }
+	$(FK) augment --in $(IN) --out $(OUT_DIR) --variants $(or $(VARIANTS),10) --seed $(SEED) \
+	  --workers $(WORKERS) $(if $(LIBRARY),--library $(LIBRARY),)
+
+shapes: setup
+	@test -n "$(LIB)" || { echo "usage: make shapes LIB=library-dir [LIBRARY=user-meshes-dir]" >&2; exit 2; }
+	$(FK) shapes --out $(LIB) $(if $(LIBRARY),--library $(LIBRARY),)
 
 # The benchmark server on SQLite (or DB=postgresql://...), serving the FORCE sample
 # (imported on first use, as for make baselines) with the baseline entries seeded.

@@ -14,9 +14,11 @@ It grows with the toolkit. Today:
 3. the tracked sequences as a processed dataset, split, exported to AMASS /
    USD / BVH, plotted and rendered;
 4. the benchmark's two reference methods scored on it, offline and online, and
-   FORCE and NSM trained briefly on its train split and scored the same way; then
-   the benchmark server hosting it (SQLite), every one of those files submitted
-   through the client, scored by the server's worker and read off its leaderboard;
+   FORCE and NSM trained briefly on its train split and scored the same way; one
+   take augmented with two shapes of the library (contact transfer and full-body
+   IK); then the benchmark server hosting the dataset (SQLite), every one of those
+   benchmark files submitted through the client, scored by the server's worker and
+   read off its leaderboard;
 5. with ``--release`` (the FORCE release or its sample): the ``body pose``
    stage (run twice: the rerun skips up-to-date work), the import of a few
    sequences with every label, the same dataset steps and benchmark, and a
@@ -78,8 +80,8 @@ def run_demo(cfg: DemoConfig) -> int:
     print(f"done in {time.perf_counter() - t0:.1f} s. Outputs:")
     for what, where in steps:
         print(f"      {what:<40} {where}")
-    print("      Not in the demo yet (later issues): augmentation. Host the benchmark with "
-          "make serve (FORCE sample + baseline entries).")
+    print("      Host the benchmark with make serve (the FORCE sample, seeded with the "
+          "baseline entries).")
     return 0 if ok else 1
 
 
@@ -141,8 +143,29 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"[3/4] processed dataset tracked from the simulated session: {data}")
     steps.append(("simulated processed dataset", str(data)))
     _dataset_steps(data, out / "sim_render", steps, "sim")
+    _augment(data, out, steps)
     _server(data, out, steps)
     return not errors
+
+
+def _augment(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
+    """Two new object shapes for the first simulated take (contact transfer + IK)."""
+    from augmentation.stage import AugmentConfig, AugmentStage, finalize
+
+    t = time.perf_counter()
+    first = sorted((data / "sequences").glob("*.npz"))[0].stem
+    cfg = AugmentConfig(input=data, out=out / "sim_augmented", variants=2, per_category=1,
+                        only=[first], progress=False)
+    report = run_stage(AugmentStage(), cfg, progress=False)
+    if report.failed:
+        raise ConfigError(f"augmentation failed: {report.failed}")
+    res = finalize(cfg)
+    gaps = ", ".join(f"{v['shape_id']} {v['results']['hand_surface_max_mm']:.1f} mm"
+                     for v in res["variants"])
+    print(f"      augmented {first} with 2 library shapes in {time.perf_counter() - t:.0f} s "
+          f"(worst hand-to-surface gap at contact frames: {gaps})")
+    steps += [("sim: augmented dataset + records", str(cfg.out / "augmentation.json")),
+              ("sim: shape library catalogue", str(cfg.out / "shapes" / "catalogue.json"))]
 
 
 def _server(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
