@@ -95,7 +95,9 @@ def clean(vertices: np.ndarray, faces: np.ndarray, max_faces: int = 3000,
         raise MeshRejected(f"non-manifold beyond repair ({int((counts > 2).sum())} edges "
                            "shared by more than two faces)")
     watertight = bool(tm.is_watertight)
-    if watertight and tm.volume < 0:
+    with np.errstate(all="ignore"):  # a flat closed mesh has zero volume
+        inverted = watertight and tm.volume < 0
+    if inverted:
         f = f[:, ::-1].copy()
     return CleanMesh(v, f, watertight, {"faces_in": int(f0), "faces_out": int(len(f)),
                                         "degenerate_or_duplicate": int(f0 - after_basic)})

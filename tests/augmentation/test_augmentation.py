@@ -200,3 +200,19 @@ def test_bad_requests_are_refused(augmented, tmp_path):
     with pytest.raises(SchemaError, match="source_sha256"):
         stage.process(item, replay)
     shutil.rmtree(tmp_path / "r", ignore_errors=True)
+
+
+def test_a_non_manifold_fan_is_repaired_or_refused():
+    from augmentation.cleaning import MeshRejected, clean
+
+    # three triangles on one edge (0-1), plus a closed tetrahedron elsewhere
+    v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0], [0.5, 0, 1],
+                  [3, 0, 0], [4, 0, 0], [3, 1, 0], [3, 0, 1]], float)
+    f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [5, 7, 6], [5, 6, 8], [5, 8, 7], [6, 7, 8]])
+    try:
+        c = clean(v, f)
+    except MeshRejected as exc:
+        assert "non-manifold" in str(exc) or "no faces" in str(exc)
+        return
+    edges = np.sort(trimesh.Trimesh(c.vertices, c.faces, process=False).edges, axis=1)
+    assert np.unique(edges, axis=0, return_counts=True)[1].max() <= 2
