@@ -50,6 +50,9 @@ class AugmentConfig:
                                  "rebuild exactly those variants")
     ik: IKConfig = option(default_factory=IKConfig, help="inverse kinematics")
     workers: int = option(1, "parallel worker processes", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     rerun: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show progress bars", affects_output=False)

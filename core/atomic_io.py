@@ -82,19 +82,38 @@ def atomic_write_json(path: str | Path, obj: Any, indent: int = 2) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")
 
 
+ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+"""The time stamp of every NPZ member forcekit writes, so that the same arrays give the
+same bytes (``np.savez`` stamps members with the current time)."""
+
+
+def npz_bytes(arrays: Mapping[str, Any], compress: bool = True) -> bytes:
+    """The bytes of an NPZ of ``arrays``, reproducible: members in the given order, each
+    stamped with :data:`ZIP_EPOCH`, written with ``allow_pickle=False``."""
+    import zipfile
+
+    buf = io.BytesIO()
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(buf, "w", compression=method) as zf:
+        for key, value in arrays.items():
+            arr = np.asarray(value)
+            if arr.dtype == object:
+                raise TypeError(f"refusing to write object array for key '{key}' "
+                                "(would need pickle)")
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_EPOCH)
+            info.compress_type = method
+            info.external_attr = 0o600 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+    return buf.getvalue()
+
+
 def atomic_save_npz(path: str | Path, arrays: Mapping[str, Any], compress: bool = True) -> Path:
-    """Save ``arrays`` as an NPZ atomically; object arrays are refused.
+    """Save ``arrays`` as an NPZ atomically and reproducibly (:func:`npz_bytes`);
+    object arrays are refused.
 
     Strings should be passed as ``str`` (stored as 0-d unicode arrays), never
     as Python objects, so that every file forcekit writes loads with
     ``allow_pickle=False``.
     """
-    clean = {}
-    for key, value in arrays.items():
-        arr = np.asarray(value)
-        if arr.dtype == object:
-            raise TypeError(f"refusing to write object array for key '{key}' (would need pickle)")
-        clean[key] = arr
-    buf = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buf, **clean)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, npz_bytes(arrays, compress))

@@ -31,7 +31,7 @@ from typing import Any
 
 from core.atomic_io import atomic_write_json
 from core.config import to_dict
-from core.errors import ForcekitError, StageError
+from core.errors import ConfigError, ForcekitError, StageError
 from core.hashing import sha256_file, sha256_json
 from core.provenance import code_version
 from core.stage import Stage, WorkItem
@@ -139,15 +139,25 @@ def config_hash_of(config: Any) -> str:
     return sha256_json(_config_dict(config, only_output_fields=True))
 
 
+EXECUTORS = ("local", "ray")
+
+
 def run_stage(stage: Stage, config: Any, *, workers: int = 1, force: bool = False,
               progress: bool = True,
-              on_item: Callable[[str, str], None] | None = None) -> RunReport:
+              on_item: Callable[[str, str], None] | None = None,
+              executor: str | None = None, retries: int = 2) -> RunReport:
     """Run ``stage`` over its planned items; see the module docstring.
 
-    workers : processes in the local pool (1: run in this process)
+    workers : processes in the local pool (1: run in this process); with Ray, the CPUs
+        of the local instance it starts (ignored when joining a cluster)
     force : rerun items even when up to date
     on_item : called with (item id, "ran" | "skipped" | "failed") as items finish
+    executor : ``local`` or ``ray`` (default: the config's ``executor`` field, else local)
+    retries : Ray only: times a task is retried after its worker died or it raised OSError
     """
+    executor = executor or getattr(config, "executor", "local")
+    if executor not in EXECUTORS:
+        raise ConfigError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
     from tqdm import tqdm
 
     start = time.perf_counter()
@@ -186,7 +196,9 @@ def run_stage(stage: Stage, config: Any, *, workers: int = 1, force: bool = Fals
             return str(exc)
         return f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_tb(exc.__traceback__))
 
-    if workers <= 1 or len(todo) <= 1:
+    if executor == "ray" and todo:
+        _run_ray(stage, todo, config, workers, retries, finish, reason)
+    elif workers <= 1 or len(todo) <= 1:
         for it in todo:
             try:
                 finish(it, _execute(stage, it, config), None)
@@ -210,3 +222,44 @@ def run_stage(stage: Stage, config: Any, *, workers: int = 1, force: bool = Fals
         err.report = report
         raise err
     return report
+
+
+def _run_ray(stage: Stage, todo: list[WorkItem], config: Any, workers: int, retries: int,
+             finish: Callable, reason: Callable) -> None:
+    """One Ray task per item, with the stage's declared resources (``stage.resources``:
+    e.g. ``{"num_cpus": 1, "gpu_if_present": True}``; a GPU is asked for only when the
+    cluster has one), retried ``retries`` times after a lost worker or an OSError. The
+    stamps are written here, by the driver, as with the local executor."""
+    import os
+
+    from core.optional import require
+
+    ray = require("ray", "the Ray executor", "forcekit[ray]")
+    started = False
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
+        kw = {} if address else {"num_cpus": max(1, workers)}
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
+                 configure_logging=False, **kw)
+        started = True
+    try:
+        res = dict(getattr(stage, "resources", None) or {"num_cpus": 1})
+        if res.pop("gpu_if_present", False) and ray.cluster_resources().get("GPU", 0) >= 1:
+            res["num_gpus"] = 1
+        task = ray.remote(_execute).options(max_retries=retries, retry_exceptions=[OSError],
+                                            **res)
+        pending = {task.remote(stage, it, config): it for it in todo}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                it = pending.pop(ref)
+                try:
+                    finish(it, ray.get(ref), None)
+                except ray.exceptions.RayTaskError as exc:
+                    cause = exc.cause if isinstance(exc.cause, BaseException) else exc
+                    finish(it, None, reason(cause))
+                except ray.exceptions.RayError as exc:  # worker or node lost for good
+                    finish(it, None, reason(exc))
+    finally:
+        if started:
+            ray.shutdown()

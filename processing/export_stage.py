@@ -23,6 +23,9 @@ class ExportConfig:
     out: Path | None = option(None, "output folder (default: <data>/exports/<format>)")
     only: list[str] | None = option(None, "export only these sequences")
     workers: int = option(1, "parallel worker processes", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     rerun: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)

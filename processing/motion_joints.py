@@ -88,6 +88,9 @@ class BodyPoseConfig:
     gender: Literal["neutral", "male", "female"] = option("neutral", "body model gender")
     fps: float = option(60.0, "frame rate of files that do not store one (FORCE: 60 Hz)")
     workers: int = option(1, "parallel worker processes", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)

@@ -78,12 +78,16 @@ class TrackConfig:
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
     fusion: FusionConfig = option(default_factory=FusionConfig, help="IMU fusion")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "rerun every stage even when up to date", affects_output=False)
     progress: bool = option(True, "show progress bars", affects_output=False)
 
 
 def run_track(cfg: TrackConfig) -> dict:
-    common = {"session": cfg.session, "workers": cfg.workers, "force": cfg.force,
+    common = {"session": cfg.session, "workers": cfg.workers, "executor": cfg.executor,
+              "force": cfg.force,
               "progress": cfg.progress}
     steps = [
         ("track-objects", run_track_objects, TrackObjectsConfig(**common)),

@@ -111,11 +111,17 @@ class FitBodiesConfig:
     model: str = option("standin", "body model: standin, smpl, smplh (FORCEKIT_BODY_MODELS)")
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 
 
 class FitBodiesStage:
+    # Ray: one CPU, and a GPU on clusters that have one (the fit runs on torch's CPU today)
+    resources = {"num_cpus": 1, "gpu_if_present": True}
+
     name = "fit-bodies"
     version = "1"
 
@@ -164,6 +170,9 @@ class FuseConfig:
     model: str = option("standin", "body model (as fit-bodies)")
     fusion: FusionConfig = option(default_factory=FusionConfig, help="IMU fusion")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 
@@ -212,6 +221,9 @@ class LabelConfig:
     max_residual_m: float = option(0.04, "fit residual above this makes a frame invalid")
     moved_m: float = option(0.05, "an object that never moves this far: a failed attempt")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 

@@ -47,6 +47,9 @@ class TrackObjectsConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
+                           "or 'ray' (one task per item on a local Ray instance, or on the "
+                           "cluster at $RAY_ADDRESS)", affects_output=False)
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 

@@ -45,3 +45,23 @@ def test_atomic_path_for_writers_that_take_a_name(tmp_path):
         assert tmp.suffix == ".usda" and tmp.parent == tmp_path
         tmp.write_text("#usda 1.0")
     assert target.read_text() == "#usda 1.0" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_npz_bytes_are_reproducible_and_load_without_pickle(tmp_path):
+    import time
+
+    import numpy as np
+
+    from core.atomic_io import atomic_save_npz, npz_bytes
+
+    arrays = {"a/x": np.arange(6, dtype=np.float32).reshape(2, 3), "name": np.array("s1"),
+              "flag": np.array([True, False])}
+    first = npz_bytes(arrays)
+    time.sleep(2.1)  # np.savez would stamp members with the current time (2 s resolution)
+    assert npz_bytes(arrays) == first
+    p = atomic_save_npz(tmp_path / "x.npz", arrays)
+    with np.load(p, allow_pickle=False) as z:
+        assert z.files == ["a/x", "name", "flag"]
+        assert np.array_equal(z["a/x"], arrays["a/x"]) and str(z["name"]) == "s1"
+    with pytest.raises(TypeError, match="pickle"):
+        npz_bytes({"bad": np.array([object()], dtype=object)})
