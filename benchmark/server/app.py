@@ -16,6 +16,7 @@ with uvicorn beside scoring workers. Routes (``/docs`` shows the schema):
 # no "from __future__ import annotations": FastAPI reads the routes' annotations at run time
 
 
+import dataclasses
 import json
 import threading
 from pathlib import Path
@@ -40,6 +41,27 @@ from benchmark.server.submissions import UploadError, check, clean_incoming, rec
 from core.optional import require
 
 MAX_TEXT = 300
+SETTINGS_ENV = "FORCEKIT_SERVER_SETTINGS"
+"""Set by ``forcekit serve --api-workers N`` for the API processes it starts."""
+
+
+def app_from_environment():
+    """The app for an API process that ``forcekit serve --api-workers N`` started: its
+    settings come as JSON in ``$FORCEKIT_SERVER_SETTINGS`` (read when the process builds
+    the app, not at import)."""
+    import os
+
+    from core.errors import ConfigError
+
+    raw = os.environ.get(SETTINGS_ENV)
+    if not raw:
+        raise ConfigError(f"${SETTINGS_ENV} is not set (start API processes with forcekit "
+                          "serve --api-workers N)")
+    doc = json.loads(raw)
+    fields = {f.name for f in dataclasses.fields(ServerSettings)}
+    for key in ("state", "data"):
+        doc[key] = Path(doc[key])
+    return create_app(ServerSettings(**{k: v for k, v in doc.items() if k in fields}))
 
 
 def create_app(settings: ServerSettings, db: Database | None = None):

@@ -41,6 +41,8 @@ class ServeConfig(ServerSettings):
     host: str = option("127.0.0.1", "address to listen on", affects_output=False)
     port: int = option(8000, "port to listen on", affects_output=False)
     workers: int = option(1, "scoring worker processes started beside the API (0: none)")
+    api_workers: int = option(1, "API processes serving the port (more than one needs no "
+                              "proxy: uvicorn shares the socket)")
     migrate: bool = option(True, "apply the database migrations first")
 
 
@@ -62,10 +64,21 @@ def run_serve(cfg: ServeConfig) -> int:
     procs = [subprocess.Popen([sys.executable, "-m", "forcekit", "worker", *settings_args(cfg)],
                               preexec_fn=_die_with_parent) for _ in range(cfg.workers)]
     print(f"forcekit server: http://{cfg.host}:{cfg.port}/leaderboard (API docs: /docs); "
-          f"database {_safe_url(cfg.database_url)}; {cfg.workers} scoring worker(s); "
-          f"uploads in {Path(cfg.state) / 'submissions'}", flush=True)
+          f"database {_safe_url(cfg.database_url)}; {cfg.api_workers} API process(es), "
+          f"{cfg.workers} scoring worker(s); uploads in {Path(cfg.state) / 'submissions'}",
+          flush=True)
     try:
-        uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+        if cfg.api_workers > 1:
+            from benchmark.server.app import SETTINGS_ENV
+
+            settings = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(ServerSettings)}
+            settings["db"] = cfg.database_url
+            os.environ[SETTINGS_ENV] = json.dumps(settings, default=str)
+            uvicorn.run("benchmark.server.app:app_from_environment", factory=True,
+                        host=cfg.host, port=cfg.port, workers=cfg.api_workers,
+                        log_level="warning")
+        else:
+            uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
     finally:
         for p in procs:
             p.send_signal(signal.SIGTERM)

@@ -158,3 +158,59 @@ def test_serve_takes_its_workers_with_it(bench_data, tmp_path, sig):
     _wait(lambda: not any(Path(f"/proc/{w}").exists() and "Z" not in
                           Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
                           for w in workers), 30, "the workers to end")
+
+
+@pytest.mark.slow
+def test_two_api_processes_and_two_workers_on_postgresql_score_each_once(
+        bench_data, tmp_path, reference_submission, pg_url):
+    """Server at scale: serve --api-workers 2 --workers 2 on one PostgreSQL database."""
+    import signal
+
+    from tests.benchmark.server.conftest import (
+        forcekit_process,
+        free_port,
+        make_settings,
+        prepare,
+        settings_cli,
+    )
+
+    settings = make_settings(bench_data, tmp_path / "state", pg_url)
+    prep = prepare(settings)
+    port = free_port()
+    proc = forcekit_process("serve", "--api-workers", "2", "--workers", "2", "--port",
+                            str(port), *settings_cli(settings), log=tmp_path / "serve.log")
+    url = f"http://127.0.0.1:{port}"
+    try:
+        _wait(lambda: _up(url), 90, "the API processes")
+        assert len(_children(proc.pid)) >= 4  # 2 API processes + 2 scoring workers
+        headers = {"Authorization": f"Bearer {prep['tokens']['alice']}"}
+        files = [variant(reference_submission, tmp_path, i) for i in range(20)]
+        with ThreadPoolExecutor(10) as pool:
+            codes = list(pool.map(lambda p: httpx.post(
+                f"{url}/api/submissions", params={"phase": "test"}, content=p.read_bytes(),
+                headers=headers, timeout=120).status_code, files))
+        assert codes == [201] * 20
+        db = prep["db"]
+
+        def all_scored():
+            with db.read() as s:
+                return s.scalar(select(func.count()).select_from(Submission)
+                                .where(Submission.state == "scored")) == 20
+        _wait(all_scored, 300, "20 scored submissions", poll_s=0.5)
+        with db.read() as s:
+            per_sub = s.execute(select(Score.submission_id, func.count())
+                                .group_by(Score.submission_id)).all()
+            assert len(per_sub) == 20 and {n for _, n in per_sub} == {1}
+            assert set(s.scalars(select(Job.attempts))) == {1}
+            assert len(set(s.scalars(select(Job.worker_id)))) == 2
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        prep["db"].dispose()
+
+
+def _up(url: str) -> bool:
+    try:
+        return httpx.get(url + "/api/health", timeout=1).status_code == 200
+    except httpx.HTTPError:
+        return False
