@@ -47,6 +47,7 @@ help:
 	@echo "make fuse-imu SESSION=dir        (suit + fits fused, after fit-bodies)"
 	@echo "make label SESSION=dir           (labels + processed sequences, after fuse-imu)"
 	@echo "make track SESSION=dir           (track-objects, fit-bodies, fuse-imu, label)"
+	@echo "  per-item stages take EXECUTOR=ray (local Ray, or the cluster at RAY_ADDRESS)"
 	@echo "make train METHOD=force DATA=dir CKPT=out.pt [EPOCHS=20]"
 	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
 	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
@@ -103,11 +104,11 @@ body-mesh: setup
 
 body-pose: setup
 	@test -n "$(MOTION)" || { echo "usage: make body-pose MOTION=file-or-dir OUT=dir" >&2; exit 2; }
-	$(FK) body pose $(MOTION) --out $(OUT) --model $(MODEL) --workers $(WORKERS)
+	$(FK) body pose $(MOTION) --out $(OUT) --model $(MODEL) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 
 import-force: setup
-	$(FK) import-force --release $(RELEASE) --out $(DATA) --model $(MODEL) --workers $(WORKERS) \
+	$(FK) import-force --release $(RELEASE) --out $(DATA) --model $(MODEL) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),) \
 	  $(if $(OBJECTS),--objects $(OBJECTS),)
 
 splits: setup
@@ -115,7 +116,7 @@ splits: setup
 
 export: setup
 	@test -n "$(FORMAT)" || { echo "usage: make export FORMAT=amass|usd|bvh DATA=dir" >&2; exit 2; }
-	$(FK) export $(FORMAT) --data $(DATA) --workers $(WORKERS)
+	$(FK) export $(FORMAT) --data $(DATA) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 plot: setup
 	$(FK) plot $(DATA)
@@ -168,11 +169,11 @@ record-oak: setup
 
 track-objects: setup
 	@test -n "$(SESSION)" || { echo "usage: make track-objects SESSION=dir (calibrated first)" >&2; exit 2; }
-	$(FK) track-objects --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,)
+	$(FK) track-objects --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 fit-bodies fuse-imu label track: setup
 	@test -n "$(SESSION)" || { echo "usage: make $@ SESSION=dir (calibrated and synced first) [WORKERS=n] [FORCE=1]" >&2; exit 2; }
-	$(FK) $@ --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,)
+	$(FK) $@ --session $(SESSION) $(if $(WORKERS),--workers $(WORKERS),) $(if $(FORCE),--force,) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 evaluate-capture: setup
 	@test -n "$(SESSION)" || { echo "usage: make evaluate-capture SESSION=dir [JSON=1]" >&2; exit 2; }
@@ -204,7 +205,7 @@ baselines: setup
 augment: setup
 	@test -n "$(IN)" -a -n "$(OUT_DIR)" || { echo "usage: make augment IN=dataset-dir OUT_DIR=dir [VARIANTS=10] [SEED=0] [LIBRARY=meshes-dir]" >&2; exit 2; }
 	$(FK) augment --in $(IN) --out $(OUT_DIR) --variants $(or $(VARIANTS),10) --seed $(SEED) \
-	  --workers $(WORKERS) $(if $(LIBRARY),--library $(LIBRARY),)
+	  --workers $(WORKERS) $(if $(LIBRARY),--library $(LIBRARY),) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 shapes: setup
 	@test -n "$(LIB)" || { echo "usage: make shapes LIB=library-dir [LIBRARY=user-meshes-dir]" >&2; exit 2; }

@@ -1,4 +1,5 @@
-"""Run every benchmark and write ``<out>/perf.json`` (and print it)."""
+"""Run every benchmark and write ``<out>/perf.json`` (printed too), ``<out>/summary.md``
+(figure, unit, target, machine, commit) and ``<out>/tracking_scaling.png``."""
 
 from __future__ import annotations
 
@@ -37,7 +38,12 @@ def main(argv=None) -> int:
     report = {"code_version": code_version(), "machine": machine_info(),
               "date": datetime.now(UTC).isoformat(timespec="seconds"), "figures": results}
     atomic_write_json(args.out / "perf.json", report)
+    from tests.perf.summary import write
+
+    paths = write(report, args.out)
     print(json.dumps(report, indent=2))
+    print(f"wrote {args.out / 'perf.json'}, " + ", ".join(str(p) for p in paths.values()),
+          file=sys.stderr)
     return 0
 
 
