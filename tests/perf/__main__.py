@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import pkgutil
 import sys
@@ -14,6 +13,18 @@ from pathlib import Path
 
 from core.atomic_io import atomic_write_json
 from core.provenance import code_version, machine_info
+
+
+def _run_isolated(mod: str) -> list[dict]:
+    """Run one benchmark in a process of its own, so that the ones before it leave no
+    caches, threads or child processes behind (and peak-memory readings are its own)."""
+    import subprocess
+
+    code = (f"import json, sys; from tests.perf import {mod} as m; "
+            "sys.stdout.write('\\n@@FIGURES@@' + json.dumps(m.run()))")
+    proc = subprocess.run([sys.executable, "-c", code], check=True, stdout=subprocess.PIPE,
+                          text=True)
+    return json.loads(proc.stdout.rsplit("@@FIGURES@@", 1)[1])
 
 
 def main(argv=None) -> int:
@@ -28,7 +39,7 @@ def main(argv=None) -> int:
         if not mod.startswith("bench_") or args.only not in mod:
             continue
         start = time.perf_counter()
-        figures = importlib.import_module(f"tests.perf.{mod}").run()
+        figures = _run_isolated(mod)
         for f in figures:
             f.setdefault("target", None)
             f["benchmark"] = mod
