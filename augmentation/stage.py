@@ -18,7 +18,7 @@ from typing import Literal
 from augmentation.ik import IKConfig
 from augmentation.shapes import CATEGORIES
 from core.atomic_io import atomic_path, atomic_save_npz, atomic_write_json
-from core.config import option
+from core.config import executor_option, option
 from core.errors import ConfigError, SchemaError
 from core.hashing import sha256_file
 from core.stage import WorkItem
@@ -50,9 +50,7 @@ class AugmentConfig:
                                  "rebuild exactly those variants")
     ik: IKConfig = option(default_factory=IKConfig, help="inverse kinematics")
     workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     rerun: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show progress bars", affects_output=False)

@@ -34,6 +34,13 @@ def option(default: Any = _MISSING, help: str = "", *, positional: bool = False,
     return dataclasses.field(default=default, metadata=meta)
 
 
+def executor_option() -> Any:
+    """The ``executor`` field of every per-item stage's config (see ``forcekit.runner``)."""
+    return option("local", "where items run: 'local' (a process pool of --workers) or 'ray' "
+                  "(one task per item on a local Ray instance, or on the cluster at "
+                  "$RAY_ADDRESS)", affects_output=False)
+
+
 def to_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
     """A JSON-ready dict of a config dataclass (paths as strings)."""
     out = {}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from core.config import option
+from core.config import executor_option, option
 from core.errors import ConfigError
 from core.stage import WorkItem
 from processing import dataset
@@ -23,9 +23,7 @@ class ExportConfig:
     out: Path | None = option(None, "output folder (default: <data>/exports/<format>)")
     only: list[str] | None = option(None, "export only these sequences")
     workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     rerun: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)

@@ -29,7 +29,7 @@ import numpy as np
 
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
-from core.config import option
+from core.config import executor_option, option
 from core.errors import SchemaError
 from core.hashing import sha256_file
 from core.optional import require
@@ -74,9 +74,7 @@ class ImportForceConfig:
     action: ActionConfig = option(default_factory=ActionConfig, help="action labels")
     force: ForceConfig = option(default_factory=ForceConfig, help="human force")
     workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     rerun: bool = option(False, "recompute even when outputs are up to date",
                          affects_output=False)
     progress: bool = option(True, "show progress bars", affects_output=False)

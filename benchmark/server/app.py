@@ -37,7 +37,15 @@ from benchmark.server.models import (
 )
 from benchmark.server.quotas import quota_of
 from benchmark.server.settings import ServerSettings
-from benchmark.server.submissions import UploadError, check, clean_incoming, receive, store
+from benchmark.server.submissions import (
+    UploadError,
+    check,
+    clean_incoming,
+    find_duplicate,
+    quota_error,
+    receive,
+    store,
+)
 from core.optional import require
 
 MAX_TEXT = 300
@@ -199,16 +207,12 @@ def create_app(settings: ServerSettings, db: Database | None = None):
             p = phase_named(s, phase)
             quota = quota_of(s, p, user.team_id)
         if not quota.available:
-            from benchmark.server.submissions import _quota_error
-
-            raise _quota_error(quota)
+            raise quota_error(quota)
         declared = request.headers.get("content-length")
         upload = await receive(request.stream(), settings,
                                int(declared) if declared and declared.isdigit() else None)
         try:
             with db.read() as s:
-                from benchmark.server.submissions import find_duplicate
-
                 dup = find_duplicate(s, user.team_id, p.id, upload.sha256)
             if dup is None:
                 meta = await run_in_threadpool(check, upload, settings, None,

@@ -151,7 +151,7 @@ def store(db, settings: ServerSettings, upload: Upload, user_id: int, phase_id: 
                 return dup, True
             quota = quota_of(s, phase, user.team_id)
             if not quota.available:
-                raise _quota_error(quota)
+                raise quota_error(quota)
             sub = Submission(team_id=user.team_id, user_id=user.id, phase_id=phase.id,
                              sha256=upload.sha256, size_bytes=upload.size,
                              stored_name=final.name, **fields)
@@ -168,7 +168,7 @@ def store(db, settings: ServerSettings, upload: Upload, user_id: int, phase_id: 
         upload.path.unlink(missing_ok=True)
 
 
-def _quota_error(quota: Quota) -> UploadError:
+def quota_error(quota: Quota) -> UploadError:
     d = quota.as_dict()
     if d["exhausted"]:
         return UploadError(429, f"the total quota of {quota.total_quota} submissions for this "

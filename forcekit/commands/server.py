@@ -218,6 +218,13 @@ def run_create_phase(cfg: CreatePhaseConfig) -> int:
     return 0
 
 
+def _license_text(path: Path) -> str:
+    try:
+        return Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the license ({exc})") from exc
+
+
 @dataclass(kw_only=True)
 class AddSplitConfig(ServerSettings):
     """Configuration of ``forcekit admin add-split``."""
@@ -229,11 +236,7 @@ class AddSplitConfig(ServerSettings):
 def run_add_split(cfg: AddSplitConfig) -> int:
     from benchmark.server import admin
 
-    try:
-        text = Path(cfg.license).read_text()
-    except OSError as exc:
-        raise ConfigError(f"{cfg.license}: cannot read the license ({exc})") from exc
-    n = admin.add_split(_db(cfg), cfg, cfg.name, text)
+    n = admin.add_split(_db(cfg), cfg, cfg.name, _license_text(cfg.license))
     print(f"split {cfg.name}: {n} files offered (checked against the manifest)")
     return 0
 
@@ -283,12 +286,7 @@ class InitConfig(ServerSettings):
 def run_init(cfg: InitConfig) -> int:
     from benchmark.server import admin
 
-    text = None
-    if cfg.license is not None:
-        try:
-            text = Path(cfg.license).read_text()
-        except OSError as exc:
-            raise ConfigError(f"{cfg.license}: cannot read the license ({exc})") from exc
+    text = None if cfg.license is None else _license_text(cfg.license)
     res = admin.init(_db(cfg), cfg, text, cfg.results)
     print(f"phases: {', '.join(res['phases'])}; downloads: {', '.join(res['downloads'])}; "
           f"{res['baselines']} baseline entries added")

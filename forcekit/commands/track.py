@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.atomic_io import atomic_write_json
-from core.config import option
+from core.config import executor_option, option
 from forcekit.cli import Command
 from forcekit.runner import RunReport, run_stage
 from processing.tracking.body_fit import BodyFitConfig
@@ -78,9 +78,7 @@ class TrackConfig:
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
     fusion: FusionConfig = option(default_factory=FusionConfig, help="IMU fusion")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     force: bool = option(False, "rerun every stage even when up to date", affects_output=False)
     progress: bool = option(True, "show progress bars", affects_output=False)
 

@@ -33,7 +33,7 @@ import numpy as np
 from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
-from core.config import option
+from core.config import executor_option, option
 from core.errors import CaptureError
 from core.provenance import code_version
 from core.rotations import matrix_to_axis_angle
@@ -111,9 +111,7 @@ class FitBodiesConfig:
     model: str = option("standin", "body model: standin, smpl, smplh (FORCEKIT_BODY_MODELS)")
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 
@@ -170,9 +168,7 @@ class FuseConfig:
     model: str = option("standin", "body model (as fit-bodies)")
     fusion: FusionConfig = option(default_factory=FusionConfig, help="IMU fusion")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 
@@ -221,9 +217,7 @@ class LabelConfig:
     max_residual_m: float = option(0.04, "fit residual above this makes a frame invalid")
     moved_m: float = option(0.05, "an object that never moves this far: a failed attempt")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic_io import atomic_save_npz
-from core.config import option
+from core.config import executor_option, option
 from core.errors import SchemaError
 from core.stage import WorkItem
 from processing.tracking.object_track import ObjectTrackConfig, track_object
@@ -47,9 +47,7 @@ class TrackObjectsConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
     workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = option("local", "where items run: 'local' (a process pool of --workers) "
-                           "or 'ray' (one task per item on a local Ray instance, or on the "
-                           "cluster at $RAY_ADDRESS)", affects_output=False)
+    executor: str = executor_option()
     force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
     progress: bool = option(True, "show a progress bar", affects_output=False)
 
