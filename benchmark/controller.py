@@ -20,7 +20,19 @@ from benchmark.protocols import Trial
 from schemas import submission
 
 CONTROL_KEYS = ("trans", "root_orient", "actions", "obj_rot", "obj_trans", "contacts",
-                "resistance")
+                "resistance", "human_force")
+"""The offline protocol's ground-truth control signals (T frames at the sequence's rate;
+world frame: metres, +y up, floor y = 0):
+
+- ``trans`` (T, 3) float, m: the root trajectory's translation (SMPL ``trans``);
+- ``root_orient`` (T, 3) float, rad: its orientation, axis-angle (SMPL global orient);
+- ``actions`` (T, 5) float32 in [0, 1], rows sum to 1: idle, walk, carry, push, pull;
+- ``obj_rot`` (T, 3) float, rad, axis-angle object-to-world; ``obj_trans`` (T, 3) m;
+- ``contacts`` (T, 2) bool: [left, right] hand touches the object;
+- ``resistance`` (T,) float, N: what the person works against (m g for a carry, m g eta
+  for a push or pull) on contact frames, 0 elsewhere;
+- ``human_force`` (T, 3) float, N, world: the force the person applies to the object
+  (FORCE's physics encoding; :mod:`processing.forces`)."""
 
 
 @dataclass
@@ -29,9 +41,7 @@ class Episode:
 
     init_joints : (22, 3) metres, the first frame's joints (offline) or None
     control : offline ground-truth control signals, (T, ...) arrays keyed by
-        ``CONTROL_KEYS``: the root trajectory (translation (T, 3) m and orientation
-        (T, 3) axis-angle, world: SMPL's ``trans`` and global orientation), action
-        channels, object pose, contacts, resistance; empty online
+        ``CONTROL_KEYS`` (shapes, units and frames listed there); empty online
     trial : the online trial, or None
     """
 

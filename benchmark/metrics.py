@@ -49,12 +49,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from benchmark.footslide import foot_slide_steps
 from core.body import BodyModel
 from core.body.anthropometry import DE_LEVA_MALE
-from core.runs import true_runs
 from core.sdf import DistanceField
 
-METRICS_VERSION = 1
+METRICS_VERSION = 2
 """Bump when a metric's definition changes (invalidates cached ground-truth values)."""
 CM = 100.0
 PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11
@@ -81,39 +81,17 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, root_relative: bool = False
     return float(per.min()), per
 
 
-def foot_contacts(joints: np.ndarray, fps: float, height_m: float = 0.03,
-                  vspeed_m_s: float = 0.1) -> np.ndarray:
-    """(T, 22, 3) metres -> (T, 2) bool ground contact of [left, right] foot."""
-    feet = np.asarray(joints, dtype=np.float64)[:, [LEFT_FOOT, RIGHT_FOOT]]
-    h = feet[..., 1]
-    vy = np.gradient(h, 1.0 / fps, axis=0) if len(feet) > 1 else np.zeros(h.shape)
-    base = np.percentile(h, 5, axis=0)
-    return (h < base + height_m) & (np.abs(vy) < vspeed_m_s)
-
-
-def foot_slide(joints: np.ndarray, fps: float, height_m: float = 0.03,
-               vspeed_m_s: float = 0.1) -> tuple[float, int]:
-    """Mean horizontal foot travel per ground-contact step (cm) and the number of steps.
-
-    joints : (T, 22, 3) metres. Steps of a single frame travel nothing and count.
-    """
-    j = np.asarray(joints, dtype=np.float64)
-    contact = foot_contacts(j, fps, height_m, vspeed_m_s)
-    slides = []
-    for k, foot in enumerate((LEFT_FOOT, RIGHT_FOOT)):
-        xz = j[:, foot][:, [0, 2]]
-        for s, e in true_runs(contact[:, k]):
-            slides.append(np.linalg.norm(np.diff(xz[s:e], axis=0), axis=1).sum())
-    if not slides:
-        return 0.0, 0
-    return float(CM * np.mean(slides)), len(slides)
+def foot_slide(joints: np.ndarray, fps: float) -> tuple[float | None, int]:
+    """Mean horizontal travel of the planted foot per step (cm) and the number of
+    steps (see :mod:`benchmark.footslide`). joints : (T, 22, 3) metres, world."""
+    fs = foot_slide_steps(joints, fps)
+    return fs.cm_per_step, fs.steps
 
 
 def diversity(samples: np.ndarray) -> float | None:
-    """Mean pairwise distance (m) of root-relative joints between S >= 2 samples.
-
-    samples : (S, T, 22, 3) metres; None for a single sample.
-    """
+    """Sample diversity (m): the mean pairwise distance of root-relative joints between
+    the S >= 2 samples a method gives for one sequence (averaged over frames and
+    joints). samples : (S, T, 22, 3) metres; None for a single sample."""
     x = _samples(samples)
     if x.shape[0] < 2:
         return None
@@ -123,19 +101,37 @@ def diversity(samples: np.ndarray) -> float | None:
     return float(np.mean(d))
 
 
-def dataset_diversity(sequences: list[np.ndarray], pairs: int = 2000, seed: int = 0
-                      ) -> float | None:
-    """Mean root-relative pose distance (m) of random frame pairs from different sequences."""
-    if len(sequences) < 2:
+JERK_FPS = 30.0
+"""jerk is measured on the motion resampled to this rate, so figures compare across
+protocols (offline sequences at 60 Hz, online trials at 30 Hz)"""
+
+
+def jerk(joints: np.ndarray, fps: float) -> float | None:
+    """Mean jerk magnitude (m/s^3) of the 22 joints: the motion is resampled to
+    ``JERK_FPS`` (linear interpolation), then the third finite difference of the
+    positions times JERK_FPS^3 is averaged over frames and joints.
+    joints : (T, 22, 3) metres at ``fps``; None for motions shorter than 4 samples."""
+    j = np.asarray(joints, dtype=np.float64)
+    t = np.arange(len(j)) / fps
+    tq = np.arange(0.0, t[-1] + 1e-9, 1.0 / JERK_FPS) if len(j) else t
+    if len(tq) < 4:
         return None
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(pairs):
-        a, b = rng.choice(len(sequences), 2, replace=False)
-        pa = sequences[a][rng.integers(len(sequences[a]))]
-        pb = sequences[b][rng.integers(len(sequences[b]))]
-        out.append(np.linalg.norm((pa - pa[0]) - (pb - pb[0]), axis=-1).mean())
-    return float(np.mean(out))
+    flat = j.reshape(len(j), -1)
+    q = np.stack([np.interp(tq, t, flat[:, c]) for c in range(flat.shape[1])], axis=1)
+    d3 = np.diff(q.reshape(len(tq), -1, 3), n=3, axis=0)
+    return float(np.linalg.norm(d3, axis=-1).mean() * JERK_FPS ** 3)
+
+
+def hand_contact_counts(wrist_dist: np.ndarray, gt_contacts: np.ndarray,
+                        threshold_m: float = 0.10) -> tuple[int, int, int]:
+    """(true positives, false positives, false negatives) of hand-object contact over
+    frames and both hands: a hand is in contact when its wrist lies within
+    ``threshold_m`` of the object's surface (CHOIS's rule, with the wrist instead
+    of a hand joint). wrist_dist : (T, 2) metres [left, right]; gt_contacts : (T, 2)
+    bool, the ground truth's contact labels."""
+    pred = np.asarray(wrist_dist) < threshold_m
+    gt = np.asarray(gt_contacts, dtype=bool)
+    return int((pred & gt).sum()), int((pred & ~gt).sum()), int((~pred & gt).sum())
 
 
 @dataclass
@@ -376,29 +372,47 @@ def pearson(x: list[float], y: list[float]) -> float | None:
 
 
 # --------------------------------------------------------------------- online
-def success_time(joints: np.ndarray, fps: float, hands: str, wrist_dist: np.ndarray,
-                 obj_trans: np.ndarray | None, action: str, start_root: np.ndarray,
-                 time_limit_s: float = 10.0, wrist_contact_m: float = 0.12
-                 ) -> float | None:
+def success_time(fps: float, hands: str, wrist_dist: np.ndarray, obj_trans: np.ndarray | None,
+                 action: str, time_limit_s: float = 10.0, wrist_contact_m: float = 0.12,
+                 move_m: float = 0.20, lift_m: float = 0.10) -> float | None:
     """Seconds until success, or None (see the module text).
 
-    joints : (T, 22, 3) m; hands : left | right | both; wrist_dist : (T, 2)
-    distance (m) of [left, right] wrist to the object surface; obj_trans : (T, 3)
-    the submitted object motion or None; start_root : (3,) m.
+    hands : left | right | both; wrist_dist : (T, 2) distance (m) of [left, right]
+    wrist to the object's surface; obj_trans : (T, 3) m, world, the object's motion
+    (None: the object is not moved by the method, so only the touch counts);
+    action : carry | push | pull. Success is the first frame within the time limit
+    where the required hands touch the object and, given its motion, the object has
+    moved ``move_m`` horizontally (carry also: been lifted ``lift_m``) since the
+    required hands first touched it.
     """
     need = [0, 1] if hands == "both" else [0 if hands == "left" else 1]
-    ok = np.all(wrist_dist[:, need] < wrist_contact_m, axis=1)
-    if obj_trans is not None:
+    touch = np.all(np.asarray(wrist_dist)[:, need] < wrist_contact_m, axis=1)
+    ok = touch.copy()
+    if obj_trans is not None and touch.any():
         o = np.asarray(obj_trans, dtype=np.float64)
+        t0 = int(np.flatnonzero(touch)[0])
+        moved = np.linalg.norm((o - o[t0])[:, [0, 2]], axis=1) >= move_m
         if action.startswith("carry"):
-            ok &= o[:, 1] > o[0, 1] + 0.10
-        else:
-            away = np.linalg.norm((o - start_root)[:, [0, 2]], axis=1) - np.linalg.norm(
-                (o[0] - start_root)[[0, 2]])
-            ok &= away > 0.20 if action == "push" else away < -0.20
+            moved |= (o[:, 1] - o[t0, 1]) >= lift_m
+        ok &= moved
     limit = int(round(time_limit_s * fps))
     hit = np.flatnonzero(ok[: limit + 1])
     return None if hit.size == 0 else float(hit[0] / fps)
+
+
+def wrist_distances(joints: np.ndarray, mesh, obj_rot_m: np.ndarray, obj_trans: np.ndarray
+                    ) -> np.ndarray:
+    """(T, 2) distance (m) of the [left, right] wrist to the object's surface.
+
+    joints : (T, 22, 3) m, world; mesh : :class:`core.mesh.ObjectMesh` (object frame);
+    obj_rot_m : (T, 3, 3) object-to-world; obj_trans : (T, 3) m, world.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    out = np.zeros((len(j), 2))
+    for h, k in enumerate((WRISTS["left"], WRISTS["right"])):
+        local = np.einsum("tji,tj->ti", obj_rot_m, j[:, k] - obj_trans)
+        out[:, h], _ = mesh.closest(local)
+    return out
 
 
 def feasibility(expected_success: list[bool], achieved: list[bool]) -> float | None:

@@ -10,18 +10,14 @@ import html
 import io
 from pathlib import Path
 
+from benchmark import registry
 from core.atomic_io import atomic_write_bytes, atomic_write_text
 
-OFFLINE_COLUMNS = (("mpjpe_cm", "MPJPE (cm) ↓"),
-                   ("mpjpe_root_relative_cm", "root-rel. MPJPE (cm) ↓"),
-                   ("non_collision_pct", "Non-collision (%) ↑"),
-                   ("penetration_cm", "Penetration (cm) ↓"), ("foot_slide_cm", "Foot slide (cm) ↓"),
-                   ("diversity", "Diversity (m) →"), ("force_feasibility_pct", "Force feas. (%) ↑"),
-                   ("com_resistance_r", "CoM–resistance r"))
-ONLINE_COLUMNS = (("success_rate_pct", "Success (%) ↑"), ("execution_time_s", "Exec. time (s) ↓"),
-                  ("non_collision_pct", "Non-collision (%) ↑"),
-                  ("foot_slide_cm", "Foot slide (cm) ↓"), ("force_feasibility_pct",
-                                                          "Force feas. (%) ↑"))
+
+def columns(protocol: str) -> tuple[tuple[str, str], ...]:
+    """(key, header) of the protocol's metrics, from :mod:`benchmark.registry`."""
+    return tuple((m.key, f"{m.header} {m.arrow}".strip())
+                 for m in registry.for_protocol(protocol))
 
 
 def _fmt(v) -> str:
@@ -34,22 +30,28 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _cell(score: dict, key: str) -> str:
+    """The figure with its 95 % interval when there is one."""
+    ci = score.get(f"{key}_ci95")
+    v = _fmt(score.get(key))
+    return v if not ci or score.get(key) is None else f"{v} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
 def tables(scores: list[dict]) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) of every table the reports show."""
     out = []
-    off = [s for s in scores if s["protocol"] == "offline"]
-    on = [s for s in scores if s["protocol"] == "online"]
-    if off:
-        header = ["Method"] + [c[1] for c in OFFLINE_COLUMNS]
-        rows = [[s["method"]] + [_fmt(s.get(k)) for k, _ in OFFLINE_COLUMNS] for s in off]
-        data = off[0]["dataset"]
+    for protocol, title in (
+            ("offline", "Table 1 — offline protocol (test split; 95 % bootstrap intervals)"),
+            ("online", "Table 2 — online protocol (120 trials; 95 % bootstrap intervals)")):
+        sel = [s for s in scores if s["protocol"] == protocol]
+        if not sel:
+            continue
+        cols = columns(protocol)
+        rows = [[s["method"]] + [_cell(s, k) for k, _ in cols] for s in sel]
+        data = sel[0].get("dataset") or {}
         rows.append(["Data (ground truth)"] + [_fmt(data.get(k)) if k in data else "–"
-                                               for k, _ in OFFLINE_COLUMNS])
-        out.append(("Table 1 — offline protocol (test split)", header, rows))
-    if on:
-        header = ["Method"] + [c[1] for c in ONLINE_COLUMNS]
-        rows = [[s["method"]] + [_fmt(s.get(k)) for k, _ in ONLINE_COLUMNS] for s in on]
-        out.append(("Table 2 — online protocol (120 trials)", header, rows))
+                                               for k, _ in cols])
+        out.append((title, ["Method"] + [c[1] for c in cols], rows))
     for s in scores:
         for key, title in (("per_action", "per action"), ("per_mass", "per added mass (kg)")):
             groups = s.get(key) or {}
@@ -101,12 +103,10 @@ def plot(scores: list[dict], out: Path) -> Path | None:
     width = 0.8 / max(1, len(scores))
     drawn = False
     for i, s in enumerate(scores):
-        key = "mpjpe_cm" if s["protocol"] == "offline" else "success"
+        key = "mpjpe_cm" if s["protocol"] == "offline" else "success_rate_pct"
         groups = s.get("per_action") or {}
         names = list(groups)
-        vals = [groups[g][key] if groups[g][key] is not None else 0.0 for g in names]
-        if s["protocol"] == "online":
-            vals = [100 * v for v in vals]
+        vals = [groups[g].get(key) or 0.0 for g in names]
         ax.bar([k + i * width for k in range(len(names))], vals, width,
                label=f"{s['method']} ({s['protocol']})")
         ax.set_xticks([k + 0.4 - width / 2 for k in range(len(names))], names)

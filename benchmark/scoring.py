@@ -14,14 +14,21 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark import metrics
+from benchmark import bootstrap, metrics, registry
+from benchmark.apd import canonical_motion, pair_distances
 from benchmark.checker import check_against, load_submission
 from benchmark.data import Dataset, TestSequence
+from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
+from benchmark.table import Table
 from core.atomic_io import atomic_write_json
+from core.errors import ConfigError
 from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
 from core.stage import STAMP_DIR
+
+CONTACT_THRESHOLD_M = 0.10
+"""a wrist this close to the object's surface is in contact (hand-object contact F1)"""
 
 
 def _stack(data: dict, key: str, per_sample_rank: int) -> np.ndarray | None:
@@ -29,11 +36,6 @@ def _stack(data: dict, key: str, per_sample_rank: int) -> np.ndarray | None:
         return None
     a = np.asarray(data[key], dtype=np.float64)
     return a[None] if a.ndim == per_sample_rank else a
-
-
-def _mean(values) -> float | None:
-    vals = [v for v in values if v is not None]
-    return float(np.mean(vals)) if vals else None
 
 
 def capacity_from(dataset: Dataset, split: str = "train") -> dict[str, float]:
@@ -60,10 +62,31 @@ def _collision(dataset: Dataset, seq_model_id: str, gender: str, obj: str, poses
     return tester.run(poses, betas, trans, obj_rot_m, obj_trans)
 
 
+def motion_values(joints: np.ndarray, fps: float, prefix: str = "") -> dict:
+    """Row fields of one motion that need only its joints: foot slide (travel, steps,
+    stance time, cm per step) and jerk. joints : (T, 22, 3) metres, world."""
+    fs = foot_slide_steps(joints, fps)
+    return {f"{prefix}foot_travel_m": float(fs.travel_m.sum()),
+            f"{prefix}foot_steps": fs.steps, f"{prefix}foot_stance_s": fs.stance_s,
+            f"{prefix}foot_slide_cm": fs.cm_per_step,
+            f"{prefix}jerk_m_s3": metrics.jerk(joints, fps)}
+
+
+def _contact_values(dataset: Dataset, seq: TestSequence, joints: np.ndarray,
+                    prefix: str = "") -> dict:
+    wd = metrics.wrist_distances(joints, dataset.object_mesh(str(seq["obj_id"])),
+                                 seq.obj_rot_matrices,
+                                 np.asarray(seq["obj_trans"], dtype=np.float64))
+    tp, fp, fn = metrics.hand_contact_counts(wd, np.asarray(seq["contacts"], bool),
+                                             CONTACT_THRESHOLD_M)
+    return {f"{prefix}contact_tp": tp, f"{prefix}contact_fp": fp, f"{prefix}contact_fn": fn}
+
+
 def ground_truth_values(dataset: Dataset, seq: TestSequence, tolerance_m: float) -> dict:
-    """The data's own per-sequence figures (foot slide, collision, CoM shift), cached
-    in ``<data>/.forcekit/benchmark/`` by the sequence file's hash, the tolerance and
-    the metrics' version, so the ground truth is measured once per dataset."""
+    """The data's own per-sequence figures (foot slide, jerk, collision, contacts, CoM
+    shift), cached in ``<data>/.forcekit/benchmark/`` by the sequence file's hash, the
+    tolerance and the metrics' version, so the ground truth is measured once per
+    dataset."""
     digest = sha256_file(seq.path)[:16]
     cache = (dataset.root / STAMP_DIR / "benchmark" /
              f"{seq.name}.{digest}.tol{tolerance_m:g}.v{metrics.METRICS_VERSION}.json")
@@ -75,7 +98,7 @@ def ground_truth_values(dataset: Dataset, seq: TestSequence, tolerance_m: float)
                      np.asarray(seq["poses"], np.float64), betas if betas.size else None,
                      np.asarray(seq["trans"], np.float64), seq.obj_rot_matrices,
                      np.asarray(seq["obj_trans"], np.float64), tolerance_m)
-    vals = {"gt_foot_slide_cm": metrics.foot_slide(gt, seq.fps)[0],
+    vals = {**motion_values(gt, seq.fps, "gt_"), **_contact_values(dataset, seq, gt, "gt_"),
             "gt_non_collision_pct": pen.non_collision_pct,
             "gt_penetration_cm": pen.mean_depth_cm,
             "gt_com_shift_m": metrics.com_shift(gt, seq["obj_trans"], seq.active)}
@@ -83,22 +106,29 @@ def ground_truth_values(dataset: Dataset, seq: TestSequence, tolerance_m: float)
     return vals
 
 
-def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
-                  tolerance_m: float = 0.02) -> dict:
-    rows, gt_joints = [], []
+def _motions(joints: list[np.ndarray], actions: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    forms = np.stack([canonical_motion(j) for j in joints]) if joints else np.zeros(
+        (0, 1, 22, 3))
+    return pair_distances(forms), np.array(actions)
+
+
+def offline_table(data: dict, dataset: Dataset, seqs: list[TestSequence],
+                  tolerance_m: float = 0.02) -> Table:
+    """One row per test sequence, with the ground truth's own values beside."""
+    rows, pred_best, gt_joints = [], [], []
     for seq in seqs:
         gt = np.asarray(seq["joints"], dtype=np.float64)
         gt_joints.append(gt)
         pred = _stack(data, f"{seq.name}/joints", 3)
         best, per = metrics.mpjpe(pred, gt)
         best_rr, _ = metrics.mpjpe(pred, gt, root_relative=True)
-        slide = _mean(metrics.foot_slide(p, seq.fps)[0] for p in pred)
+        k = int(np.argmin(per))
+        pred_best.append(pred[k])
         obj_rot_m = seq.obj_rot_matrices
         obj_trans = np.asarray(seq["obj_trans"], dtype=np.float64)
         model_id, gender = str(seq["body_model"]), str(seq["gender"])
         betas = np.asarray(seq["betas"], dtype=np.float64)
         betas = betas if betas.size else None
-        gt_vals = ground_truth_values(dataset, seq, tolerance_m)
         pen = None
         poses, trans = _stack(data, f"{seq.name}/poses", 2), _stack(data, f"{seq.name}/trans", 2)
         if poses is not None and trans is not None:
@@ -116,52 +146,41 @@ def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
         obj_pred = _stack(data, f"{seq.name}/obj_trans", 2)
         if obj_pred is not None:
             moved = np.linalg.norm(obj_pred - obj_pred[:, :1], axis=-1).max(axis=1) > 0.2
-            achieved = bool(moved[int(np.argmin(per))])
-        k = int(np.argmin(per))
+            achieved = bool(moved[k])
         rows.append({
             "sequence": seq.name, "action": seq.action, "object": str(seq["obj_id"]),
             "added_mass_kg": float(seq["added_mass_kg"]), "outcome": str(seq["outcome"]),
             "frames": seq.frames, "samples": int(pred.shape[0]),
-            "mpjpe_cm": best, "mpjpe_root_relative_cm": best_rr, "foot_slide_cm": slide,
+            "mpjpe_cm": best, "mpjpe_root_relative_cm": best_rr,
+            **motion_values(pred[k], seq.fps), **_contact_values(dataset, seq, pred[k]),
             "non_collision_pct": None if pen is None else pen[0],
             "penetration_cm": None if pen is None else pen[1],
-            "diversity": metrics.diversity(pred),
-            **gt_vals,
+            "sample_diversity": metrics.diversity(pred),
+            **ground_truth_values(dataset, seq, tolerance_m),
             "resistance_N": float(seq["resistance"].max()),
             "com_shift_m": metrics.com_shift(pred[k], seq["obj_trans"], seq.active),
             "expected_success": str(seq["outcome"]) != "failed", "achieved_success": achieved,
         })
-    return {
-        "mpjpe_cm": _mean(r["mpjpe_cm"] for r in rows),
-        "mpjpe_root_relative_cm": _mean(r["mpjpe_root_relative_cm"] for r in rows),
-        "non_collision_pct": _mean(r["non_collision_pct"] for r in rows),
-        "penetration_cm": _mean(r["penetration_cm"] for r in rows),
-        "foot_slide_cm": _mean(r["foot_slide_cm"] for r in rows),
-        "diversity": _mean(r["diversity"] for r in rows),
-        "force_feasibility_pct": metrics.feasibility(
-            [r["expected_success"] for r in rows if r["achieved_success"] is not None],
-            [r["achieved_success"] for r in rows if r["achieved_success"] is not None]),
-        "com_resistance_r": metrics.pearson(
-            [r["resistance_N"] for r in rows if r["com_shift_m"] is not None],
-            [r["com_shift_m"] for r in rows if r["com_shift_m"] is not None]),
-        "dataset": {
-            "non_collision_pct": _mean(r["gt_non_collision_pct"] for r in rows),
-            "penetration_cm": _mean(r["gt_penetration_cm"] for r in rows),
-            "foot_slide_cm": _mean(r["gt_foot_slide_cm"] for r in rows),
-            "diversity": metrics.dataset_diversity(gt_joints),
-            "com_resistance_r": metrics.pearson(
-                [r["resistance_N"] for r in rows if r["gt_com_shift_m"] is not None],
-                [r["gt_com_shift_m"] for r in rows if r["gt_com_shift_m"] is not None]),
-        },
-        "per_sequence": rows,
-    }
+    actions = [r["action"] for r in rows]
+    return Table(rows, {"pred": _motions(pred_best, actions),
+                        "data": _motions(gt_joints, actions)})
 
 
-def score_online(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02
-                 ) -> dict:
-    rows = []
+def data_motions(dataset: Dataset, split: str = "train") -> tuple[np.ndarray, np.ndarray]:
+    """The data's own motions for the online diversity: every sequence of ``split``
+    (the split the trials' capacities come from), grouped by action."""
+    seqs = dataset.sequences(split)
+    return _motions([np.asarray(s["joints"], np.float64) for s in seqs],
+                    [s.action for s in seqs])
+
+
+def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02
+                 ) -> Table:
+    """One row per online trial."""
+    rows, joints = [], []
     for trial in trials.trials:
         pred = _stack(data, f"{trial.trial_id}/joints", 3)[0]
+        joints.append(pred)
         frames = pred.shape[0]
         yaw = np.array([0.0, trial.object_yaw, 0.0])
         obj = _stack(data, f"{trial.trial_id}/obj_trans", 2)
@@ -171,14 +190,11 @@ def score_online(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: fl
             obj_trans[:, 1] = _rest_height(dataset, trial.object)
         rot = _stack(data, f"{trial.trial_id}/obj_rot", 2)
         obj_rot_m = axis_angle_to_matrix(rot[0] if rot is not None else np.tile(yaw, (frames, 1)))
-        mesh = dataset.object_mesh(trial.object)
-        wrist_dist = np.zeros((frames, 2))
-        for h, j in enumerate((20, 21)):
-            local = np.einsum("tji,tj->ti", obj_rot_m, pred[:, j] - obj_trans)
-            wrist_dist[:, h], _ = mesh.closest(local)
-        t_success = metrics.success_time(pred, trial.fps, trial.hands, wrist_dist,
+        wrist_dist = metrics.wrist_distances(pred, dataset.object_mesh(trial.object),
+                                             obj_rot_m, obj_trans)
+        t_success = metrics.success_time(trial.fps, trial.hands, wrist_dist,
                                          None if obj is None else obj[0], trial.action,
-                                         np.array(trial.start_root), trial.time_limit_s)
+                                         trial.time_limit_s)
         pen = None
         poses, trans = (_stack(data, f"{trial.trial_id}/poses", 2),
                         _stack(data, f"{trial.trial_id}/trans", 2))
@@ -191,21 +207,51 @@ def score_online(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: fl
         rows.append({"trial": trial.trial_id, "action": trial.action, "hands": trial.hands,
                      "object": trial.object, "added_mass_kg": trial.added_mass_kg,
                      "success": t_success is not None, "execution_time_s": t_success,
-                     "feasible": trial.feasible,
-                     "foot_slide_cm": metrics.foot_slide(pred, trial.fps)[0],
+                     "expected_success": trial.feasible, "achieved_success": t_success is not None,
+                     **motion_values(pred, trial.fps),
                      "non_collision_pct": None if pen is None else pen[0],
                      "penetration_cm": None if pen is None else pen[1]})
-    return {
-        "success_rate_pct": float(100 * np.mean([r["success"] for r in rows])),
-        "execution_time_s": _mean(r["execution_time_s"] for r in rows),
-        "non_collision_pct": _mean(r["non_collision_pct"] for r in rows),
-        "penetration_cm": _mean(r["penetration_cm"] for r in rows),
-        "foot_slide_cm": _mean(r["foot_slide_cm"] for r in rows),
-        "force_feasibility_pct": metrics.feasibility([r["feasible"] for r in rows],
-                                                     [r["success"] for r in rows]),
-        "trials_seed": trials.seed,
-        "per_sequence": rows,
-    }
+    return Table(rows, {"pred": _motions(joints, [r["action"] for r in rows]),
+                        "data": data_motions(dataset)})
+
+
+BREAKDOWN = {"offline": ("mpjpe_cm", "mpjpe_root_relative_cm", "foot_slide_cm",
+                         "non_collision_pct"),
+             "online": ("success_rate_pct", "execution_time_s", "foot_slide_cm",
+                        "non_collision_pct")}
+
+
+def summarise(table: Table, protocol: str, resamples: int = bootstrap.RESAMPLES,
+              seed: int = bootstrap.SEED) -> dict:
+    """Every metric of the protocol, its ``<key>_ci95``, the data's own figures
+    (``dataset``), per-action / per-added-mass breakdowns and the rows."""
+    ms = registry.for_protocol(protocol)
+    res: dict = registry.compute_all(table, protocol)
+    for k, ci in bootstrap.intervals(table, ms, resamples, seed).items():
+        res[f"{k}_ci95"] = ci
+    res["dataset"] = registry.references(table, protocol)
+    res["bootstrap"] = {"resamples": resamples, "seed": seed, "level": 0.95}
+    for key, name in (("action", "per_action"), ("added_mass_kg", "per_mass")):
+        labels = table.labels(key)
+        res[name] = {}
+        for value in sorted(set(labels), key=lambda v: (len(v), v)):
+            idx = np.flatnonzero(labels == value)
+            res[name][value] = {"n": int(idx.size), **{
+                f: registry.BY_KEY[f].compute(table, idx) for f in BREAKDOWN[protocol]}}
+    res["per_sequence"] = table.rows
+    return res
+
+
+def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
+                  tolerance_m: float = 0.02) -> dict:
+    return summarise(offline_table(data, dataset, seqs, tolerance_m), "offline")
+
+
+def score_online(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02
+                 ) -> dict:
+    res = summarise(online_table(data, dataset, trials, tolerance_m), "online")
+    res["trials_seed"] = trials.seed
+    return res
 
 
 def _rest_height(dataset: Dataset, obj: str) -> float:
@@ -220,15 +266,6 @@ def _any_model(dataset: Dataset) -> tuple[str, str]:
     return str(seq["body_model"]), str(seq["gender"])
 
 
-def breakdown(rows: list[dict], key: str, fields: list[str]) -> dict[str, dict]:
-    """Mean of ``fields`` per value of ``key`` (e.g. action, added mass)."""
-    out = {}
-    for value in sorted({r[key] for r in rows}, key=str):
-        sel = [r for r in rows if r[key] == value]
-        out[str(value)] = {"n": len(sel), **{f: _mean(r.get(f) for r in sel) for f in fields}}
-    return out
-
-
 def protocol_targets(dataset: Dataset, protocol: str, split: str = "test"
                      ) -> tuple[list[TestSequence] | TrialSet, dict[str, int]]:
     """What a protocol scores against (the split's sequences, or the online trials) and
@@ -240,9 +277,10 @@ def protocol_targets(dataset: Dataset, protocol: str, split: str = "test"
     return trials, {t.trial_id: t.frames for t in trials.trials}
 
 
-def score(path: str | Path, data_root: str | Path, split: str = "test",
-          tolerance_m: float = 0.02) -> dict:
-    """Check and score a submission; raises the first SchemaError of an invalid one."""
+def score_table(path: str | Path, data_root: str | Path, split: str = "test",
+                tolerance_m: float = 0.02) -> tuple[dict, Table]:
+    """Check and score a submission: (the scores, the scoring rows as a Table); raises
+    the first SchemaError of an invalid one."""
     start = time.perf_counter()
     dataset = Dataset(data_root)
     data, errors = load_submission(path)
@@ -254,19 +292,44 @@ def score(path: str | Path, data_root: str | Path, split: str = "test",
     if errors:
         raise errors[0]
     if protocol == "offline":
-        res = score_offline(data, dataset, targets, tolerance_m)
-        fields = ["mpjpe_cm", "mpjpe_root_relative_cm", "foot_slide_cm", "non_collision_pct"]
+        table = offline_table(data, dataset, targets, tolerance_m)
+        res = summarise(table, protocol)
     else:
-        res = score_online(data, dataset, targets, tolerance_m)
-        fields = ["success", "execution_time_s", "foot_slide_cm", "non_collision_pct"]
-    rows = res["per_sequence"]
-    res["per_action"] = breakdown(rows, "action", fields)
-    res["per_mass"] = breakdown(rows, "added_mass_kg", fields)
+        table = online_table(data, dataset, targets, tolerance_m)
+        res = summarise(table, protocol)
+        res["trials_seed"] = targets.seed
     meta = {k[5:]: str(v) for k, v in data.items() if k.startswith("meta/")}
-    return {"method": meta.get("method"), "protocol": protocol, "split": split,
-            "submission": str(path), "meta": meta, "tolerance_m": tolerance_m,
-            "sequences": len(rows), **res, "seconds": round(time.perf_counter() - start, 3)}
+    return ({"method": meta.get("method"), "protocol": protocol, "split": split,
+             "submission": str(path), "meta": meta, "tolerance_m": tolerance_m,
+             "metrics_version": metrics.METRICS_VERSION, "sequences": len(table), **res,
+             "seconds": round(time.perf_counter() - start, 3)}, table)
 
+
+def score(path: str | Path, data_root: str | Path, split: str = "test",
+          tolerance_m: float = 0.02) -> dict:
+    """Check and score a submission; raises the first SchemaError of an invalid one."""
+    return score_table(path, data_root, split, tolerance_m)[0]
+
+
+def compare(path_a: str | Path, path_b: str | Path, data_root: str | Path,
+            split: str = "test", tolerance_m: float = 0.02,
+            resamples: int = bootstrap.RESAMPLES, seed: int = bootstrap.SEED) -> dict:
+    """Paired comparison of two submissions of the same protocol: per metric, both
+    figures, the difference A - B and its 95 % bootstrap interval over the shared
+    sequences or trials."""
+    res_a, ta = score_table(path_a, data_root, split, tolerance_m)
+    res_b, tb = score_table(path_b, data_root, split, tolerance_m)
+    if res_a["protocol"] != res_b["protocol"]:
+        raise ConfigError(f"{path_a} is {res_a['protocol']} but {path_b} is "
+                          f"{res_b['protocol']}: only submissions of one protocol compare")
+    protocol = res_a["protocol"]
+    return {"protocol": protocol, "split": split, "a": {"submission": str(path_a),
+                                                        "method": res_a["method"]},
+            "b": {"submission": str(path_b), "method": res_b["method"]},
+            "rows": len(ta), "bootstrap": {"resamples": resamples, "seed": seed,
+                                           "level": 0.95},
+            "metrics": bootstrap.paired(ta, tb, registry.for_protocol(protocol), resamples,
+                                        seed)}
 
 
 def targets_sha256(data_root: str | Path, protocol: str, split: str = "test") -> str:
@@ -284,3 +347,15 @@ def targets_sha256(data_root: str | Path, protocol: str, split: str = "test") ->
         if p.is_file():
             h.update(f"{p.relative_to(dataset.root).as_posix()}:{sha256_file(p)}\n".encode())
     return h.hexdigest()
+
+
+def detect_success(dataset: Dataset, seq: TestSequence) -> float | None:
+    """The online success detector run on a recorded sequence (its own hand mode and
+    action, no time limit): seconds until success, or None. Validates the detector
+    against the release's outcome labels."""
+    joints = np.asarray(seq["joints"], dtype=np.float64)
+    obj = np.asarray(seq["obj_trans"], dtype=np.float64)
+    wd = metrics.wrist_distances(joints, dataset.object_mesh(str(seq["obj_id"])),
+                                 seq.obj_rot_matrices, obj)
+    return metrics.success_time(seq.fps, str(seq["hand_mode"]), wd, obj, seq.action,
+                                time_limit_s=seq.frames / seq.fps)

@@ -2,15 +2,16 @@
 the benchmark's controller interface on top of it.
 
 Every step builds the inputs of frame t from the rollout's own history (pose,
-facing, phase, predicted force) and the episode's control signals, runs the
+facing, phase; online also the predicted force) and the episode's control signals, runs the
 network, and writes frame t+1:
 
 - offline: the root follows the ground-truth root trajectory (translation, and the
   facing of the root orientation); pose and phase are the method's. The object
   the method sees is the given one; the object trajectory it submits is its own
   prediction, moved only while the hands touch it (and, for methods with the
-  physics encoding, while the predicted force, capped at the strongest force in
-  the training data, overcomes the resistance);
+  physics encoding, while the force passes the benchmark's object-motion test,
+  :mod:`benchmark.physics`: offline the given ground-truth force, online the
+  predicted one capped at the strongest force in the training data);
 - online: a task planner (approach the object, then carry / push / pull it) gives
   the trajectory and action channels; the root moves by the predicted root update
   blended half and half with the planned path (as NSM blends the user's control);
@@ -47,6 +48,7 @@ from baselines.common.ik import ARMS, reach
 from baselines.common.phase import windows_for
 from benchmark.controller import Episode, Step
 from benchmark.data import Dataset
+from benchmark.physics import GATE, can_move_now, driving_force
 from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 TOUCH_M = 0.15
@@ -142,7 +144,7 @@ class Rollout:
         times = resample_times(ep.frames, ep.fps)
         c = ep.control
         ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
-                                                          "resistance")}
+                                                          "resistance", "human_force")}
         ctrl["obj_rot"] = nearest(axis_angle_to_matrix(np.asarray(c["obj_rot"], np.float64)),
                                   ep.fps, times)
         ctrl["contacts"] = nearest(np.asarray(c["contacts"], np.float64), ep.fps, times)
@@ -180,6 +182,7 @@ class Rollout:
                 tr.yaw[i, :e.frames] = c["yaw"]
                 for k in ("actions", "obj_trans", "obj_rot", "contacts", "resistance"):
                     getattr(tr, k)[i, :e.frames] = c[k]
+                tr.force[i, :e.frames] = c["human_force"]  # offline: the given force
                 sub_trans[i, :] = c["obj_trans"][0]
                 sub_rot[i, :] = c["obj_rot"][0]
             else:
@@ -342,7 +345,7 @@ class Rollout:
                 e = eps[i]
                 last = e.frames - 1
                 future_f = np.minimum(t1 + FUTURE, last)
-                if has_force(self.spec.physics):
+                if has_force(self.spec.physics) and online[i]:
                     tr.force[i, t1] = fw[n, 0]
                     tr.force[i, future_f] = fw[n, 1:]
                 if has_contacts(self.spec.physics) and online[i]:
@@ -360,11 +363,11 @@ class Rollout:
                     j = self._correct(tr, i, e, t1, j)
                 tr.joints[i, t1] = j
                 self._move_object(tr, sub_trans, sub_rot, i, e, t, online[i], obj_pred[n],
-                                  fw[n, 0] if has_force(self.spec.physics) else None,
+                                  has_force(self.spec.physics),
                                   cp[n, 0] if has_contacts(self.spec.physics) else None)
         return [self._output(tr, sub_trans, sub_rot, i, e) for i, e in enumerate(eps)]
 
-    def _move_object(self, tr, sub_trans, sub_rot, i, e, t, online, pred, force, contact):
+    def _move_object(self, tr, sub_trans, sub_rot, i, e, t, online, pred, physics, contact):
         t1 = t + 1
         cur_t, cur_r = sub_trans[i, t], sub_rot[i, t]
         wrists = tr.joints[i, t1, [ARMS[0][2], ARMS[1][2]]]
@@ -373,13 +376,14 @@ class Rollout:
         gate = bool(hands) and all(dist[h] < TOUCH_M for h in hands)
         if gate and contact is not None and online:
             gate = all(contact[h] > 0.5 for h in hands)
-        if gate and force is not None:
+        if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
-            mag = np.linalg.norm(force)
-            f = force * (min(mag, cap) / mag if mag > 1e-9 else 0.0)
-            drive = f[1] if e.action == "carry" else np.linalg.norm(f[[0, 2]])
-            gate = drive >= tr.resistance[i, t1]
+            w = max(1, int(round(GATE.window_s * MODEL_FPS)))
+            f = tr.force[i, max(0, t1 + 1 - w):t1 + 1]
+            mag = np.linalg.norm(f, axis=1, keepdims=True)
+            f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
+            gate = can_move_now(driving_force(f, e.action), tr.resistance[i, t1])
         new = cur_t.copy()
         if gate:
             d = pred - cur_t

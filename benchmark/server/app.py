@@ -161,7 +161,7 @@ def create_app(settings: ServerSettings, db: Database | None = None):
         def render(rows: list[dict]) -> bytes:
             return json.dumps({
                 "phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
-                "metrics": [{"key": m.key, "label": m.label,
+                "metrics": [{"key": m.key, "label": m.header,
                              "lower_is_better": m.lower_is_better}
                             for m in leaderboard.METRICS[protocol]],
                 "entries": rows}).encode()

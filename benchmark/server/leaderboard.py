@@ -3,35 +3,14 @@
 from __future__ import annotations
 
 import html
-from dataclasses import dataclass
 from urllib.parse import urlencode
 
+from benchmark import registry
+from benchmark.registry import Metric
 from benchmark.server.models import Phase, Score, Submission, Team
 
-
-@dataclass(frozen=True)
-class Metric:
-    key: str
-    label: str
-    lower_is_better: bool
-
-
-METRICS = {
-    "offline": (Metric("mpjpe_cm", "MPJPE (cm)", True),
-                Metric("mpjpe_root_relative_cm", "Root-rel. MPJPE (cm)", True),
-                Metric("foot_slide_cm", "Foot slide (cm)", True),
-                Metric("non_collision_pct", "Non-collision (%)", False),
-                Metric("penetration_cm", "Penetration (cm)", True),
-                Metric("diversity", "Diversity", False),
-                Metric("force_feasibility_pct", "Force feasibility (%)", False)),
-    "online": (Metric("success_rate_pct", "Success (%)", False),
-               Metric("execution_time_s", "Exec. time (s)", True),
-               Metric("foot_slide_cm", "Foot slide (cm)", True),
-               Metric("non_collision_pct", "Non-collision (%)", False),
-               Metric("penetration_cm", "Penetration (cm)", True),
-               Metric("force_feasibility_pct", "Force feasibility (%)", False)),
-}
-"""Columns per protocol; the first is the default ranking."""
+METRICS = {p: registry.leaderboard(p) for p in ("offline", "online")}
+"""Columns per protocol (from :mod:`benchmark.registry`); the first is the default ranking."""
 DISPLAY_DECIMALS = 2
 
 
@@ -125,7 +104,7 @@ def _chart(rows: list[dict], metric: Metric) -> str:
     top = max(abs(v) for _, v in vals) or 1.0
     bar_h, label_w, width = 18, 220, 640
     h = bar_h * len(vals) + 30
-    parts = [f'<svg class="chart" role="img" aria-label="{html.escape(metric.label)}" '
+    parts = [f'<svg class="chart" role="img" aria-label="{html.escape(metric.header)}" '
              f'width="{label_w + width + 80}" height="{h}">']
     for i, (r, v) in enumerate(vals):
         y = 5 + i * bar_h
@@ -135,7 +114,7 @@ def _chart(rows: list[dict], metric: Metric) -> str:
                      f'<rect class="{r["kind"]}" x="{label_w}" y="{y + 2}" width="{w:.1f}" '
                      f'height="{bar_h - 4}"/><text x="{label_w + w + 4:.1f}" y="{y + 13}">'
                      f'{_fmt(v)}</text>')
-    parts.append(f'<text x="{label_w}" y="{h - 4}" class="axis">{html.escape(metric.label)}'
+    parts.append(f'<text x="{label_w}" y="{h - 4}" class="axis">{html.escape(metric.header)}'
                  f' ({"lower" if metric.lower_is_better else "higher"} is better)</text></svg>')
     return "".join(parts)
 
@@ -165,7 +144,7 @@ def render_page(phase: Phase, phases: list[Phase], protocol: str, rows: list[dic
                    f'{e(p.name)} / {pr}</a>' for p in phases for pr in METRICS)
     head = "".join(
         f'<th><a href="{e(link(sort=m.key, order=_flip(m, metric, order)))}" '
-        f'data-key="{m.key}">{e(m.label)}{_arrow(m, metric, order)}</a></th>' for m in metrics)
+        f'data-key="{m.key}">{e(m.header)}{_arrow(m, metric, order)}</a></th>' for m in metrics)
     body = []
     for r in rows:
         links = " ".join(f'<a href="{e(u)}" rel="nofollow">{t}</a>' for t, u in
@@ -183,12 +162,12 @@ def render_page(phase: Phase, phases: list[Phase], protocol: str, rows: list[dic
 <title>forcekit leaderboard: {e(phase.name)} ({protocol})</title><style>{STYLE}</style></head>
 <body><h1>forcekit benchmark: {e(phase.name)} phase, {protocol} protocol</h1>
 <nav>{nav}</nav><p>Split <code>{e(phase.split)}</code> ({hidden}). {len(rows)} entries, sorted by
-{e(metric.label)}. Scores rounded to {DISPLAY_DECIMALS} decimals; the JSON API
+{e(metric.header)}. Scores rounded to {DISPLAY_DECIMALS} decimals; the JSON API
 (<a href="/api/leaderboard?{urlencode({"phase": phase.name, "protocol": protocol})}">here</a>)
 has full precision.</p>
 <table id="leaderboard"><thead><tr><th>#</th><th>Method</th><th>Team</th>{head}
 <th>Links</th><th>Score</th></tr></thead><tbody>{"".join(body)}</tbody></table>
-<h2>{e(metric.label)}</h2><p class="legend"><span style="background:#1f77b4"></span>method
+<h2>{e(metric.header)}</h2><p class="legend"><span style="background:#1f77b4"></span>method
 <span style="background:#999"></span>baseline<span style="background:#ff7f0e"></span>anonymous</p>
 {_chart(rows, metric)}</body></html>"""
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 import sys
 
-SUMMARY_KEYS = ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
-                "foot_slide_cm", "diversity", "success_rate_pct", "execution_time_s",
-                "force_feasibility_pct", "com_resistance_r", "sequences")
+from benchmark import registry
+
+SUMMARY_KEYS = (*registry.keys(), "sequences")
 """The figures a score keeps (aggregates only: no per-sequence rows of a hidden split)."""
 BREAKDOWN_GROUPS = ("carry", "push", "pull")
 
@@ -29,6 +29,12 @@ def _number(v):
 def numbers_only(res: dict) -> dict:
     """The aggregate figures of a scoring result, as numbers (or None) and nothing else."""
     out = {k: _number(res.get(k)) for k in SUMMARY_KEYS if k in res}
+    for k in SUMMARY_KEYS:
+        ci = res.get(f"{k}_ci95")
+        if isinstance(ci, list | tuple) and len(ci) == 2:
+            lo, hi = _number(ci[0]), _number(ci[1])
+            if lo is not None and hi is not None:
+                out[f"{k}_ci95"] = [lo, hi]
     ds = res.get("dataset")
     if isinstance(ds, dict):
         out["dataset"] = {k: _number(ds.get(k)) for k in SUMMARY_KEYS if k in ds}

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from baselines.common.trainer import TrainConfig
 from baselines.methods import METHODS
+from benchmark import registry
 from core.atomic_io import atomic_save_npz, atomic_write_json, atomic_write_text
 from core.config import option
 from forcekit.cli import Command
@@ -134,10 +135,8 @@ class BaselinesConfig:
     progress: bool = option(True, "show progress bars", affects_output=False)
 
 
-OFFLINE_KEYS = ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
-                "foot_slide_cm", "diversity", "force_feasibility_pct", "com_resistance_r")
-ONLINE_KEYS = ("success_rate_pct", "execution_time_s", "non_collision_pct", "penetration_cm",
-               "foot_slide_cm", "force_feasibility_pct")
+OFFLINE_KEYS = registry.keys("offline")
+ONLINE_KEYS = registry.keys("online")
 
 
 def run_baselines(cfg: BaselinesConfig) -> int:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from benchmark import registry
 from benchmark.checker import check_against, load_submission
 from benchmark.controller import (
     ConstantVelocity,
@@ -18,7 +19,7 @@ from benchmark.controller import (
 from benchmark.data import Dataset
 from benchmark.protocols import write_trials
 from benchmark.report import write_reports
-from benchmark.scoring import online_trials, protocol_targets, score
+from benchmark.scoring import compare, online_trials, protocol_targets, score
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.config import option
 from forcekit.cli import Command
@@ -65,12 +66,56 @@ def run_score(cfg: ScoreConfig) -> int:
     if cfg.report is not None:
         paths = write_reports([res], cfg.report)
         print("report: " + ", ".join(str(p) for p in paths.values()))
-    keys = ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
-            "foot_slide_cm", "diversity", "success_rate_pct", "execution_time_s",
-            "force_feasibility_pct", "com_resistance_r")
-    print(json.dumps({"method": res["method"], "protocol": res["protocol"],
-                      **{k: res[k] for k in keys if k in res}, "seconds": res["seconds"]},
-                     indent=2))
+    summary = {}
+    for m in registry.for_protocol(res["protocol"]):
+        ci = res.get(f"{m.key}_ci95")
+        summary[m.key] = res.get(m.key)
+        if ci is not None:
+            summary[f"{m.key}_ci95"] = ci
+    print(json.dumps({"method": res["method"], "protocol": res["protocol"], **summary,
+                      "dataset": res.get("dataset"), "seconds": res["seconds"]}, indent=2))
+    return 0
+
+
+@dataclass
+class CompareConfig:
+    """Configuration of ``forcekit compare``."""
+
+    a: Path = option(help="submission A (.npz)", positional=True)
+    b: Path = option(help="submission B (.npz), the same protocol", positional=True)
+    data: Path = option(help="processed dataset folder with splits.json")
+    split: str = option("test", "split to score against (offline protocol)")
+    json: Path | None = option(None, "write the comparison as JSON here")
+    resamples: int = option(1000, "bootstrap resamples")
+    seed: int = option(0, "bootstrap seed")
+    tolerance_m: float = option(0.02, "penetration tolerance (m)")
+
+
+def _fmt(v) -> str:
+    return "–" if v is None else f"{v:.3f}"
+
+
+def run_compare(cfg: CompareConfig) -> int:
+    res = compare(cfg.a, cfg.b, cfg.data, cfg.split, cfg.tolerance_m, cfg.resamples, cfg.seed)
+    if cfg.json is not None:
+        atomic_write_json(cfg.json, res)
+    print(f"A: {res['a']['method']} ({cfg.a})\nB: {res['b']['method']} ({cfg.b})\n"
+          f"{res['protocol']}, {res['rows']} paired rows, 95 % bootstrap intervals "
+          f"({cfg.resamples} resamples, seed {cfg.seed})")
+    print(f"{'metric':<26}{'A':>10}{'B':>10}{'A - B':>10}  {'95 % interval':<22}verdict")
+    for key, r in res["metrics"].items():
+        m = registry.BY_KEY[key]
+        ci = r["ci95"]
+        verdict = ""
+        if ci is not None and r["difference"] is not None and m.direction in ("lower", "higher"):
+            if ci[0] > 0 or ci[1] < 0:
+                better_a = (ci[1] < 0) == (m.direction == "lower")
+                verdict = "A better" if better_a else "B better"
+            else:
+                verdict = "no clear difference"
+        interval = "–" if ci is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+        print(f"{key:<26}{_fmt(r['a']):>10}{_fmt(r['b']):>10}{_fmt(r['difference']):>10}  "
+              f"{interval:<22}{verdict}")
     return 0
 
 
@@ -119,6 +164,8 @@ COMMANDS = [
             "check a benchmark submission; exit 1 naming every problem"),
     Command(("score",), ScoreConfig, run_score,
             "score a submission against a split or the online trials; JSON and reports"),
+    Command(("compare",), CompareConfig, run_compare,
+            "paired difference of every metric between two submissions, with 95 % intervals"),
     Command(("benchmark", "trials"), TrialsConfig, run_trials,
             "write the online protocol's 120 trial specs (JSON)"),
     Command(("benchmark", "reference"), ReferenceConfig, run_reference,

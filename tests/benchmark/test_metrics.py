@@ -22,24 +22,7 @@ def test_mpjpe_best_of_n_and_root_relative():
     assert metrics.mpjpe(gt, gt)[0] == 0.0
 
 
-def test_foot_slide_of_a_planted_sliding_foot():
-    fps, t = 30.0, 120
-    j = np.zeros((t, 22, 3))
-    j[:, :, 1] = 1.0                    # everything else high above the floor
-    j[:, 10, 1] = 0.0
-    j[:60, 10, 0] = np.linspace(0.0, 0.10, 60)   # planted and sliding 10 cm
-    j[60:80, 10, 1] = 0.3                        # lifted
-    j[60:, 10, 0] = 0.10
-    j[:, 11, 1] = 0.0                            # right foot planted and still
-    slide, steps = metrics.foot_slide(j, fps)
-    # steps: left 0-59 (10 cm) minus the frames around the lift, left 80.. (0), right (0)
-    assert steps == 3
-    left_first = np.linalg.norm(np.diff(j[:59, 10, [0, 2]], axis=0), axis=1).sum()
-    assert slide == pytest.approx(100 * left_first / 3, rel=0.02)
-    assert 100 * left_first == pytest.approx(10.0, rel=0.03)
-
-
-def test_diversity_of_known_offsets():
+def test_sample_diversity_of_known_offsets():
     base = np.random.default_rng(0).normal(size=(4, 22, 3))
     samples = np.stack([base, base.copy(), base.copy()])
     samples[1, :, 1:] += [0.1, 0.0, 0.0]
@@ -47,9 +30,24 @@ def test_diversity_of_known_offsets():
     # pairs: 0.1, 0.2, 0.1 on 21 of 22 joints
     assert metrics.diversity(samples) == pytest.approx((0.4 / 3) * 21 / 22)
     assert metrics.diversity(samples[:1]) is None
-    seqs = [np.zeros((3, 22, 3)), np.zeros((3, 22, 3))]
-    seqs[1][:, 1:] = [0.0, 0.5, 0.0]
-    assert metrics.dataset_diversity(seqs, pairs=50) == pytest.approx(0.5 * 21 / 22)
+
+
+def test_jerk_of_known_motions():
+    t = np.arange(121) / 60.0
+    j = np.zeros((121, 22, 3))
+    j[:, :, 0] = (0.5 * t ** 3)[:, None]         # x = t^3 / 2: jerk 3 m/s^3 everywhere
+    assert metrics.jerk(j, 60.0) == pytest.approx(3.0, rel=1e-6)
+    assert metrics.jerk(j[::2], 30.0) == pytest.approx(3.0, rel=1e-6)  # rate-independent
+    noisy = j + np.random.default_rng(0).normal(scale=0.005, size=j.shape)
+    assert metrics.jerk(noisy, 60.0) > 50 * metrics.jerk(j, 60.0)
+    assert metrics.jerk(j[:2], 60.0) is None
+
+
+def test_hand_contact_counts():
+    d = np.array([[0.05, 0.5], [0.05, 0.05], [0.5, 0.5], [0.5, 0.05]])
+    gt = np.array([[True, False], [True, False], [True, True], [False, True]])
+    assert metrics.hand_contact_counts(d, gt, 0.10) == (3, 1, 2)
+    assert metrics.hand_contact_counts(d, gt, 0.01) == (0, 0, 5)
 
 
 def test_known_penetration_depth(standin, tmp_path):
@@ -95,14 +93,21 @@ def test_success_time_and_feasibility():
     d = np.full((301, 2), 0.5)
     d[90:, 0] = 0.05                      # left wrist on the object from 3 s
     d[150:, 1] = 0.05                     # right from 5 s
-    j = np.zeros((301, 22, 3))
-    assert metrics.success_time(j, fps, "left", d, None, "carry", np.zeros(3)) == 3.0
-    assert metrics.success_time(j, fps, "both", d, None, "carry", np.zeros(3)) == 5.0
+    assert metrics.success_time(fps, "left", d, None, "carry") == 3.0
+    assert metrics.success_time(fps, "both", d, None, "carry") == 5.0
     obj = np.zeros((301, 3))
     obj[200:, 1] = 0.2                    # lifted at 200 / 30 s
-    t = metrics.success_time(j, fps, "both", d, obj, "carry", np.zeros(3))
-    assert t == pytest.approx(200 / 30)
-    assert metrics.success_time(j, fps, "both", d, obj, "carry", np.zeros(3),
-                                time_limit_s=6.0) is None
+    assert metrics.success_time(fps, "both", d, obj, "carry") == pytest.approx(200 / 30)
+    assert metrics.success_time(fps, "both", d, obj, "carry", time_limit_s=6.0) is None
+    assert metrics.success_time(fps, "both", d, obj, "push") is None  # lifting is no push
+    slid = np.zeros((301, 3))
+    slid[:, 2] = np.maximum(0, np.arange(301) - 160) * 0.01  # moves from 160, 20 cm at 180
+    assert metrics.success_time(fps, "both", d, slid, "pull") == pytest.approx(180 / 30)
+    assert metrics.success_time(fps, "both", d, slid, "carry") == pytest.approx(180 / 30)
+    # moved before the hands touched it: the displacement counts from the touch on
+    early = np.zeros((301, 3))
+    early[:150, 2] = np.linspace(0, 1, 150)
+    early[150:, 2] = 1.0
+    assert metrics.success_time(fps, "both", d, early, "push") is None
     assert metrics.feasibility([True, False, True], [True, True, True]) == pytest.approx(
         200 / 3)

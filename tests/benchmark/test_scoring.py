@@ -44,7 +44,11 @@ def test_ground_truth_scores_like_the_data(dataset, tmp_path):
     assert res["non_collision_pct"] == pytest.approx(d["non_collision_pct"])
     assert res["penetration_cm"] == pytest.approx(d["penetration_cm"])
     assert res["foot_slide_cm"] == pytest.approx(d["foot_slide_cm"])
-    assert d["diversity"] > 0 and res["diversity"] is None  # one sample
+    assert res["jerk_m_s3"] == pytest.approx(d["jerk_m_s3"])
+    assert res["contact_f1_pct"] == pytest.approx(d["contact_f1_pct"])
+    assert res["diversity"] == pytest.approx(d["diversity"])  # the same motions, same APD
+    assert res["non_collision_rel_pct"] == 0.0 and res["penetration_rel_cm"] == 0.0
+    assert res["sample_diversity"] is None  # one sample
     assert res["force_feasibility_pct"] == 100.0
     assert set(res["per_action"]) == {"carry"}
 
@@ -67,7 +71,8 @@ def test_samples_give_best_of_n_and_diversity(dataset, tmp_path):
     path = atomic_save_npz(tmp_path / "samples.npz", sub)
     res = score(path, dataset.root)
     assert res["mpjpe_cm"] == pytest.approx(0.0, abs=1e-4)
-    assert res["diversity"] == pytest.approx(0.0, abs=1e-6)  # rigid offsets: root-relative same
+    # rigid offsets: the root-relative samples are the same
+    assert res["sample_diversity"] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_checker_names_every_problem(dataset, tmp_path):
@@ -135,9 +140,10 @@ def test_reports_and_cli(dataset, tmp_path):
     assert main(["score", str(sub), "--data", str(dataset.root), "--json", str(out),
                  "--report", str(tmp_path / "report")]) == 0
     res = json.loads(out.read_text())
-    for key in ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
-                "foot_slide_cm", "diversity"):
-        assert key in res
+    from benchmark import registry
+
+    for key in registry.keys("offline"):
+        assert key in res and f"{key}_ci95" in res
     md = (tmp_path / "report" / "report.md").read_text()
     assert "Table 1" in md and "ground-truth replay" in md and "Data (ground truth)" in md
     assert "per added mass" in md

@@ -1,0 +1,91 @@
+"""The benchmark's definitions checked on real data: the FORCE sample's ground truth
+must score as recorded motion does, and stay stable under resampling and light
+smoothing; the success detector and the object-motion force test must agree with
+the release."""
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter1d
+
+from benchmark.data import Dataset
+from benchmark.footslide import foot_slide_steps
+from benchmark.physics import can_move
+from benchmark.scoring import detect_success
+from processing.kinematics import butterworth_derivatives
+
+
+@pytest.fixture(scope="module")
+def sample(imported_sample):
+    ds = Dataset(imported_sample["root"])
+    names = sorted(p.stem for p in (ds.root / "sequences").glob("*.npz"))
+    return ds, [ds.sequence(n) for n in names]
+
+
+def test_ground_truth_foot_slide_is_small_and_stable(sample):
+    _, seqs = sample
+    assert len(seqs) == 24
+    travel = steps = 0.0
+    for s in seqs:
+        j = np.asarray(s["joints"], np.float64)
+        base = foot_slide_steps(j, s.fps)
+        half = foot_slide_steps(j[::2], s.fps / 2)
+        blur = foot_slide_steps(gaussian_filter1d(j, 2, axis=0, mode="nearest"), s.fps)
+        assert base.steps >= 5, s.name
+        # measured: 4.8-14.7 cm per step (the release's planted feet drift ~6 cm/s)
+        assert 1.0 < base.cm_per_step < 20.0, (s.name, base.cm_per_step)
+        assert half.cm_per_step == pytest.approx(base.cm_per_step, rel=0.2), s.name
+        assert blur.cm_per_step == pytest.approx(base.cm_per_step, rel=0.2), s.name
+        travel += base.travel_m.sum()
+        steps += base.steps
+    assert 100 * travel / steps < 12.0
+
+
+def test_success_detector_agrees_with_the_release(sample):
+    ds, seqs = sample
+    found = {}
+    for s in seqs:
+        found.setdefault(str(s["outcome"]), []).append(detect_success(ds, s) is not None)
+    print({k: f"{sum(v)}/{len(v)} detected as success" for k, v in found.items()})
+    assert np.mean(found["success"]) >= 0.95
+    assert np.mean(found["failed"]) <= 0.05
+    assert "dropped" in found   # reported apart: the release does not say what it means
+
+
+def test_ground_truth_force_passes_the_object_motion_test(sample):
+    ds, seqs = sample
+    table = {o["name"]: o["action"] for o in ds.object_table()["objects"]}
+    passed: dict[str, list] = {}
+    for s in seqs:
+        if str(s["outcome"]) == "failed":
+            continue
+        _, vel, _ = butterworth_derivatives(np.asarray(s["obj_trans"], np.float64), s.fps, 3.0)
+        moving = (np.linalg.norm(vel, axis=1) > 0.05) & s["contacts"].any(axis=1)
+        action = "carry" if table[str(s["obj_id"])] == "carry" else s.action
+        ok = can_move(s["human_force"], s["resistance"], action, s.fps)
+        passed.setdefault(s.action, []).append(ok[moving])
+    rates = {a: float(np.concatenate(v).mean()) for a, v in passed.items()}
+    print(rates)
+    assert set(rates) == {"carry", "push", "pull"}
+    assert min(rates.values()) >= 0.95
+    # the frame-by-frame test it replaces lets under 60 % of the carries move
+    carry = [s for s in seqs if s.action == "carry" and str(s["outcome"]) == "success"]
+    f = np.concatenate([s["human_force"][:, 1] for s in carry])
+    r = np.concatenate([s["resistance"] for s in carry])
+    assert np.mean(f[r > 0] >= r[r > 0]) < 0.6
+
+
+def test_ground_truth_hand_contacts_match_their_labels(sample):
+    from benchmark import metrics
+    from benchmark.scoring import CONTACT_THRESHOLD_M
+
+    ds, seqs = sample
+    tp = fp = fn = 0
+    for s in seqs:
+        j = np.asarray(s["joints"], np.float64)
+        wd = metrics.wrist_distances(j, ds.object_mesh(str(s["obj_id"])), s.obj_rot_matrices,
+                                     np.asarray(s["obj_trans"], np.float64))
+        a, b, c = metrics.hand_contact_counts(wd, s["contacts"], CONTACT_THRESHOLD_M)
+        tp, fp, fn = tp + a, fp + b, fn + c
+    f1 = 2 * tp / (2 * tp + fp + fn)
+    print(f"ground truth contact F1 {100 * f1:.1f} %")
+    assert f1 > 0.8
