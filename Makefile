@@ -22,7 +22,7 @@ SCORES ?= scores
 PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
-        import-force splits export plot render check-submission score trials reference sim \
+        import-force splits export plot render check-submission score compare trials reference sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
         fit-bodies fuse-imu label track train predict online baselines \
         serve worker admin submit status leaderboard download augment shapes \
@@ -37,6 +37,7 @@ help:
 	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|bvh DATA=dir"
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
+	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
 	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
@@ -128,6 +129,10 @@ render: setup
 check-submission: setup
 	@test -n "$(FILE)" || { echo "usage: make check-submission FILE=sub.npz DATA=dir" >&2; exit 2; }
 	$(FK) check-submission $(FILE) --data $(DATA) --split $(SPLIT)
+
+compare: setup
+	@test -n "$(A)" -a -n "$(B)" || { echo "usage: make compare A=new.npz B=old.npz DATA=dir" >&2; exit 2; }
+	$(FK) compare $(A) $(B) --data $(DATA) --split $(SPLIT)
 
 score: setup
 	@test -n "$(FILE)" || { echo "usage: make score FILE=sub.npz DATA=dir" >&2; exit 2; }

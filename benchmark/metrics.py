@@ -13,25 +13,25 @@ Non-collision (%) and penetration (cm)
     is the share of frames without collision; penetration is the mean over
     frames of the deepest vertex's depth (0 on frames without penetration).
     Only skin near the object is posed (see :func:`penetration`).
-Foot slide (cm)
-    A foot (SMPL ``left_foot`` / ``right_foot``, the ball of the foot) is in
-    ground contact while it is less than ``height_m`` (3 cm) above its own
-    lowest height in the sequence (5th percentile, so any body model's foot
-    joint height works) and its vertical speed is below ``vspeed_m_s``
-    (0.1 m/s); a step is one run of contact frames. Slide = horizontal path
-    length of the foot during a step, averaged over steps.
-Diversity (m)
+Foot slide (cm per step, cm/s)
+    See :mod:`benchmark.footslide`: stance detected with hysteresis on height
+    and horizontal speed, travel of the planted foot per step and per second.
+Sample diversity (m)
     Between the S samples of a sequence: the mean over sample pairs of the
-    mean per-joint distance of root-relative joints, averaged over frames;
-    the dataset's own value uses random pairs of frames from different
-    sequences (fixed seed).
+    mean per-joint distance of root-relative joints, averaged over frames. The
+    benchmark's diversity across motions (APD) is :mod:`benchmark.apd`.
+Jerk (m/s^3)
+    Mean magnitude of the joints' third derivative on the motion resampled to 30 Hz.
+Hand-object contact (counts for precision / recall / F1)
+    A hand touches when its wrist lies within 10 cm of the object's surface,
+    against the ground truth's contact labels.
 Success (%) and execution time (s), online
     Success when, within ``time_limit_s`` (10 s), the required hands touch
     the object (wrist within ``wrist_contact_m`` = 12 cm of its surface: the
     palm lies ~8 cm beyond the wrist) and, when the submission gives the
-    object's motion, the interaction happens (carry: lifted 10 cm; push:
-    moved 20 cm away from the start root; pull: 20 cm towards it).
-    Execution time: the first frame where both hold, in seconds.
+    object's motion, the object has moved 20 cm horizontally (carry: or been
+    lifted 10 cm) since those hands first touched it. Execution time: the
+    first frame where both hold, in seconds.
 Force feasibility (%), new
     Share of sequences / trials whose outcome matches physics: success where
     the resistance is within the person's capacity, giving up where it exceeds
