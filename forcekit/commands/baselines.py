@@ -173,7 +173,7 @@ def run_baselines(cfg: BaselinesConfig) -> int:
                                       "final_loss": bundle.info["loss"][-1],
                                       "data_hash": bundle.info["data_hash"]}}
         print(f"{name:<20} offline MPJPE {s_off['mpjpe_cm']:.1f} cm, foot slide "
-              f"{s_off['foot_slide_cm']:.1f} cm | online success "
+              f"{_num(s_off['foot_slide_cm'])} cm/step | online success "
               f"{s_on['success_rate_pct']:.0f} %, feasibility "
               f"{_num(s_on['force_feasibility_pct'])} % | trained in {t_train:.0f} s")
     paths = write_reports(scores, out / "report")
@@ -215,7 +215,8 @@ def results_markdown(results: dict, settings: dict) -> str:
             lines.append(f"| {name} | " + " | ".join(fmt(r[proto][k]) for k in keys) + " |")
         lines.append("")
     lines += ["Mesh metrics (non-collision, penetration) are empty: the baselines predict "
-              "joints, not body-model parameters.", ""]
+              "joints, not body-model parameters. Each metric is defined in "
+              "docs/submitting.md (benchmark/registry.py).", ""]
     return "\n".join(lines)
 
 
