@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.resample import resample_linear
+from core.rotations import axis_angle_to_matrix
+
 SAMPLES = 32
 LEFT_HIP, RIGHT_HIP = 1, 2
 
@@ -31,17 +34,12 @@ def canonical_motion(joints: np.ndarray, samples: int = SAMPLES) -> np.ndarray:
     root-relative, each frame turned to face +z, time-normalised."""
     j = np.asarray(joints, dtype=np.float64)
     t = np.linspace(0.0, 1.0, len(j)) if len(j) > 1 else np.zeros(1)
-    tq = np.linspace(0.0, 1.0, samples)
-    flat = j.reshape(len(j), -1)
-    q = np.stack([np.interp(tq, t, flat[:, c]) for c in range(flat.shape[1])], axis=1)
-    q = q.reshape(samples, -1, 3)
+    q = resample_linear(j, t, np.linspace(0.0, 1.0, samples))
     rel = q - q[:, :1]
     hip = rel[:, RIGHT_HIP] - rel[:, LEFT_HIP]  # points to the person's right (-x at rest)
-    fwd = np.stack([hip[:, 2], np.zeros(samples), -hip[:, 0]], axis=1)  # (left - right) x up
-    theta = np.arctan2(fwd[:, 0], fwd[:, 2])
-    c, s = np.cos(-theta), np.sin(-theta)
-    rot = np.zeros((samples, 3, 3))
-    rot[:, 0, 0], rot[:, 0, 2], rot[:, 1, 1], rot[:, 2, 0], rot[:, 2, 2] = c, s, 1.0, -s, c
+    # facing = (left - right) x up = (hip_z, 0, -hip_x); turn by minus its heading
+    heading = np.arctan2(hip[:, 2], -hip[:, 0])
+    rot = axis_angle_to_matrix(np.stack([np.zeros(samples), -heading, np.zeros(samples)], 1))
     return np.einsum("tij,tkj->tki", rot, rel).astype(np.float32)
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.resample import resample_linear
 from core.runs import true_runs
 
 LEFT_FOOT, RIGHT_FOOT = 10, 11
@@ -118,8 +119,7 @@ def _travel(xz: np.ndarray, fps: float, dt: float) -> float:
     if len(xz) < 2:
         return 0.0
     t = np.arange(len(xz)) / fps
-    tq = np.append(np.arange(0.0, t[-1], dt), t[-1])
-    q = np.stack([np.interp(tq, t, xz[:, c]) for c in range(2)], axis=1)
+    q = resample_linear(xz, t, np.append(np.arange(0.0, t[-1], dt), t[-1]))
     return float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum())
 
 

@@ -49,9 +49,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmark.footslide import foot_slide_steps
 from core.body import BodyModel
 from core.body.anthropometry import DE_LEVA_MALE
+from core.resample import resample_linear
 from core.sdf import DistanceField
 
 METRICS_VERSION = 2
@@ -79,13 +79,6 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, root_relative: bool = False
         g = g - g[:, :, :1]
     per = CM * np.linalg.norm(p - g, axis=-1).mean(axis=(1, 2))
     return float(per.min()), per
-
-
-def foot_slide(joints: np.ndarray, fps: float) -> tuple[float | None, int]:
-    """Mean horizontal travel of the planted foot per step (cm) and the number of
-    steps (see :mod:`benchmark.footslide`). joints : (T, 22, 3) metres, world."""
-    fs = foot_slide_steps(joints, fps)
-    return fs.cm_per_step, fs.steps
 
 
 def diversity(samples: np.ndarray) -> float | None:
@@ -116,9 +109,7 @@ def jerk(joints: np.ndarray, fps: float) -> float | None:
     tq = np.arange(0.0, t[-1] + 1e-9, 1.0 / JERK_FPS) if len(j) else t
     if len(tq) < 4:
         return None
-    flat = j.reshape(len(j), -1)
-    q = np.stack([np.interp(tq, t, flat[:, c]) for c in range(flat.shape[1])], axis=1)
-    d3 = np.diff(q.reshape(len(tq), -1, 3), n=3, axis=0)
+    d3 = np.diff(resample_linear(j, t, tq), n=3, axis=0)
     return float(np.linalg.norm(d3, axis=-1).mean() * JERK_FPS ** 3)
 
 

@@ -137,8 +137,8 @@ METRICS: tuple[Metric, ...] = (
            "planted-foot travel over the total stance time (cannot be lowered by chopping "
            "stances)", reference=_pooled("gt_foot_travel_m", "gt_foot_stance_s", 100.0)),
     Metric("jerk_m_s3", "Jerk", "m/s³", "lower", BOTH, _mean("jerk_m_s3"),
-           "mean magnitude of the joints' third derivative (finite differences at the "
-           "motion's rate); jitter shows here", reference=_mean("gt_jerk_m_s3")),
+           "mean magnitude of the joints' third derivative on the motion resampled to 30 Hz "
+           "(benchmark.metrics.jerk); jitter shows here", reference=_mean("gt_jerk_m_s3")),
     Metric("non_collision_pct", "Non-collision", "%", "higher", BOTH,
            _mean("non_collision_pct"),
            "share of frames without body-object penetration deeper than 2 cm (needs poses)",

@@ -242,18 +242,6 @@ def summarise(table: Table, protocol: str, resamples: int = bootstrap.RESAMPLES,
     return res
 
 
-def score_offline(data: dict, dataset: Dataset, seqs: list[TestSequence],
-                  tolerance_m: float = 0.02) -> dict:
-    return summarise(offline_table(data, dataset, seqs, tolerance_m), "offline")
-
-
-def score_online(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02
-                 ) -> dict:
-    res = summarise(online_table(data, dataset, trials, tolerance_m), "online")
-    res["trials_seed"] = trials.seed
-    return res
-
-
 def _rest_height(dataset: Dataset, obj: str) -> float:
     """Height of the object's centre when it rests on the floor (half its height)."""
     return float(0.5 * dataset.object_mesh(obj).extent[1])

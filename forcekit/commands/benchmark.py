@@ -165,7 +165,7 @@ COMMANDS = [
     Command(("score",), ScoreConfig, run_score,
             "score a submission against a split or the online trials; JSON and reports"),
     Command(("compare",), CompareConfig, run_compare,
-            "paired difference of every metric between two submissions, with 95 % intervals"),
+            "paired difference of every metric between two submissions, with 95-percent intervals"),
     Command(("benchmark", "trials"), TrialsConfig, run_trials,
             "write the online protocol's 120 trial specs (JSON)"),
     Command(("benchmark", "reference"), ReferenceConfig, run_reference,

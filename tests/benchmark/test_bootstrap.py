@@ -65,3 +65,20 @@ def test_compare_two_submissions(bench_data, tmp_path):
                  "--json", str(out)]) == 0
     assert json.loads(out.read_text())["metrics"]["mpjpe_cm"]["difference"] == \
         pytest.approx(-2.0, abs=1e-4)
+
+
+def test_compare_refuses_submissions_of_two_protocols(bench_data, tmp_path, capsys):
+    from benchmark.controller import ConstantVelocity, online_episode
+    from benchmark.scoring import online_trials
+    from core.errors import ConfigError
+
+    ds = Dataset(bench_data)
+    off = atomic_save_npz(tmp_path / "off.npz", run_protocol(
+        ConstantVelocity(), [offline_episode(s) for s in ds.sequences("test")], "offline"))
+    on = atomic_save_npz(tmp_path / "on.npz", run_protocol(
+        ConstantVelocity(), [online_episode(t) for t in online_trials(ds).trials], "online"))
+    with pytest.raises(ConfigError, match="only submissions of one protocol compare"):
+        compare(off, on, bench_data)
+    assert main(["compare", str(off), str(tmp_path / "missing.npz"), "--data",
+                 str(bench_data)]) != 0
+    assert "missing.npz" in capsys.readouterr().err

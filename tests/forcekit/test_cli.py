@@ -83,7 +83,7 @@ def test_options_are_generated_from_dataclasses(capsys):
 def test_help_lists_commands():
     res = _forcekit("--help")
     assert res.returncode == 0
-    for word in ("body", "validate", "demo"):
+    for word in ("body", "validate", "demo", "score", "compare"):
         assert word in res.stdout
 
 
