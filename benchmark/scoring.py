@@ -21,7 +21,7 @@ from benchmark.data import Dataset, TestSequence
 from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
 from benchmark.table import Table
-from core.atomic_io import atomic_write_json
+from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.errors import ConfigError
 from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
@@ -168,10 +168,24 @@ def offline_table(data: dict, dataset: Dataset, seqs: list[TestSequence],
 
 def data_motions(dataset: Dataset, split: str = "train") -> tuple[np.ndarray, np.ndarray]:
     """The data's own motions for the online diversity: every sequence of ``split``
-    (the split the trials' capacities come from), grouped by action."""
-    seqs = dataset.sequences(split)
-    return _motions([np.asarray(s["joints"], np.float64) for s in seqs],
-                    [s.action for s in seqs])
+    (the split the trials' capacities come from), grouped by action. Their pair
+    distances are cached in ``<data>/.forcekit/benchmark/`` by the files' hashes and
+    the metrics' version (reading a whole split costs more than scoring a submission)."""
+    import hashlib
+
+    names = sorted(dataset.split(split))
+    h = hashlib.sha256(f"{split}:v{metrics.METRICS_VERSION}\n".encode())
+    for n in names:
+        h.update(f"{n}:{sha256_file(dataset.root / 'sequences' / f'{n}.npz')}\n".encode())
+    cache = dataset.root / STAMP_DIR / "benchmark" / f"motions.{split}.{h.hexdigest()[:16]}.npz"
+    if cache.exists():
+        with np.load(cache, allow_pickle=False) as z:
+            return z["dist"], z["groups"]
+    seqs = [dataset.sequence(n) for n in names]
+    dist, groups = _motions([np.asarray(s["joints"], np.float64) for s in seqs],
+                            [s.action for s in seqs])
+    atomic_save_npz(cache, {"dist": dist, "groups": groups.astype(str)})
+    return dist, groups
 
 
 def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02

@@ -157,3 +157,15 @@ def test_reports_and_cli(dataset, tmp_path):
                  "--out", str(tmp_path / "cv.npz")]) == 0
     assert main(["check-submission", str(tmp_path / "cv.npz"), "--data",
                  str(dataset.root)]) == 0
+
+
+def test_data_motions_are_cached_by_content(dataset):
+    from benchmark.apd import apd
+    from benchmark.scoring import data_motions
+
+    first = data_motions(dataset)
+    cached = sorted((dataset.root / ".forcekit" / "benchmark").glob("motions.train.*.npz"))
+    assert len(cached) == 1
+    again = data_motions(dataset)
+    np.testing.assert_array_equal(first[0], again[0])
+    assert apd(*first) == apd(*again) and apd(*first) > 0
