@@ -17,6 +17,7 @@ import numpy as np
 
 from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import Trial
+from core.rotations import matrix_to_axis_angle
 from schemas import submission
 
 CONTROL_KEYS = ("trans", "root_orient", "actions", "obj_rot", "obj_trans", "contacts",
@@ -121,7 +122,9 @@ class GroundTruthReplay:
     """Upper reference. Offline: replays the ground truth. Online: replays a
     dataset sequence of the trial's action (and hand mode where possible),
     resampled to the trial's rate and moved rigidly (yaw + translation on the
-    floor) so that its object starts where the trial puts it."""
+    floor) so that its object starts where the trial puts it; the object's
+    orientation is the recorded one turned by the same yaw (submitted as
+    ``obj_rot``), not the trial's, so that the hands meet it as they did."""
 
     name = "ground-truth replay"
 
@@ -166,7 +169,9 @@ class GroundTruthReplay:
         shift[1] = 0.0
         j = np.asarray(seq["joints"], dtype=np.float64)[idx] @ r.T + shift
         o = np.asarray(seq["obj_trans"], dtype=np.float64)[idx] @ r.T + shift
-        self._frames = {"joints": j, "obj_trans": o}
+        # the object turns with the motion, so hands and object stay as recorded
+        rot = matrix_to_axis_angle(r[None] @ seq.obj_rot_matrices[idx])
+        self._frames = {"joints": j, "obj_trans": o, "obj_rot": rot}
 
     def step(self, t: int) -> Step:
         f = self._frames

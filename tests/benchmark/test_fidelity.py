@@ -89,3 +89,20 @@ def test_ground_truth_hand_contacts_match_their_labels(sample):
     f1 = 2 * tp / (2 * tp + fp + fn)
     print(f"ground truth contact F1 {100 * f1:.1f} %")
     assert f1 > 0.8
+
+
+def test_ground_truth_replay_succeeds_online(sample, tmp_path):
+    """Replayed recordings pass the online success test unless the recording itself
+    succeeds after the 10 s limit or shows another object (measured: 79 %)."""
+    from benchmark.controller import GroundTruthReplay, online_episode, run_protocol
+    from benchmark.scoring import online_trials, score
+    from core.atomic_io import atomic_save_npz
+
+    ds, _ = sample
+    eps = [online_episode(t) for t in online_trials(ds).trials]
+    path = atomic_save_npz(tmp_path / "gt_online.npz",
+                           run_protocol(GroundTruthReplay(ds), eps, "online"))
+    res = score(path, ds.root)
+    lo, hi = res["success_rate_pct_ci95"]
+    assert res["success_rate_pct"] >= 70.0 and lo <= res["success_rate_pct"] <= hi
+    assert res["diversity"] is not None and res["dataset"]["diversity"] > 0
