@@ -27,8 +27,8 @@ def resample_indices(n: int, resamples: int = RESAMPLES, seed: int = SEED) -> np
     return np.random.default_rng(seed).integers(0, n, size=(resamples, n))
 
 
-def _interval(values: list) -> list[float] | None:
-    v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
+def _interval(values: np.ndarray) -> list[float] | None:
+    v = values[np.isfinite(values)]
     if v.size < 2:
         return None
     lo, hi = np.percentile(v, [2.5, 97.5])
@@ -41,7 +41,7 @@ def intervals(table: Table, metrics: tuple[Metric, ...], resamples: int = RESAMP
     if len(table) == 0:
         return {m.key: None for m in metrics}
     idx = resample_indices(len(table), resamples, seed)
-    return {m.key: _interval([m.compute(table, i) for i in idx]) for m in metrics}
+    return {m.key: _interval(m.batch(table, idx)) for m in metrics}
 
 
 def paired(a: Table, b: Table, metrics: tuple[Metric, ...], resamples: int = RESAMPLES,
@@ -55,12 +55,8 @@ def paired(a: Table, b: Table, metrics: tuple[Metric, ...], resamples: int = RES
     idx = resample_indices(len(a), resamples, seed)
     out = {}
     for m in metrics:
-        va, vb = m.compute(a, a.all), m.compute(b, b.all)
-        diffs = []
-        for i in idx:
-            x, y = m.compute(a, i), m.compute(b, i)
-            diffs.append(None if x is None or y is None else x - y)
+        va, vb = m.compute(a), m.compute(b)
         out[m.key] = {"a": va, "b": vb,
                       "difference": None if va is None or vb is None else va - vb,
-                      "ci95": _interval(diffs)}
+                      "ci95": _interval(m.batch(a, idx) - m.batch(b, idx))}
     return out

@@ -54,7 +54,7 @@ from core.body.anthropometry import DE_LEVA_MALE
 from core.resample import resample_linear
 from core.sdf import DistanceField
 
-METRICS_VERSION = 2
+METRICS_VERSION = 3
 """Bump when a metric's definition changes (invalidates cached ground-truth values)."""
 CM = 100.0
 PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11
@@ -352,14 +352,6 @@ def com_shift(joints: np.ndarray, obj_trans: np.ndarray, active: np.ndarray) -> 
     d = com - base
     d[:, 1] = 0.0
     return float(np.mean(np.einsum("ti,ti->t", d, u)))
-
-
-def pearson(x: list[float], y: list[float]) -> float | None:
-    """Pearson correlation, None for fewer than 3 points or no spread."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
-        return None
-    return float(np.corrcoef(x, y)[0, 1])
 
 
 # --------------------------------------------------------------------- online

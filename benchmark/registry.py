@@ -17,10 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmark.apd import apd
-from benchmark.metrics import pearson
-from benchmark.table import Table, finite_mean, ratio
+from benchmark.table import Table, correlation, finite_mean, ratio
 
-Aggregate = Callable[[Table, np.ndarray], "float | None"]
+Aggregate = Callable[[Table, np.ndarray], np.ndarray]
+"""(table, idx) -> the figure for the rows ``idx`` (N,), or for each row of a batch of
+resamples (B, N) at once: an array of shape idx.shape[:-1], NaN where undefined."""
+
+
+def _scalar(v) -> float | None:
+    v = float(v)
+    return v if np.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -28,9 +34,9 @@ class Metric:
     """One benchmark figure.
 
     direction : ``lower`` / ``higher`` is better, or ``data`` (closest to the
-    data's own figure is best: diversity, correlation); compute : the figure of a
-    set of rows (a bootstrap resample is an index array); reference : the data's
-    own figure on the same rows, or None.
+    data's own figure is best: diversity, correlation); aggregate : the figure of a
+    set of rows (a bootstrap resample is an index array that may repeat rows);
+    data_aggregate : the data's own figure on the same rows, or None.
     """
 
     key: str
@@ -38,10 +44,24 @@ class Metric:
     unit: str
     direction: str
     protocols: tuple[str, ...]
-    compute: Aggregate
+    aggregate: Aggregate
     doc: str
-    reference: Aggregate | None = None
+    data_aggregate: Aggregate | None = None
     leaderboard: bool = True
+
+    def compute(self, table: Table, idx: np.ndarray | None = None) -> float | None:
+        """The figure of the rows ``idx`` (default all), None where undefined."""
+        return _scalar(self.aggregate(table, table.all if idx is None else np.asarray(idx)))
+
+    def batch(self, table: Table, idx: np.ndarray) -> np.ndarray:
+        """(B,) figures of B resamples, idx : (B, N); NaN where undefined."""
+        return np.asarray(self.aggregate(table, idx), dtype=np.float64).reshape(len(idx))
+
+    def reference(self, table: Table) -> float | None:
+        """The data's own figure on all rows (None without one)."""
+        if self.data_aggregate is None:
+            return None
+        return _scalar(self.data_aggregate(table, table.all))
 
     @property
     def lower_is_better(self) -> bool:
@@ -70,47 +90,40 @@ def _pooled(num: str, den: str, scale: float) -> Aggregate:
 
 
 def _pct_true(key: str) -> Aggregate:
-    return lambda t, i: (None if not len(i) else float(100.0 * np.nanmean(t.col(key)[i])))
+    return lambda t, i: 100.0 * finite_mean(t.col(key)[i])
 
 
 def _feasibility(expected: str, achieved: str) -> Aggregate:
-    def f(t: Table, i: np.ndarray) -> float | None:
+    def f(t: Table, i: np.ndarray) -> np.ndarray:
         e, a = t.col(expected)[i], t.col(achieved)[i]
         ok = np.isfinite(e) & np.isfinite(a)
-        return float(100.0 * np.mean(e[ok] == a[ok])) if ok.any() else None
+        return 100.0 * ratio(np.where(ok, (e == a).astype(float), np.nan), ok.astype(float))
     return f
 
 
 def _correlation(x: str, y: str) -> Aggregate:
-    def f(t: Table, i: np.ndarray) -> float | None:
-        a, b = t.col(x)[i], t.col(y)[i]
-        ok = np.isfinite(a) & np.isfinite(b)
-        return pearson(a[ok].tolist(), b[ok].tolist())
-    return f
+    return lambda t, i: correlation(t.col(x)[i], t.col(y)[i])
 
 
 def _contact(kind: str, prefix: str = "") -> Aggregate:
-    def f(t: Table, i: np.ndarray) -> float | None:
-        tp, fp, fn = (np.nansum(t.col(f"{prefix}contact_{c}")[i]) for c in ("tp", "fp", "fn"))
-        if kind == "precision":
-            d, n = tp + fp, tp
-        elif kind == "recall":
-            d, n = tp + fn, tp
-        else:
-            d, n = 2 * tp + fp + fn, 2 * tp
-        if not np.isfinite(t.col(f"{prefix}contact_tp")[i]).any() or d == 0:
-            return None
-        return float(100.0 * n / d)
+    def f(t: Table, i: np.ndarray) -> np.ndarray:
+        tp, fp, fn = (t.col(f"{prefix}contact_{c}")[i] for c in ("tp", "fp", "fn"))
+        den = {"precision": tp + fp, "recall": tp + fn, "f1": 2 * tp + fp + fn}[kind]
+        return ratio((2 if kind == "f1" else 1) * tp, den, 100.0)
     return f
 
 
 def _apd(name: str) -> Aggregate:
-    def f(t: Table, i: np.ndarray) -> float | None:
+    def f(t: Table, i: np.ndarray) -> np.ndarray:
         if name not in t.motions:
-            return None
+            return np.full(i.shape[:-1], np.nan)
         dist, groups = t.motions[name]
-        # the data's own set is not the rows: it is not resampled with them
-        return apd(dist, groups, i if name == "pred" else None)
+        if name != "pred":  # the data's own set is not the rows: it is not resampled
+            v = apd(dist, groups)
+            return np.full(i.shape[:-1], np.nan if v is None else v)
+        rows = i.reshape(-1, i.shape[-1])
+        out = [apd(dist, groups, r) for r in rows]
+        return np.array([np.nan if v is None else v for v in out]).reshape(i.shape[:-1])
     return f
 
 
@@ -131,21 +144,21 @@ METRICS: tuple[Metric, ...] = (
            _pooled("foot_travel_m", "foot_steps", 100.0),
            "horizontal travel of the planted foot per step (benchmark.footslide), pooled: "
            "all steps' travel over the number of steps",
-           reference=_pooled("gt_foot_travel_m", "gt_foot_steps", 100.0)),
+           data_aggregate=_pooled("gt_foot_travel_m", "gt_foot_steps", 100.0)),
     Metric("foot_slide_cm_s", "Planted-foot motion", "cm/s", "lower", BOTH,
            _pooled("foot_travel_m", "foot_stance_s", 100.0),
            "planted-foot travel over the total stance time (cannot be lowered by chopping "
-           "stances)", reference=_pooled("gt_foot_travel_m", "gt_foot_stance_s", 100.0)),
+           "stances)", data_aggregate=_pooled("gt_foot_travel_m", "gt_foot_stance_s", 100.0)),
     Metric("jerk_m_s3", "Jerk", "m/s³", "lower", BOTH, _mean("jerk_m_s3"),
            "mean magnitude of the joints' third derivative on the motion resampled to 30 Hz "
-           "(benchmark.metrics.jerk); jitter shows here", reference=_mean("gt_jerk_m_s3")),
+           "(benchmark.metrics.jerk); jitter shows here", data_aggregate=_mean("gt_jerk_m_s3")),
     Metric("non_collision_pct", "Non-collision", "%", "higher", BOTH,
            _mean("non_collision_pct"),
            "share of frames without body-object penetration deeper than 2 cm (needs poses)",
-           reference=_mean("gt_non_collision_pct")),
+           data_aggregate=_mean("gt_non_collision_pct")),
     Metric("penetration_cm", "Penetration", "cm", "lower", BOTH, _mean("penetration_cm"),
            "mean over frames of the deepest skin vertex inside the object (needs poses)",
-           reference=_mean("gt_penetration_cm")),
+           data_aggregate=_mean("gt_penetration_cm")),
     Metric("non_collision_rel_pct", "Non-collision vs data", "pp", "higher", OFF,
            _rel("non_collision_pct"),
            "submission minus ground truth on the same sequences and body model"),
@@ -156,15 +169,15 @@ METRICS: tuple[Metric, ...] = (
            _contact("precision"),
            "hand-object contact (wrist within 10 cm of the surface) against the ground "
            "truth's contact labels, pooled over frames and hands",
-           reference=_contact("precision", "gt_"), leaderboard=False),
+           data_aggregate=_contact("precision", "gt_"), leaderboard=False),
     Metric("contact_recall_pct", "Contact recall", "%", "higher", OFF, _contact("recall"),
-           "as contact precision", reference=_contact("recall", "gt_"), leaderboard=False),
+           "as contact precision", data_aggregate=_contact("recall", "gt_"), leaderboard=False),
     Metric("contact_f1_pct", "Contact F1", "%", "higher", OFF, _contact("f1"),
            "harmonic mean of contact precision and recall",
-           reference=_contact("f1", "gt_")),
+           data_aggregate=_contact("f1", "gt_")),
     Metric("diversity", "Diversity (APD)", "m", "data", BOTH, _apd("pred"),
            "average pairwise distance between the motions of one action (benchmark.apd), "
-           "mean over actions", reference=_apd("data")),
+           "mean over actions", data_aggregate=_apd("data")),
     Metric("sample_diversity", "Sample diversity", "m", "data", OFF,
            _mean("sample_diversity"),
            "mean pairwise distance between the S samples of one sequence (S >= 2)",
@@ -175,7 +188,7 @@ METRICS: tuple[Metric, ...] = (
     Metric("com_resistance_r", "CoM–resistance r", "", "data", OFF,
            _correlation("resistance_N", "com_shift_m"),
            "Pearson r between each sequence's centre-of-mass shift towards the object and "
-           "its resistance", reference=_correlation("resistance_N", "gt_com_shift_m")),
+           "its resistance", data_aggregate=_correlation("resistance_N", "gt_com_shift_m")),
 )
 BY_KEY = {m.key: m for m in METRICS}
 
@@ -194,10 +207,10 @@ def leaderboard(protocol: str) -> tuple[Metric, ...]:
 
 
 def compute_all(table: Table, protocol: str, idx: np.ndarray | None = None) -> dict:
-    idx = table.all if idx is None else idx
     return {m.key: m.compute(table, idx) for m in for_protocol(protocol)}
 
 
 def references(table: Table, protocol: str) -> dict:
-    return {m.key: m.reference(table, table.all) for m in for_protocol(protocol)
-            if m.reference is not None}
+    """The data's own figure of every metric that has one."""
+    return {m.key: m.reference(table) for m in for_protocol(protocol)
+            if m.data_aggregate is not None}

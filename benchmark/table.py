@@ -40,13 +40,37 @@ class Table:
         return np.array([str(r.get(key)) for r in self.rows])
 
 
-def finite_mean(x: np.ndarray) -> float | None:
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if x.size else None
+def finite_mean(x: np.ndarray) -> np.ndarray:
+    """Mean over the last axis of the finite entries; NaN where there are none.
+    x : (..., N) -> (...)."""
+    ok = np.isfinite(x)
+    n = ok.sum(axis=-1)
+    total = np.where(ok, x, 0.0).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, total / np.maximum(n, 1), np.nan)
 
 
-def ratio(num: np.ndarray, den: np.ndarray, scale: float = 1.0) -> float | None:
-    """``scale * sum(num) / sum(den)`` over rows where both are finite; None if 0 / 0."""
+def ratio(num: np.ndarray, den: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """``scale * sum(num) / sum(den)`` over the last axis, where both are finite; NaN
+    if the denominator sums to 0. num, den : (..., N) -> (...)."""
     ok = np.isfinite(num) & np.isfinite(den)
-    d = den[ok].sum()
-    return float(scale * num[ok].sum() / d) if d > 0 else None
+    n = np.where(ok, num, 0.0).sum(axis=-1)
+    d = np.where(ok, den, 0.0).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(d > 0, scale * n / np.where(d > 0, d, 1.0), np.nan)
+
+
+def correlation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Pearson r over the last axis of the entries where both are finite; NaN for
+    fewer than 3 such entries or no spread. x, y : (..., N) -> (...)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    n = ok.sum(axis=-1)
+    xs, ys = np.where(ok, x, 0.0), np.where(ok, y, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = xs.sum(-1) / np.maximum(n, 1)
+        my = ys.sum(-1) / np.maximum(n, 1)
+        dx = np.where(ok, x - mx[..., None], 0.0)
+        dy = np.where(ok, y - my[..., None], 0.0)
+        sxx, syy, sxy = (dx * dx).sum(-1), (dy * dy).sum(-1), (dx * dy).sum(-1)
+        spread = (sxx > 1e-24 * np.maximum(1.0, mx ** 2)) & (syy > 1e-24 * np.maximum(1.0, my ** 2))
+        return np.where((n >= 3) & spread, sxy / np.sqrt(sxx * syy), np.nan)

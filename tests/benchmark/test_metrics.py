@@ -5,6 +5,7 @@ import pytest
 import trimesh
 
 from benchmark import metrics
+from benchmark.table import correlation
 from core.mesh import ObjectMesh
 from core.sdf import build_distance_field
 
@@ -84,8 +85,11 @@ def test_com_shift_and_correlation():
     active = np.ones(10, bool)
     assert metrics.com_shift(j, obj, active) == pytest.approx(0.0, abs=1e-12)
     assert metrics.com_shift(leaned, obj, active) > 0.03
-    assert metrics.pearson([1, 2, 3, 4], [2, 4, 6, 8]) == pytest.approx(1.0)
-    assert metrics.pearson([1, 1, 1], [1, 2, 3]) is None
+    assert correlation(np.array([1, 2, 3, 4.0]), np.array([2, 4, 6, 8.0])) == pytest.approx(1.0)
+    assert np.isnan(correlation(np.array([1, 1, 1.0]), np.array([1, 2, 3.0])))
+    assert np.isnan(correlation(np.array([0.1, 0.1, 0.1]), np.array([1, 2, 3.0])))
+    batch = correlation(np.array([[1, 2, 3.0], [3, 2, 1.0]]), np.array([1, 2, 3.0]))
+    np.testing.assert_allclose(batch, [1.0, -1.0])
 
 
 def test_success_time_and_feasibility():
