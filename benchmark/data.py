@@ -46,9 +46,12 @@ class TestSequence(ProcessedSequence):
         act = self.data["actions"][:, 2:].sum(axis=1) > 0.5
         return act if act.any() else self.data["contacts"].any(axis=1)
 
-    @property
+    @functools.cached_property
     def obj_rot_matrices(self) -> np.ndarray:
-        return axis_angle_to_matrix(np.asarray(self.data["obj_rot"], dtype=np.float64))
+        """(T, 3, 3) object-to-world rotations, computed once per sequence (read-only)."""
+        m = axis_angle_to_matrix(np.asarray(self.data["obj_rot"], dtype=np.float64))
+        m.setflags(write=False)
+        return m
 
 
 class Dataset:
