@@ -56,7 +56,12 @@ def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path
             page.click('th a[data-key="foot_slide_cm"]')
             page.wait_for_url("**sort=foot_slide_cm**")
             asc = column("foot_slide_cm")
-            assert len(asc) == 10 and asc == sorted(asc)
+            # the synthetic data glides rigidly: no planted step, so no foot slide ("–"),
+            # and the entry sorts after the 9 baselines whichever the order
+            assert len(asc) == 9 and asc == sorted(asc)
+            last = page.locator("#leaderboard tbody tr").nth(9)
+            assert "browser-method" in last.locator("td.method").inner_text()
+            assert last.locator('td[data-key="foot_slide_cm"]').inner_text() == "–"
             page.click('th a[data-key="foot_slide_cm"]')  # again: descending
             page.wait_for_url("**order=desc**")
             desc = column("foot_slide_cm")
