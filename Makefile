@@ -52,7 +52,7 @@ help:
 	@echo "make train METHOD=force DATA=dir CKPT=out.pt [EPOCHS=20]"
 	@echo "make predict METHOD=force CKPT=out.pt DATA=dir FILE=sub.npz [SPLIT=test]"
 	@echo "make online METHOD=force CKPT=out.pt DATA=dir TRIALS=trials.json FILE=sub.npz"
-	@echo "make baselines [BASELINE_DATA=dir] [EPOCHS=4] [RESULTS=dir]  (all methods, one table)"
+	@echo "make baselines [BASELINE_DATA=dir] [BUDGET=frames] [DEVICE=cpu|cuda] [METHODS='force nsm'] [RESULTS=dir]"
 	@echo "make augment IN=dir OUT_DIR=dir [VARIANTS=10] [SEED=0] [LIBRARY=meshes-dir] | shapes LIB=dir [LIBRARY=meshes-dir]"
 	@echo "make serve [SERVE_DATA=dir] [PORT=8000] [HOST=127.0.0.1] [DB=url] [STATE=server_state] [LICENSE=file]"
 	@echo "make worker [SERVE_DATA=dir] [DB=url] | admin ARGS='create-user NAME --team TEAM'"
@@ -196,16 +196,23 @@ online: setup
 	@test -n "$(METHOD)" -a -n "$(CKPT)" -a -n "$(FILE)" -a -n "$(TRIALS)" || { echo "usage: make online METHOD=force CKPT=ckpt.pt DATA=dir TRIALS=trials.json FILE=sub.npz" >&2; exit 2; }
 	$(FK) online $(METHOD) --checkpoint $(CKPT) --trials $(TRIALS) --data $(DATA) --out $(FILE)
 
-# Every shipped method trained on the FORCE sample's train split (imported on first use)
-# and scored offline + online into one table. RESULTS=baselines rewrites the committed
-# baselines/results.json and baselines/RESULTS.md.
-BASELINE_DATA ?= $(OUT)/force_sample
+# Every shipped method trained on the full FORCE release's train split (the sample where
+# the release is absent; imported and split on first use: a 30-sequence test split and
+# a 30-sequence validation split) and scored offline + online into one table. Resumable:
+# a killed run goes on with the methods not yet done. RESULTS=baselines rewrites the
+# committed baselines/results.json and baselines/RESULTS.md.
+FULL_RELEASE ?= ../shared/data/force_release
+BASELINE_RELEASE ?= $(if $(wildcard $(FULL_RELEASE)/force_npz),$(FULL_RELEASE),$(RELEASE))
+BASELINE_DATA ?= data/$(notdir $(BASELINE_RELEASE))
+NPROC  := $(shell nproc 2>/dev/null || echo 2)
 baselines: setup
 	@test -f $(BASELINE_DATA)/splits.json || { \
-	  $(FK) import-force --release $(RELEASE) --out $(BASELINE_DATA) --workers 2 --no-progress && \
-	  $(FK) splits --data $(BASELINE_DATA); }
-	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines --train-epochs $(or $(EPOCHS),4) \
-	  $(if $(RESULTS),--results $(RESULTS),)
+	  $(FK) import-force --release $(BASELINE_RELEASE) --out $(BASELINE_DATA) --model $(MODEL) \
+	    --workers $(NPROC) --no-progress && \
+	  $(FK) splits --data $(BASELINE_DATA) $(if $(filter $(FULL_RELEASE),$(BASELINE_RELEASE)),--test-count 30 --val-count 30,); }
+	$(FK) baselines --data $(BASELINE_DATA) --out $(OUT)/baselines \
+	  $(if $(BUDGET),--train-budget-frames $(BUDGET),) $(if $(DEVICE),--train-device $(DEVICE),) \
+	  $(if $(METHODS),--methods $(METHODS),) $(if $(RESULTS),--results $(RESULTS),)
 
 augment: setup
 	@test -n "$(IN)" -a -n "$(OUT_DIR)" || { echo "usage: make augment IN=dataset-dir OUT_DIR=dir [VARIANTS=10] [SEED=0] [LIBRARY=meshes-dir]" >&2; exit 2; }
@@ -218,7 +225,7 @@ shapes: setup
 
 # The benchmark server on SQLite (or DB=postgresql://...), serving the FORCE sample
 # (imported on first use, as for make baselines) with the baseline entries seeded.
-SERVE_DATA ?= $(BASELINE_DATA)
+SERVE_DATA ?= $(OUT)/force_sample
 STATE  ?= server_state
 PORT   ?= 8000
 HOST   ?= 127.0.0.1

@@ -32,6 +32,9 @@ class SplitsConfig:
     seed: int = option(0, "seed of the split")
     test_fraction: float = option(FULL_RELEASE_TEST_FRACTION, "share of sequences for test")
     val_fraction: float = option(FULL_RELEASE_TEST_FRACTION, "share of sequences for val")
+    test_count: int = option(0, "sequences for test (0: by --test-fraction); the FORCE "
+                             "paper's test split holds 30")
+    val_count: int = option(0, "sequences for val (0: by --val-fraction)")
     archives: bool = option(True, "write one .tar.gz per split under archives/")
 
 
@@ -62,8 +65,10 @@ def _systematic(names: list[str], count: int, rng: np.random.Generator) -> list[
 
 
 def make_splits(strata: dict[str, tuple], seed: int, test_fraction: float,
-                val_fraction: float) -> dict[str, list[str]]:
-    """{'train', 'val', 'test'} -> sorted sequence names."""
+                val_fraction: float, test_count: int = 0, val_count: int = 0
+                ) -> dict[str, list[str]]:
+    """{'train', 'val', 'test'} -> sorted sequence names; a count (> 0) overrides its
+    fraction."""
     if not 0 <= test_fraction < 1 or not 0 <= val_fraction < 1 or \
             test_fraction + val_fraction >= 1:
         raise ConfigError(f"split fractions must be in [0, 1) and sum below 1, got test "
@@ -73,8 +78,11 @@ def make_splits(strata: dict[str, tuple], seed: int, test_fraction: float,
         raise ConfigError(f"{n} sequence(s): at least 3 are needed for train / val / test")
     rng = np.random.default_rng(seed)
     order = sorted(strata, key=lambda k: (strata[k], _tie(seed, k)))
-    n_test = max(1, round(n * test_fraction))
-    n_val = max(1, round(n * val_fraction))
+    n_test = test_count or max(1, round(n * test_fraction))
+    n_val = val_count or max(1, round(n * val_fraction))
+    if test_count < 0 or val_count < 0 or n_test + n_val >= n:
+        raise ConfigError(f"{n} sequence(s) cannot hold {n_test} test and {n_val} val "
+                          "sequences and still leave some to train on")
     test = _systematic(order, n_test, rng)
     rest = [k for k in order if k not in set(test)]
     val = _systematic(rest, n_val, rng)
@@ -127,7 +135,8 @@ def run_splits(cfg: SplitsConfig) -> dict:
     if not paths:
         raise ConfigError(f"{root}: no processed sequences in {root / dataset.SEQUENCES}")
     strata = sequence_strata(paths)
-    splits = make_splits(strata, cfg.seed, cfg.test_fraction, cfg.val_fraction)
+    splits = make_splits(strata, cfg.seed, cfg.test_fraction, cfg.val_fraction,
+                         cfg.test_count, cfg.val_count)
     doc = split_document(splits, strata, cfg)
     atomic_write_json(root / dataset.SPLITS_FILE, doc)
     archives = {}

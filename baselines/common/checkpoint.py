@@ -24,30 +24,52 @@ from baselines.networks import ContactVAE, MotionCVAE, WindowDiffusion
 from core.atomic_io import atomic_path
 from core.errors import SchemaError
 
-FORMAT = "forcekit.baseline/1"
+FORMAT = "forcekit.baseline/2"
+"""2: joint rotations in the features, ``rest_rotations``, constant output dimensions"""
 
 
 @dataclass
 class Stats:
-    """Per-dimension mean and standard deviation (float32 numpy)."""
+    """Per-dimension mean and standard deviation (float32 numpy).
+
+    A dimension that does not vary in the data (std < ``MIN_STD``, e.g. the pelvis'
+    x/z in its own root frame) is normalised with a unit divisor, but it is
+    *constant*: ``denorm`` returns its mean whatever the network outputs there, so
+    a network's stray output on it cannot come back in metres.
+    """
 
     mean: np.ndarray
     std: np.ndarray
+
+    MIN_STD = 1e-4
 
     @classmethod
     def of(cls, values: np.ndarray) -> Stats:
         std = values.std(axis=0)
         return cls(values.mean(axis=0).astype(np.float32),
-                   np.where(std < 1e-4, 1.0, std).astype(np.float32))
+                   np.where(std < cls.MIN_STD, 0.0, std).astype(np.float32))
+
+    @property
+    def divisor(self) -> np.ndarray:
+        """The std with constant dimensions' zeros replaced by 1 (for ``norm``)."""
+        return np.where(self.std > 0, self.std, 1.0).astype(np.float32)
+
+    @property
+    def constant(self) -> np.ndarray:
+        """(D,) bool: dimensions that did not vary in the data."""
+        return self.std <= 0
 
     def norm(self, v):
         if isinstance(v, torch.Tensor):
-            return (v - torch.from_numpy(self.mean)) / torch.from_numpy(self.std)
-        return (v - self.mean) / self.std
+            return (v - torch.from_numpy(self.mean).to(v.device)) / torch.from_numpy(
+                self.divisor).to(v.device)
+        return (v - self.mean) / self.divisor
 
     def denorm(self, v):
+        """Back to data units; constant dimensions come back as their mean."""
         if isinstance(v, torch.Tensor):
-            return v * torch.from_numpy(self.std) + torch.from_numpy(self.mean)
+            return v * torch.from_numpy(self.std).to(v.device) + torch.from_numpy(
+                self.mean).to(v.device)
         return v * self.std + self.mean
 
 
@@ -78,6 +100,8 @@ class Bundle:
     """(22, 3) metres, root frame: the mean first-frame pose of the training data"""
     capacity: dict[str, float]
     """largest human force (N) per action class in the training data"""
+    rest_rotations: np.ndarray | None = None
+    """(22, 6) the mean first-frame joint rotations (pelvis in the root frame)"""
     cnet: ContactVAE | None = None
     cnet_stats: dict[str, Stats] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
@@ -97,7 +121,9 @@ def _stats_tensors(prefix: str, s: Stats) -> dict[str, torch.Tensor]:
 def save(bundle: Bundle, path: str | Path) -> Path:
     """Write ``bundle`` to ``path`` atomically."""
     tensors = {**_stats_tensors("x", bundle.x_stats), **_stats_tensors("y", bundle.y_stats),
-               "rest_pose": torch.from_numpy(np.asarray(bundle.rest_pose, np.float32))}
+               "rest_pose": torch.from_numpy(np.asarray(bundle.rest_pose, np.float32)),
+               "rest_rotations": torch.from_numpy(np.asarray(bundle.rest_rotations,
+                                                             np.float32))}
     for k, s in bundle.cnet_stats.items():
         tensors.update(_stats_tensors(f"cnet.{k}", s))
     doc = {"format": FORMAT, "method": bundle.spec.name, "spec": json.dumps(asdict(bundle.spec)),
@@ -151,4 +177,5 @@ def load(path: str | Path, expect_method: str | None = None) -> Bundle:
         cnet.load_state_dict(doc["cnet"])
         cnet_stats = {k: stats(f"cnet.{k}") for k in json.loads(doc["cnet_stats"])}
     return Bundle(spec, net, pae, stats("x"), stats("y"), t["rest_pose"].numpy().astype(
-        np.float64), json.loads(doc["capacity"]), cnet, cnet_stats, info).eval()
+        np.float64), json.loads(doc["capacity"]), t["rest_rotations"].numpy().astype(
+        np.float64), cnet, cnet_stats, info).eval()

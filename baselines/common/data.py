@@ -8,9 +8,10 @@ import json
 
 import numpy as np
 
-from baselines.common.features import Geometry, Tracks, object_geometry
+from baselines.common.features import GOALS, Geometry, Tracks, object_geometry
 from baselines.common.frames import facing_yaw, orient_yaw, root_origin
 from benchmark.data import Dataset, TestSequence
+from core.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
 MODEL_FPS = 30.0
 """Rate the networks run at (the online protocol's); sequences are resampled to it."""
@@ -36,16 +37,43 @@ def nearest(values: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
     return np.asarray(values)[idx]
 
 
+def joint_rotations(poses: np.ndarray) -> np.ndarray:
+    """poses : (T, P >= 66) SMPL(-H) axis-angle  ->  (T, 22, 6) float64 6D rotations of the
+    22 body joints: the pelvis' orientation in the world, every other joint relative
+    to its parent (the body model's local rotations)."""
+    aa = np.asarray(poses, dtype=np.float64)[:, :66].reshape(-1, 22, 3)
+    return matrix_to_rot6d(axis_angle_to_matrix(aa))
+
+
+def interp_rotations(rot6d: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
+    """6D rotations (T, ..., 6) at ``fps`` to ``times`` (s): linear in 6D, then made
+    orthonormal again (Gram-Schmidt), which is exact at the samples and close to a
+    slerp between frames a thirtieth of a second apart."""
+    return matrix_to_rot6d(rot6d_to_matrix(interp(rot6d, fps, times)))
+
+
+def goal_of(actions: np.ndarray) -> np.ndarray:
+    """actions : (T, 5) idle, walk, carry, push, pull  ->  (3,) one-hot of the
+    sequence's task (carry, push or pull: the most frequent interaction channel)."""
+    g = np.zeros(len(GOALS))
+    g[int(np.argmax(np.asarray(actions)[:, 2:].sum(axis=0)))] = 1.0
+    return g
+
+
 def resample_sequence(seq: TestSequence, rate: float = MODEL_FPS) -> dict[str, np.ndarray]:
     """A sequence's arrays at ``rate``: joints (T', 22, 3), trans, obj_trans (T', 3) m world,
     obj_rot (T', 3, 3), actions (T', 5), human_force (T', 3) N, contacts (T', 2) float,
-    resistance (T',) N, yaw (T',) radians (the root orientation's facing)."""
+    resistance (T',) N, yaw (T',) radians (the root orientation's smoothed facing),
+    rotations (T', 22, 6) (:func:`joint_rotations`), goal (3,) the task."""
     times = resample_times(seq.frames, seq.fps, rate)
     out = {k: interp(seq[k], seq.fps, times)
            for k in ("joints", "trans", "obj_trans", "actions", "human_force", "resistance")}
     out["obj_rot"] = nearest(seq.obj_rot_matrices, seq.fps, times)
-    out["yaw"] = interp(orient_yaw(np.asarray(seq["poses"])[:, :3]), seq.fps, times)
+    poses = np.asarray(seq["poses"])
+    out["yaw"] = interp(orient_yaw(poses[:, :3], seq.fps), seq.fps, times)
+    out["rotations"] = interp_rotations(joint_rotations(poses), seq.fps, times)
     out["contacts"] = nearest(np.asarray(seq["contacts"], np.float64), seq.fps, times)
+    out["goal"] = goal_of(seq["actions"])
     return out
 
 
@@ -68,6 +96,7 @@ def tracks_from(arrays: list[dict[str, np.ndarray]], geometry: list[Geometry],
         return out
 
     joints = stack("joints", (22, 3))
+    rotations = stack("rotations", (22, 6))
     origin = np.stack([root_origin(j) for j in joints])
     yaw = np.zeros((b, t))
     for i, a in enumerate(arrays):
@@ -80,7 +109,8 @@ def tracks_from(arrays: list[dict[str, np.ndarray]], geometry: list[Geometry],
                   obj_trans=stack("obj_trans", (3,)),
                   obj_rot=stack("obj_rot", (3, 3)),
                   length=np.array([len(a["joints"]) for a in arrays]),
-                  fps=np.full(b, rate), geometry=geometry)
+                  fps=np.full(b, rate), geometry=geometry, rotations=rotations,
+                  goal=np.stack([a["goal"] for a in arrays]))
 
 
 def data_hash(dataset: Dataset, split: str) -> str:

@@ -7,8 +7,13 @@ frames ``t-30 .. t+30`` in steps of 5 (as the FORCE paper).
 
 Inputs at frame t (``input_layout``)
     pose        joints (22 x 3) and joint velocities (22 x 3)
+    rotations   the 22 joints' 6D rotations (the pelvis in the root frame, every
+                other joint relative to its parent, as the body model's pose)
     trajectory  13 samples x (position x/z, direction sin/cos, 5 action channels)
-    object      object position (3) and rotation (6D forward/up) — the goal
+    goal        the task to do with the object: carry / push / pull (one-hot)
+    object      the object's position (3) and rotation (6D forward/up) at the 13
+                samples (as the FORCE paper's object window): the goal and where
+                it is to go
     geometry    8x8x8 voxels over the object's box: occupancy (512) and
                 root-to-voxel vectors (512 x 3) — 2048 values; object position
                 and voxel vectors are capped at ``SENSOR_M`` (an interaction
@@ -18,7 +23,7 @@ Inputs at frame t (``input_layout``)
                 hand contacts at the 13 samples (13 x 2); which of these a method
                 sees is its ``physics`` mode
 Outputs for frame t+1 (``output_layout``)
-    pose, root update (x/z in frame t, yaw change), future trajectory (6 samples
+    pose, rotations (as the inputs), root update (x/z in frame t, yaw change), future trajectory (6 samples
     x position/direction in frame t+1), joints and the future trajectory's positions
     in the object frame, object pose, phase; with physics also the force and
     contacts at t+1 and 6 future samples.
@@ -31,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.common.frames import direction, to_root, wrap, yaw_matrix
-from core.rotations import matrix_to_rot6d
+from core.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 OFFSETS = np.arange(-30, 31, 5)
 FUTURE = OFFSETS[OFFSETS > 0]
@@ -41,6 +46,8 @@ J = 22
 PHASE_DIM = 8
 SENSOR_M = 2.0
 """object position and root-to-voxel vectors are capped at this length (m)"""
+GOALS = ("carry", "push", "pull")
+"""the goal channels (the task of an episode)"""
 PHYSICS_MODES = ("none", "full", "no-resistance", "resistance-contacts")
 """none: no physics; full: force + resistance + contacts (FORCE); no-resistance: force +
 contacts; resistance-contacts: resistance + contacts without force (NSM+, SAMP+)."""
@@ -79,7 +86,8 @@ def has_contacts(physics: str) -> bool:
 
 
 def input_layout(physics: str) -> Layout:
-    parts = [("pose", 2 * J * 3), ("trajectory", len(OFFSETS) * 9), ("object", 9),
+    parts = [("pose", 2 * J * 3), ("rotations", J * 6), ("trajectory", len(OFFSETS) * 9),
+             ("goal", len(GOALS)), ("object", len(OFFSETS) * 9),
              ("geometry", VOXELS ** 3 * 4), ("phase", PHASE_DIM)]
     if has_force(physics):
         parts.append(("force", len(OFFSETS) * 3))
@@ -91,7 +99,8 @@ def input_layout(physics: str) -> Layout:
 
 
 def output_layout(physics: str) -> Layout:
-    parts = [("pose", 2 * J * 3), ("root", 3), ("future", len(FUTURE) * 4),
+    parts = [("pose", 2 * J * 3), ("rotations", J * 6), ("root", 3),
+             ("future", len(FUTURE) * 4),
              ("object_joints", J * 3), ("object_trajectory", len(FUTURE) * 3),
              ("object", 9), ("phase", PHASE_DIM)]
     if has_force(physics):
@@ -128,7 +137,8 @@ class Tracks:
     joints (B, T, 22, 3) world; actions (B, T, 5); force (B, T, 3) N world;
     contacts (B, T, 2) 0/1; resistance (B, T) N; phase (B, T, 8);
     obj_trans (B, T, 3) world; obj_rot (B, T, 3, 3) object to world;
-    geometry: one per episode.
+    geometry: one per episode; rotations (B, T, 22, 6) 6D joint rotations (the
+    pelvis in the world, the others parent-relative); goal (B, 3) the task.
     """
 
     origin: np.ndarray
@@ -144,6 +154,8 @@ class Tracks:
     length: np.ndarray
     fps: np.ndarray
     geometry: list[Geometry]
+    rotations: np.ndarray | None = None
+    goal: np.ndarray | None = None
     velocity: np.ndarray | None = None
     """(B, T, 22, 3) m/s world joint velocities, where known (a rollout's own predicted
     velocities); None: finite differences of ``joints``"""
@@ -163,6 +175,23 @@ def _rotate(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return np.einsum("...ji,...j->...i", r, vectors)
 
 
+def root_rotations(rot6d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """rot6d : (N, 22, 6) with the pelvis in the world; yaw : (N,) the root frame's
+    facing  ->  (N, 22 * 6) with the pelvis in the root frame."""
+    out = np.array(rot6d, dtype=np.float64)
+    pelvis = rot6d_to_matrix(out[:, 0])
+    out[:, 0] = matrix_to_rot6d(np.einsum("nji,njk->nik", yaw_matrix(yaw), pelvis))
+    return out.reshape(len(out), -1)
+
+
+def _object_window(tr: Tracks, e2: np.ndarray, s: np.ndarray, o: np.ndarray,
+                   yw: np.ndarray) -> np.ndarray:
+    """The object's pose at samples s (N, K) in root frames (o, yw): (N, K, 9)."""
+    ot, orot = tr.obj_trans[e2, s], tr.obj_rot[e2, s]
+    rel = np.einsum("nji,nkjl->nkil", yaw_matrix(yw), orot)
+    return np.concatenate([sensed(to_root(ot, o, yw)), matrix_to_rot6d(rel)], axis=-1)
+
+
 def _samples(t: np.ndarray, length: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.clip(t[:, None] + offsets[None], 0, length[:, None] - 1)
 
@@ -178,16 +207,15 @@ def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     else:
         vel = tr.velocity[ep, t]
     vals = {"pose": np.concatenate([to_root(jt, o, yw).reshape(len(t), -1),
-                                    _rotate(vel, yw).reshape(len(t), -1)], axis=1)}
+                                    _rotate(vel, yw).reshape(len(t), -1)], axis=1),
+            "rotations": root_rotations(tr.rotations[ep, t], yw), "goal": tr.goal[ep]}
     s = _samples(t, tr.length[ep], OFFSETS)
     e2 = ep[:, None]
     pos = to_root(tr.origin[e2, s], o, yw)[..., [0, 2]]
     vals["trajectory"] = np.concatenate([pos, direction(tr.yaw[e2, s], yw),
                                          tr.actions[e2, s]], axis=-1)
+    vals["object"] = _object_window(tr, e2, s, o, yw)
     ot, orot = tr.obj_trans[ep, t], tr.obj_rot[ep, t]
-    rel_rot = np.einsum("nji,njk->nik", yaw_matrix(yw), orot)
-    vals["object"] = np.concatenate([sensed(to_root(ot[:, None], o, yw)[:, 0]),
-                                     matrix_to_rot6d(rel_rot)], axis=1)
     centres = np.stack([tr.geometry[e].centres for e in ep])
     occ = np.stack([tr.geometry[e].occupancy for e in ep])
     world = np.einsum("nij,nvj->nvi", orot, centres) + ot[:, None]
@@ -215,7 +243,8 @@ def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     fps = tr.fps[ep]
     vals = {"pose": np.concatenate([to_root(j1, o1, y1).reshape(n, -1),
                                     (_rotate(j1 - j0, y1) * fps[:, None, None]).reshape(n, -1)],
-                                   axis=1)}
+                                   axis=1),
+            "rotations": root_rotations(tr.rotations[ep, t1], y1)}
     step = to_root(o1[:, None], o0, y0)[:, 0, [0, 2]]
     vals["root"] = np.concatenate([step * fps[:, None], wrap(y1 - y0)[:, None] * fps[:, None]],
                                   axis=1)

@@ -4,6 +4,10 @@ World frame: metres, y up, floor y = 0. The facing is a yaw angle about +y (0 fa
 +z, positive turning +z towards +x): that of the pelvis' forward axis when the body
 model's root orientation is known (training data, the offline protocol), else the
 horizontal direction ``cross(left - right, up)`` of the hips and shoulders.
+Either is smoothed over ``FACING_SMOOTH_S`` (a Gaussian on the unit forward vector):
+the raw pelvis turns with every stride (59 deg/s on average in the FORCE sample
+against 32 deg/s for the smoothed hips and shoulders), and a root frame that
+wobbles with the gait puts that wobble into every feature.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 LEFT_HIP, RIGHT_HIP, LEFT_SHOULDER, RIGHT_SHOULDER = 1, 2, 16, 17
+FACING_SMOOTH_S = 0.35
+"""Gaussian sigma (s) of the facing's smoothing: a stride lasts about a second"""
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -30,13 +36,24 @@ def facing_yaw(joints: np.ndarray, smooth_frames: float = 2.0) -> np.ndarray:
     return np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 1]))
 
 
-def orient_yaw(root_orient: np.ndarray) -> np.ndarray:
+def orient_yaw(root_orient: np.ndarray, fps: float | None = None,
+               smooth_s: float = FACING_SMOOTH_S) -> np.ndarray:
     """root_orient : (T, 3) axis-angle, the body model's global (pelvis) orientation,
-    world  ->  (T,) unwrapped yaw of the pelvis' forward (+z) axis on the floor."""
+    world  ->  (T,) unwrapped yaw of the pelvis' forward (+z) axis on the floor,
+    smoothed over ``smooth_s`` seconds when ``fps`` is given (0: raw)."""
     from core.rotations import axis_angle_to_matrix
 
-    fwd = axis_angle_to_matrix(np.asarray(root_orient, dtype=np.float64))[:, :, 2]
-    return np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 2]))
+    fwd = axis_angle_to_matrix(np.asarray(root_orient, dtype=np.float64))[:, :, 2][:, [0, 2]]
+    fwd = fwd / np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-9)
+    if fps and smooth_s > 0 and len(fwd) > 1:
+        fwd = gaussian_filter1d(fwd, smooth_s * fps, axis=0, mode="nearest")
+    return np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 1]))
+
+
+def turn_rate(yaw: np.ndarray, fps: float) -> float:
+    """Mean absolute turning speed (deg/s) of a facing (T,) radians."""
+    return float(np.degrees(np.abs(np.diff(np.unwrap(yaw))).mean() * fps)) if len(yaw) > 1 \
+        else 0.0
 
 
 def root_origin(joints: np.ndarray) -> np.ndarray:

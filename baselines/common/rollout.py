@@ -33,9 +33,20 @@ import numpy as np
 import torch
 
 from baselines.common.checkpoint import Bundle
-from baselines.common.data import MODEL_FPS, geometry_for, interp, nearest, resample_times
+from baselines.common.data import (
+    MODEL_FPS,
+    geometry_for,
+    goal_of,
+    interp,
+    interp_rotations,
+    joint_rotations,
+    nearest,
+    resample_times,
+)
 from baselines.common.features import (
     FUTURE,
+    GOALS,
+    OFFSETS,
     Tracks,
     build_inputs,
     has_contacts,
@@ -49,7 +60,12 @@ from baselines.common.phase import windows_for
 from benchmark.controller import Episode, Step
 from benchmark.data import Dataset
 from benchmark.physics import GATE, can_move_now, driving_force
-from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from core.rotations import (
+    axis_angle_to_matrix,
+    matrix_to_axis_angle,
+    matrix_to_rot6d,
+    rot6d_to_matrix,
+)
 
 TOUCH_M = 0.15
 """a wrist this close to the object's surface can move it (the palm lies ~8 cm on)"""
@@ -62,9 +78,16 @@ FALL_M_S = 2.0
 INPUT_CLIP = 5.0
 CONTROL_BLEND = 0.5
 """online: share of the planned path in each root update (NSM's trajectory blending)"""
+ARRIVE_M = 0.6
+"""online: within this distance of the stopping point the planned path takes over the
+root entirely (blend 1), so the character stops where the planner says instead of
+walking on with its own momentum"""
 IDLE, WALK, CARRY, PUSH, PULL = range(5)
 DEFAULT_SPEEDS = {WALK: 0.5, CARRY: 0.3, PUSH: 0.5, PULL: 0.5}
 """m/s, where a checkpoint does not record its data's median speed per action"""
+APPROACH_SPEED_CAP = 1.4
+"""m/s: the approach walks at the data's brisk (90th percentile) walking speed, at most
+this (a normal adult walk)"""
 ACTION_INDEX = {"carry": CARRY, "push": PUSH, "pull": PULL}
 
 
@@ -79,8 +102,11 @@ class _Episode:
     field: object
     rng: np.random.Generator
     ctrl: dict | None = None
+    goal: np.ndarray | None = None
     contact_points: np.ndarray | None = None
     mode: str = "approach"
+    remaining: float = np.inf
+    """online: distance (m) left to the approach's stopping point"""
     interact_yaw: float = 0.0
     interact_t: int = 0
 
@@ -111,6 +137,16 @@ class Rollout:
         # the planner commands the root speeds the training data shows per action
         speeds = {int(k): v for k, v in bundle.info.get("speeds", {}).items()}
         self.speed = {a: speeds.get(a, d) for a, d in DEFAULT_SPEEDS.items()}
+        brisk = bundle.info.get("speeds_p90", {}).get(str(WALK), self.speed[WALK])
+        self.approach_speed = float(min(max(brisk, self.speed[WALK]), APPROACH_SPEED_CAP))
+        # submitted body-model poses: the mean shape of the data's body model; its pelvis
+        # rests at ``pelvis_rest`` (trans = pelvis - pelvis_rest)
+        model_id = bundle.info.get("body_model") or _first_model(dataset)
+        self.model = dataset.body_model(model_id, "neutral") if model_id else None
+        if self.model is not None:
+            _, rest_j = self.model.shaped(np.zeros((1, self.model.num_betas)))
+            self.pelvis_rest = np.asarray(rest_j)[0, 0]
+        self._windows: np.ndarray | None = None
 
     # ------------------------------------------------------------------ network
     @torch.no_grad()
@@ -125,11 +161,27 @@ class Rollout:
         elif self.spec.family == "cvae":
             z = np.stack([e.rng.standard_normal(net.latent) for e in eps]).astype(np.float32)
             yn = net.decode(xn, torch.from_numpy(z))
-        else:
+        else:  # the whole denoised window: (B, window, n_out)
             d = net.window * net.n_out
             noise = np.stack([e.rng.standard_normal(d) for e in eps]).astype(np.float32)
-            yn = net.sample(xn, torch.from_numpy(noise), self.spec.sample_steps)[:, :net.n_out]
+            yn = net.sample(xn, torch.from_numpy(noise), self.spec.sample_steps).reshape(
+                len(x), net.window, net.n_out)
         return self.b.y_stats.denorm(yn.numpy()).astype(np.float64)
+
+    def _step_outputs(self, x: np.ndarray, act: np.ndarray, eps: list[_Episode], t: int,
+                      n_eps: int) -> np.ndarray:
+        """The network's outputs for step t of the episodes ``act`` (N, Dout). InterDiff
+        denoises a window of future outputs every ``window_stride`` steps and plays it
+        out in between (its interaction correction still runs every step)."""
+        if self.spec.family != "diffusion":
+            return self.predict(x, [eps[i] for i in act])
+        stride = max(1, self.spec.window // 2)
+        k = t % stride
+        if k == 0 or self._windows is None:
+            if self._windows is None:
+                self._windows = np.zeros((n_eps, self.spec.window, self.lout.size))
+            self._windows[act] = self.predict(x, [eps[i] for i in act])
+        return self._windows[act, k]
 
     # ------------------------------------------------------------------ set-up
     def _episode(self, ep: Episode) -> _Episode:
@@ -139,8 +191,11 @@ class Rollout:
         if ep.protocol == "online":
             tr = ep.trial
             hands = {"both": (0, 1), "left": (0,), "right": (1,)}[tr.hands]
+            goal = np.zeros(len(GOALS))
+            goal[GOALS.index(tr.action)] = 1.0
             return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
-                            0.5 * max(ext[0], ext[2]), self.ds.distance_field(ep.object), rng)
+                            0.5 * max(ext[0], ext[2]), self.ds.distance_field(ep.object), rng,
+                            goal=goal)
         times = resample_times(ep.frames, ep.fps)
         c = ep.control
         ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
@@ -148,11 +203,11 @@ class Rollout:
         ctrl["obj_rot"] = nearest(axis_angle_to_matrix(np.asarray(c["obj_rot"], np.float64)),
                                   ep.fps, times)
         ctrl["contacts"] = nearest(np.asarray(c["contacts"], np.float64), ep.fps, times)
-        ctrl["yaw"] = interp(orient_yaw(c["root_orient"]), ep.fps, times)
-        act = np.asarray(c["actions"])[:, 2:].sum(axis=0)
-        action = ("carry", "push", "pull")[int(np.argmax(act))]
+        ctrl["yaw"] = interp(orient_yaw(c["root_orient"], ep.fps), ep.fps, times)
+        goal = goal_of(c["actions"])
+        action = GOALS[int(np.argmax(goal))]
         return _Episode(ep, len(times), (0, 1), action, 0.5 * ext[1], 0.5 * max(ext[0], ext[2]),
-                        self.ds.distance_field(ep.object), rng, ctrl)
+                        self.ds.distance_field(ep.object), rng, ctrl, goal)
 
     def _tracks(self, eps: list[_Episode]) -> tuple[Tracks, np.ndarray, np.ndarray]:
         n = len(eps)
@@ -164,7 +219,9 @@ class Rollout:
                     obj_trans=np.zeros((n, t, 3)), obj_rot=np.tile(np.eye(3), (n, t, 1, 1)),
                     length=np.array([e.frames for e in eps]), fps=np.full(n, MODEL_FPS),
                     geometry=[geometry_for(self.ds, e.ep.object) for e in eps],
+                    rotations=np.zeros((n, t, 22, 6)), goal=np.stack([e.goal for e in eps]),
                     velocity=np.zeros((n, t, 22, 3)))
+        self._windows = None
         sub_trans, sub_rot = np.zeros((n, t, 3)), np.tile(np.eye(3), (n, t, 1, 1))
         still = windows_for(np.repeat(self.b.rest_pose[None], 61, 0), np.zeros((61, 3)),
                             np.zeros(61), MODEL_FPS, np.array([30]))
@@ -179,6 +236,8 @@ class Rollout:
                 org[:, 1] = 0.0
                 tr.origin[i, :e.frames] = org
                 tr.joints[i, 0] = j0
+                tr.rotations[i, 0] = joint_rotations(
+                    np.asarray(e.ep.init_poses, np.float64)[None])[0]
                 tr.yaw[i, :e.frames] = c["yaw"]
                 for k in ("actions", "obj_trans", "obj_rot", "contacts", "resistance"):
                     getattr(tr, k)[i, :e.frames] = c[k]
@@ -191,6 +250,7 @@ class Rollout:
                 start[1] = 0.0
                 tr.origin[i, :] = start
                 tr.joints[i, 0] = from_root(self.b.rest_pose[None], start[None], np.zeros(1))[0]
+                tr.rotations[i, 0] = self.b.rest_rotations  # root frame of yaw 0 = world
                 tr.actions[i, :, IDLE] = 1.0
                 pos = np.array(trial.object_position, np.float64)
                 pos[1] = e.rest_h
@@ -202,12 +262,15 @@ class Rollout:
 
     # ------------------------------------------------------------------ planner
     def _plan(self, tr: Tracks, i: int, e: _Episode, t: int) -> None:
-        """Online task planner: trajectory and action channels at t and t+5k."""
+        """Online task planner: trajectory and action channels at t and t+5k, and where
+        the object is to go there (the object window: it stays put until the person
+        has it, then goes with the planned root)."""
         o, yaw = tr.origin[i, t], tr.yaw[i, t]
         obj = tr.obj_trans[i, t]
         to_obj = (obj - o)[[0, 2]]
         dist = float(np.linalg.norm(to_obj))
-        stop = e.half + 0.45
+        stop = self._stop(e)
+        e.remaining = dist - stop
         if e.mode == "approach" and dist <= stop + 0.1:
             e.mode, e.interact_yaw, e.interact_t = "interact", float(
                 np.arctan2(to_obj[0], to_obj[1])), t
@@ -217,7 +280,7 @@ class Rollout:
             dt = k / MODEL_FPS
             if e.mode == "approach":
                 heading = np.arctan2(to_obj[0], to_obj[1])
-                step = min(self.speed[WALK] * dt, max(dist - stop, 0.0))
+                step = min(self.approach_speed * dt, max(dist - stop, 0.0))
                 d = np.array([np.sin(heading), 0.0, np.cos(heading)])
                 act = WALK if dist - stop > 0.05 else IDLE
             else:
@@ -231,8 +294,16 @@ class Rollout:
             if k > 0:
                 tr.origin[i, f] = o + step * d
                 tr.yaw[i, f] = yaw + np.angle(np.exp(1j * (heading - yaw)))
+                goes = e.mode == "interact" and (e.action != "carry" or lift > 0)
+                tr.obj_trans[i, f] = obj + (step * d if goes else 0.0)
+                tr.obj_rot[i, f] = tr.obj_rot[i, t]
             tr.actions[i, f] = 0.0
             tr.actions[i, f, act] = 1.0
+
+    @staticmethod
+    def _stop(e: _Episode) -> float:
+        """Where the approach stops: the pelvis this far (m) from the object's centre."""
+        return e.half + 0.45
 
     # ------------------------------------------------------------------ contacts
     def _contact_targets(self, tr: Tracks, i: int, e: _Episode, t1: int,
@@ -303,7 +374,7 @@ class Rollout:
                 if online[i]:
                     self._plan(tr, i, eps[i], t)
             x = build_inputs(tr, act, np.full(len(act), t), self.spec.physics, self.lin)
-            y = self.predict(x, [eps[i] for i in act])
+            y = self._step_outputs(x, act, eps, t, len(eps))
             t1 = t + 1
             y0 = tr.yaw[act, t]
             root = y[:, lo["root"]] / MODEL_FPS
@@ -319,8 +390,11 @@ class Rollout:
                     k = max(ahead - t, 1)
                     plan_step = (tr.origin[i, ahead] - tr.origin[i, t]) / k
                     plan_turn = (tr.yaw[i, ahead] - y0[n]) / k
-                    step[n] = (1 - CONTROL_BLEND) * step[n] + CONTROL_BLEND * plan_step
-                    y1[n] = y0[n] + (1 - CONTROL_BLEND) * root[n, 2] + CONTROL_BLEND * plan_turn
+                    e = eps[i]
+                    blend = 1.0 if e.mode == "approach" and e.remaining < ARRIVE_M \
+                        else CONTROL_BLEND
+                    step[n] = (1 - blend) * step[n] + blend * plan_step
+                    y1[n] = y0[n] + (1 - blend) * root[n, 2] + blend * plan_turn
                     tr.origin[i, t1] = tr.origin[i, t] + step[n]
                 tr.yaw[i, t1] = y1[n]
             o1 = tr.origin[act, t1]
@@ -333,6 +407,9 @@ class Rollout:
             by_vel = tr.joints[act, t] + vel_world / MODEL_FPS
             tr.velocity[act, t1] = vel_world  # the next input's velocity (as NSM feeds back)
             joints = 0.5 * (by_pos + by_vel)
+            rot = rot6d_to_matrix(y[:, lo["rotations"]].reshape(-1, 22, 6))
+            rot[:, 0] = np.einsum("nij,njk->nik", r1, rot[:, 0])  # pelvis: root frame -> world
+            tr.rotations[act, t1] = matrix_to_rot6d(rot)
             tr.phase[act, t1] = y[:, lo["phase"]]
             if has_force(self.spec.physics):
                 f = y[:, lo["force"]].reshape(-1, 1 + len(FUTURE), 3)
@@ -400,15 +477,38 @@ class Rollout:
             tr.obj_trans[i, t1], tr.obj_rot[i, t1] = new, cur_r
 
     def _output(self, tr, sub_trans, sub_rot, i, e: _Episode) -> dict[str, np.ndarray]:
+        """Per episode: joints (T, 22, 3) m world; poses (T, 66) axis-angle (the 22 body
+        joints' predicted rotations) with trans (T, 3) m and betas (the model's mean
+        shape) so the benchmark can pose the body mesh; obj_trans (T, 3), obj_rot (T, 3)."""
         n = e.frames
         joints, obj_t = tr.joints[i, :n], sub_trans[i, :n]
         obj_r = matrix_to_axis_angle(sub_rot[i, :n])
+        rot6d = tr.rotations[i, :n]
         if e.ctrl is not None:  # back to the sequence's own frame times
             times = np.arange(e.ep.frames) / e.ep.fps
             joints = interp(joints, MODEL_FPS, times)
             obj_t = interp(obj_t, MODEL_FPS, times)
             obj_r = nearest(obj_r, MODEL_FPS, times)
-        return {"joints": joints, "obj_trans": obj_t, "obj_rot": obj_r}
+            rot6d = interp_rotations(rot6d, MODEL_FPS, times)
+        out = {"joints": joints, "obj_trans": obj_t, "obj_rot": obj_r}
+        if self.model is not None:
+            out["poses"] = matrix_to_axis_angle(rot6d_to_matrix(rot6d)).reshape(len(rot6d), -1)
+            out["trans"] = joints[:, 0] - self.pelvis_rest
+            if self.model.num_betas:
+                out["betas"] = np.zeros(self.model.num_betas)
+        return out
+
+
+def _first_model(dataset: Dataset) -> str | None:
+    """The body model id of the dataset's first sequence (of any split), or None."""
+    for split in ("test", "train"):
+        try:
+            names = dataset.split(split)
+        except Exception:  # noqa: BLE001 (no splits: no model to pose)
+            names = []
+        if names:
+            return str(dataset.sequence(names[0])["body_model"])
+    return None
 
 
 def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], protocol: str,

@@ -4,6 +4,13 @@ One trainer for every method: the phase autoencoder first (its phases become an
 input), then the motion network (Adam, cosine learning rate 1e-4 -> 5e-6, batch
 32), and FORCE's contact network where the method has one. Deterministic for a
 seed on a given machine and thread count.
+
+The motion network's length of training is either a number of passes
+(``epochs``) or a budget of training frames (``budget_frames``, the same for every
+method so that a comparison is fair: a SAMP clip of 8 frames counts 8). The loss
+is recorded ``curve_points`` times, on the training batches since the last point
+and on a fixed sample of the validation split (``val_split``) with the same
+objective, so the learning curve shows whether a method has converged.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from baselines.common.features import (
     build_outputs,
     input_layout,
     output_layout,
+    root_rotations,
 )
 from baselines.common.frames import to_root
 from baselines.common.phase import PeriodicAutoencoder, windows_for
@@ -42,6 +50,7 @@ from benchmark.scoring import capacity_from
 from core.config import option
 from core.errors import ConfigError
 from core.provenance import code_version
+from core.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 CNET_KL = 0.1
 
@@ -58,6 +67,13 @@ class TrainConfig:
     pae_epochs: int = option(8, "passes of the phase autoencoder")
     pae_lr: float = option(1e-3, "learning rate of the phase autoencoder")
     samples_per_epoch: int = option(0, "cap on samples per pass (0: all), for small runs")
+    budget_frames: int = option(0, "training frames of the motion network (0: ``epochs`` "
+                                "passes); overrides epochs")
+    val_split: str = option("val", "split for the validation loss ('' or a missing split: "
+                            "none)")
+    val_samples: int = option(2048, "validation samples the loss is measured on")
+    curve_points: int = option(20, "points of the recorded learning curve")
+    device: str = option("cpu", "torch device: cpu | cuda (a GPU where one exists)")
     threads: int = option(0, "torch CPU threads (0: torch's default)", affects_output=False)
 
 
@@ -160,23 +176,54 @@ def _epoch_samples(n: int, cfg: TrainConfig) -> int:
     return min(n, cfg.samples_per_epoch) if cfg.samples_per_epoch else n
 
 
-def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
-                 ep: np.ndarray, t: np.ndarray, cfg: TrainConfig, stats: tuple[Stats, Stats],
-                 progress: bool = False) -> list[float]:
-    """Train the motion network on normalised samples x (N, Din), y (N, Dout); ``stats``
-    are their (input, output) normalisation statistics."""
-    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    clip = spec.scheduled_clip if spec.family == "cvae" else (
+def clip_length(spec: MethodSpec) -> int:
+    """Consecutive frames one training sample spans: SAMP's scheduled-sampling clip,
+    InterDiff's window, 1 otherwise."""
+    return spec.scheduled_clip if spec.family == "cvae" else (
         spec.window if spec.family == "diffusion" else 1)
-    # windows of consecutive samples of one sequence (SAMP's clips, InterDiff's windows)
+
+
+def clip_starts(ep: np.ndarray, t: np.ndarray, clip: int) -> np.ndarray:
+    """Indices of samples that start ``clip`` consecutive samples of one sequence."""
     nxt = np.r_[ep[1:] == ep[:-1], False] & np.r_[t[1:] == t[:-1] + 1, False]
     ok = np.ones(len(ep), bool)
     for k in range(clip - 1):
         ok &= np.r_[nxt[k:], np.zeros(k, bool)]
-    starts = np.flatnonzero(ok)
+    return np.flatnonzero(ok)
+
+
+def motion_loss(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
+                idx: torch.Tensor, gen: torch.Generator, p: float = 0.0,
+                convert: _ScheduledStats | None = None) -> torch.Tensor:
+    """The training objective on the samples ``idx`` (starts of clips): MSE for the
+    mixtures of experts, SAMP's scheduled-sampling VAE loss (own predictions fed back
+    with probability ``p``), InterDiff's denoising loss over its window."""
+    clip = clip_length(spec)
+    if spec.family == "moe":
+        return ((net(x[idx]) - y[idx]) ** 2).mean()
+    if spec.family == "cvae":
+        lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+        return _scheduled_cvae(net, x, y, idx, clip, p, convert, lin["pose"], lout["pose"],
+                               lin["rotations"], lout["rotations"], lin["phase"],
+                               lout["phase"], gen)
+    win = torch.cat([y[idx + k] for k in range(clip)], dim=1)
+    tt = torch.randint(0, net.steps, (len(idx),), generator=gen).to(x.device)
+    noise = torch.randn(win.shape, generator=gen).to(x.device)
+    return net.loss(x[idx], win, tt, noise)
+
+
+def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
+                 ep: np.ndarray, t: np.ndarray, cfg: TrainConfig, stats: tuple[Stats, Stats],
+                 progress: bool = False, val: tuple | None = None) -> dict[str, list]:
+    """Train the motion network on normalised samples x (N, Din), y (N, Dout); ``stats``
+    are their (input, output) normalisation statistics; ``val`` optional
+    (x, y, ep, t) of the validation split. Returns the learning curve: ``step``,
+    ``frames`` seen, ``train`` and ``val`` loss at each of ``cfg.curve_points``."""
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    clip = clip_length(spec)
+    starts = clip_starts(ep, t, clip)
     if len(starts) < cfg.batch_size:
         raise ConfigError(f"{len(starts)} training samples: too few for batch size "
                           f"{cfg.batch_size}")
@@ -184,55 +231,77 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
     per_epoch = len(starts) // clip if spec.family == "cvae" else len(starts)
     if cfg.samples_per_epoch:
         per_epoch = min(per_epoch, cfg.samples_per_epoch)
-    total = cfg.epochs * max(1, per_epoch // cfg.batch_size)
+    steps_per_epoch = max(1, per_epoch // cfg.batch_size)
+    frames_per_step = cfg.batch_size * (clip if spec.family == "cvae" else 1)
+    total = max(1, cfg.budget_frames // frames_per_step) if cfg.budget_frames else \
+        cfg.epochs * steps_per_epoch
+    n_epochs = -(-total // steps_per_epoch)
+    marks = set(np.unique(np.linspace(1, total, max(1, cfg.curve_points)).round().astype(int)))
+    val_idx = None
+    if val is not None:
+        vx, vy, vep, vt = val
+        vs = clip_starts(vep, vt, clip)
+        if len(vs):
+            pick = np.random.default_rng(cfg.seed + 7).permutation(vs)[:cfg.val_samples]
+            val_idx = torch.from_numpy(np.sort(pick))
     bar = _Progress(total, spec.name, progress)
-    history, step = [], 0
-    pose_in, pose_out = lin["pose"], lout["pose"]
-    ph_in, ph_out = lin["phase"], lout["phase"]
+    curve: dict[str, list] = {"step": [], "frames": [], "train": [], "val": []}
     convert = _ScheduledStats(*stats)
-    for epoch in range(cfg.epochs):
+    step, recent = 0, []
+    for epoch in range(n_epochs):
         net.train()
-        losses = []
         for idx in _batches(rng, len(ep), cfg, starts, per_epoch):
+            if step >= total:
+                break
             for g in opt.param_groups:
                 g["lr"] = _cosine(step, total, cfg.lr, cfg.lr_min)
-            if spec.family == "moe":
-                loss = ((net(x[idx]) - y[idx]) ** 2).mean()
-            elif spec.family == "cvae":
-                p = spec.scheduled_max * min(1.0, epoch / max(1, cfg.epochs - 1) * 1.5)
-                loss = _scheduled_cvae(net, x, y, idx, clip, p, convert, pose_in, pose_out,
-                                       ph_in, ph_out, gen)
-            else:
-                win = torch.cat([y[idx + k] for k in range(clip)], dim=1)
-                tt = torch.randint(0, net.steps, (len(idx),), generator=gen)
-                noise = torch.randn(win.shape, generator=gen)
-                loss = net.loss(x[idx], win, tt, noise)
-            losses.append(_step(opt, loss, bar))
+            p = spec.scheduled_max * min(1.0, step / max(1, total - 1) * 1.5)
+            loss = motion_loss(spec, net, x, y, torch.from_numpy(idx).to(x.device), gen, p,
+                               convert)
+            recent.append(_step(opt, loss, bar))
             step += 1
-        history.append(float(np.mean(losses)))
+            if step in marks:
+                curve["step"].append(step)
+                curve["frames"].append(step * frames_per_step)
+                curve["train"].append(float(np.mean(recent)))
+                recent = []
+                curve["val"].append(None if val_idx is None else _val_loss(
+                    spec, net, vx, vy, val_idx, cfg.seed, p, convert))
+                net.train()
     bar.close()
     net.eval()
-    return history
+    return curve
 
 
-def _scheduled_cvae(net, x, y, idx, clip, p, stats, pose_in, pose_out, ph_in, ph_out, gen):
-    """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's pose
-    and phase are the network's own prediction instead of the ground truth. Inputs and
-    outputs share the pose / phase definitions, so the prediction drops in; the
+@torch.no_grad()
+def _val_loss(spec, net, vx, vy, idx, seed, p, convert) -> float:
+    """The training objective on the validation sample, with fixed noise."""
+    net.eval()
+    gen = torch.Generator().manual_seed(seed + 11)
+    losses = [motion_loss(spec, net, vx, vy, idx[s:s + 512].to(vx.device), gen, p, convert
+                          ).item() for s in range(0, len(idx), 512)]
+    return float(np.mean(losses))
+
+
+def _scheduled_cvae(net, x, y, idx, clip, p, stats, pose_in, pose_out, rot_in, rot_out,
+                    ph_in, ph_out, gen):
+    """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's pose,
+    rotations and phase are the network's own prediction instead of the ground truth.
+    Inputs and outputs share their definitions, so the prediction drops in; the
     normalisation statistics convert (see ``_ScheduledStats``)."""
     cur = x[idx]
     loss = 0.0
     for k in range(clip):
-        noise = torch.randn((len(idx), net.latent), generator=gen)
+        noise = torch.randn((len(idx), net.latent), generator=gen).to(x.device)
         pred, mu, logvar = net(cur, y[idx + k], noise)
         loss = loss + ((pred - y[idx + k]) ** 2).mean() + 0.1 * kl_normal(mu, logvar)
         if k == clip - 1:
             break
         nxt = x[idx + k + 1].clone()
-        use = (torch.rand((len(idx), 1), generator=gen) < p).float()
-        own = stats.convert(pred, pose_in, pose_out, ph_in, ph_out)
-        nxt[:, pose_in] = use * own[0] + (1 - use) * nxt[:, pose_in]
-        nxt[:, ph_in] = use * own[1] + (1 - use) * nxt[:, ph_in]
+        use = (torch.rand((len(idx), 1), generator=gen) < p).float().to(x.device)
+        for sl_in, sl_out in ((pose_in, pose_out), (rot_in, rot_out), (ph_in, ph_out)):
+            own = stats.convert(pred, sl_in, sl_out)
+            nxt[:, sl_in] = use * own + (1 - use) * nxt[:, sl_in]
         cur = nxt
     return loss / clip
 
@@ -243,13 +312,12 @@ class _ScheduledStats:
     def __init__(self, xs: Stats, ys: Stats):
         self.xs, self.ys = xs, ys
 
-    def convert(self, pred, pose_in, pose_out, ph_in, ph_out):
-        def conv(sl_in, sl_out):
-            raw = pred[:, sl_out] * torch.from_numpy(self.ys.std[sl_out]) + \
-                torch.from_numpy(self.ys.mean[sl_out])
-            return (raw - torch.from_numpy(self.xs.mean[sl_in])) / torch.from_numpy(
-                self.xs.std[sl_in])
-        return conv(pose_in, pose_out), conv(ph_in, ph_out)
+    def convert(self, pred, sl_in, sl_out):
+        dev = pred.device
+        raw = pred[:, sl_out] * torch.from_numpy(self.ys.std[sl_out]).to(dev) + \
+            torch.from_numpy(self.ys.mean[sl_out]).to(dev)
+        return (raw - torch.from_numpy(self.xs.mean[sl_in]).to(dev)) / torch.from_numpy(
+            self.xs.divisor[sl_in]).to(dev)
 
 
 def cnet_samples(tracks: Tracks, arrays: list[dict], ep: np.ndarray, t: np.ndarray
@@ -305,10 +373,63 @@ def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool 
     return net.eval(), stats, history
 
 
+def features(tracks: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
+             chunk: int = 16384) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs and targets of the samples (ep, t), built in chunks (the geometry
+    sensor's intermediates are 12 kB a sample): ((N, Din), (N, Dout)) float32."""
+    lin, lout = input_layout(physics), output_layout(physics)
+    xa = np.empty((len(ep), lin.size), np.float32)
+    ya = np.empty((len(ep), lout.size), np.float32)
+    for s in range(0, len(ep), chunk):
+        sl = slice(s, s + chunk)
+        xa[sl] = build_inputs(tracks, ep[sl], t[sl], physics, lin)
+        ya[sl] = build_outputs(tracks, ep[sl], t[sl], physics, lout)
+    return xa, ya
+
+
+def _validation(dataset: Dataset, cfg: TrainConfig, spec: MethodSpec, pae, xs: Stats,
+                ys: Stats, device):
+    """Normalised (x, y, ep, t) of the validation split, or None without one."""
+    from core.errors import SchemaError
+
+    try:
+        if not cfg.val_split or not dataset.split(cfg.val_split):
+            return None
+    except SchemaError:  # a dataset without that split
+        return None
+    _, _, vtr = training_tracks(dataset, cfg.val_split)
+    fill_phases(pae, vtr)
+    vep, vt = sample_index(vtr)
+    vx, vy = features(vtr, vep, vt, spec.physics)
+    return (torch.from_numpy(xs.norm(vx).astype(np.float32)).to(device),
+            torch.from_numpy(ys.norm(vy).astype(np.float32)).to(device), vep, vt)
+
+
+def resolve_device(name: str) -> torch.device:
+    """A torch device by name; ``cuda`` without a GPU is a clear error."""
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r}: no CUDA GPU is available to torch here "
+                          "(torch.cuda.is_available() is False); use --train-device cpu")
+    try:
+        return torch.device(name)
+    except RuntimeError as exc:
+        raise ConfigError(f"device {name!r}: {exc}") from None
+
+
+def rest_rotations(tracks: Tracks) -> np.ndarray:
+    """(22, 6) the mean first-frame joint rotations, the pelvis in its root frame."""
+    first = root_rotations(tracks.rotations[:, 0], tracks.yaw[:, 0]).reshape(-1, 22, 6)
+    return matrix_to_rot6d(rot6d_to_matrix(first.mean(axis=0)))
+
+
 def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
-          cfg: TrainConfig | None = None, progress: bool = False) -> Bundle:
-    """Train ``spec`` on ``dataset``'s ``split``; returns the trained Bundle."""
+          cfg: TrainConfig | None = None, progress: bool = False,
+          pae: PeriodicAutoencoder | None = None) -> Bundle:
+    """Train ``spec`` on ``dataset``'s ``split``; returns the trained Bundle. ``pae``: a
+    phase autoencoder already trained on this split with ``cfg``'s settings (methods
+    share it: it does not depend on the method), else one is trained."""
     cfg = cfg or TrainConfig()
+    device = resolve_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -317,44 +438,79 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     for a, s in zip(arrays, seqs, strict=True):
         a["contact_points"] = nearest(np.asarray(s["contact_points"], np.float64), s.fps,
                                       resample_times(s.frames, s.fps))
-    pae, pae_hist = train_pae(tracks, cfg, progress)
+    pae_hist = []
+    if pae is None:
+        pae, pae_hist = train_pae(tracks, cfg, progress)
     fill_phases(pae, tracks)
     ep, t = sample_index(tracks)
-    xa = build_inputs(tracks, ep, t, spec.physics)
-    ya = build_outputs(tracks, ep, t, spec.physics)
+    xa, ya = features(tracks, ep, t, spec.physics)
     xs, ys = Stats.of(xa), Stats.of(ya)
-    x = torch.from_numpy(xs.norm(xa).astype(np.float32))
-    y = torch.from_numpy(ys.norm(ya).astype(np.float32))
+    x = torch.from_numpy(xs.norm(xa).astype(np.float32)).to(device)
+    y = torch.from_numpy(ys.norm(ya).astype(np.float32)).to(device)
     del xa, ya
+    val = _validation(dataset, cfg, spec, pae, xs, ys, device)
     torch.manual_seed(cfg.seed)
-    net = build_motion_net(spec)
-    hist = train_motion(spec, net, x, y, ep, t, cfg, (xs, ys), progress)
+    net = build_motion_net(spec).to(device)
+    t0 = time.perf_counter()
+    curve = train_motion(spec, net, x, y, ep, t, cfg, (xs, ys), progress, val)
+    motion_s = time.perf_counter() - t0
+    net = net.cpu()
+    del x, y, val
     cnet, cstats, chist = None, {}, []
     if spec.contacts:
         cnet, cstats, chist = train_cnet(cnet_samples(tracks, arrays, ep, t), cfg, progress)
     first = np.stack([to_root(tracks.joints[b, :1], tracks.origin[b, :1], tracks.yaw[b, :1])[0]
                       for b in range(len(seqs))]).mean(axis=0)
     info = {"train": asdict(cfg), "data": str(dataset.root), "split": split,
-            "speeds": action_speeds(tracks),
+            "speeds": action_speeds(tracks), "speeds_p90": action_speeds(tracks, q=90),
+            "body_model": str(seqs[0]["body_model"]),
             "data_hash": data_hash(dataset, split), "code_version": code_version(),
             "sequences": len(seqs), "samples": len(ep), "model_fps": MODEL_FPS,
-            "loss": hist, "pae_loss": pae_hist, "cnet_loss": chist,
+            "loss": curve["train"], "curve": curve, "pae_loss": pae_hist, "cnet_loss": chist,
+            "frames_per_s": round(curve["frames"][-1] / max(motion_s, 1e-9), 1)
+            if curve["frames"] else 0.0, "device": str(device),
             "seconds": round(time.perf_counter() - start, 1)}
-    return Bundle(spec, net, pae, xs, ys, first, capacity_from(dataset, split), cnet, cstats,
-                  info).eval()
+    return Bundle(spec, net, pae, xs, ys, first, capacity_from(dataset, split),
+                  rest_rotations(tracks), cnet, cstats, info).eval()
 
 
-def action_speeds(tracks: Tracks, min_frames: int = 30) -> dict[str, float]:
-    """Median root speed (m/s) per dominant action channel (index as a string) over the
-    data's frames, for channels with at least ``min_frames`` frames."""
+def action_speeds(tracks: Tracks, min_frames: int = 30, q: float = 50) -> dict[str, float]:
+    """The ``q``-th percentile (50: median) of the root speed (m/s) per dominant action
+    channel (index as a string) over the data's frames, for channels with at least
+    ``min_frames`` frames."""
     speed, act = [], []
     for b, n in enumerate(tracks.length):
         speed.append(np.linalg.norm(np.diff(tracks.origin[b, :n], axis=0), axis=1)
                      * tracks.fps[b])
         act.append(tracks.actions[b, :n - 1].argmax(axis=1))
     speed, act = np.concatenate(speed), np.concatenate(act)
-    return {str(a): round(float(np.median(speed[act == a])), 3)
+    return {str(a): round(float(np.percentile(speed[act == a], q)), 3)
             for a in range(tracks.actions.shape[-1]) if (act == a).sum() >= min_frames}
+
+
+def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress: bool = False
+               ) -> PeriodicAutoencoder:
+    """The phase autoencoder of ``split`` for ``cfg``'s settings, trained once and kept
+    in ``folder`` (keyed by the split's data hash, the settings and the code version)."""
+    import hashlib
+    import json
+    from pathlib import Path
+
+    from core.atomic_io import atomic_path
+
+    key = hashlib.sha256(json.dumps([data_hash(dataset, split), cfg.pae_epochs, cfg.pae_lr,
+                                     cfg.seed, code_version()]).encode()).hexdigest()[:16]
+    path = Path(folder) / f"pae-{key}.pt"
+    pae = PeriodicAutoencoder()
+    if path.exists():
+        pae.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        return pae.eval()
+    torch.manual_seed(cfg.seed)
+    _, _, tracks = training_tracks(dataset, split)
+    pae, _ = train_pae(tracks, cfg, progress)
+    with atomic_path(path) as tmp:
+        torch.save(pae.state_dict(), tmp)
+    return pae
 
 
 def train_and_save(spec: MethodSpec, dataset: Dataset, out, split: str = "train",

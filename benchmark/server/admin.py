@@ -111,6 +111,8 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
         doc = json.loads(results.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ConfigError(f"{results}: not a readable results file ({exc})") from exc
+    if isinstance(doc, dict) and isinstance(doc.get("methods"), dict):
+        doc = doc["methods"]  # forcekit baselines' results: settings and findings beside
     added = 0
     with db.write() as s:
         p = s.scalar(select(Phase).where(Phase.name == phase))

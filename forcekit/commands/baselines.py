@@ -9,7 +9,7 @@ from pathlib import Path
 
 from baselines.common.trainer import TrainConfig
 from baselines.methods import METHODS
-from benchmark import registry
+from baselines.stage import BaselinesConfig
 from core.atomic_io import atomic_save_npz, atomic_write_json, atomic_write_text
 from core.config import option
 from forcekit.cli import Command
@@ -119,105 +119,144 @@ def run_online(cfg: OnlineConfig) -> int:
     return 0
 
 
-@dataclass
-class BaselinesConfig:
-    """Configuration of ``forcekit baselines``."""
-
-    data: Path = option(help="processed dataset folder with splits.json")
-    out: Path = option(Path("baselines_out"), "checkpoints, submissions and reports")
-    results: Path | None = option(None, "also write results.json and RESULTS.md here "
-                                  "(default: in --out)")
-    methods: list[str] = option(default_factory=lambda: list(METHODS),
-                                help="methods to train and score")
-    train: TrainConfig = option(default_factory=lambda: TrainConfig(epochs=4),
-                                help="training (small by default)")
-    seed: int = option(0, "seed of the sampling noise at run time")
-    progress: bool = option(True, "show progress bars", affects_output=False)
-
-
-OFFLINE_KEYS = registry.keys("offline")
-ONLINE_KEYS = registry.keys("online")
+CLAIMS = (("offline", "mpjpe_cm"), ("offline", "non_collision_pct"),
+          ("offline", "foot_slide_cm"), ("online", "success_rate_pct"),
+          ("online", "execution_time_s"))
+"""The paper's orderings checked: FORCE better than each baseline on these."""
+BASELINE_NAMES = ("nsm", "samp", "interdiff")
 
 
 def run_baselines(cfg: BaselinesConfig) -> int:
-    from baselines.common.trainer import train_and_save
-    from baselines.methods import method
+    """Run the baselines stage (resumable), then collect every finished method's
+    scores into results.json, RESULTS.md, the report and the paper's Figure 5."""
+    from baselines.stage import BaselinesStage, read_scores
     from benchmark.data import Dataset
     from benchmark.protocols import write_trials
-    from benchmark.report import write_reports
-    from benchmark.scoring import online_trials, score
+    from benchmark.scoring import online_trials
+    from core.errors import StageError
+    from forcekit.runner import run_stage
 
+    start = time.perf_counter()
     ds = Dataset(cfg.data)
     out = Path(cfg.out)
-    trials = write_trials(online_trials(ds), out / "trials.json")
-    results, scores = {}, []
-    for name in cfg.methods:
-        spec = method(name)
-        slug = name.replace("+", "-plus")
-        ckpt = out / "checkpoints" / f"{slug}.pt"
-        t0 = time.perf_counter()
-        bundle = train_and_save(spec, ds, ckpt, "train", cfg.train, cfg.progress)
-        t_train = time.perf_counter() - t0
-        off, _ = predict_offline(PredictConfig(name, ckpt, cfg.data, out / "submissions" /
-                                               f"{slug}_offline.npz", "test", cfg.seed,
-                                               progress=cfg.progress))
-        on, _ = predict_online(OnlineConfig(name, ckpt, trials, cfg.data, out / "submissions" /
-                                            f"{slug}_online.npz", cfg.seed,
-                                            progress=cfg.progress))
-        s_off, s_on = score(off, cfg.data), score(on, cfg.data)
-        scores += [s_off, s_on]
-        results[name] = {"offline": {k: s_off.get(k) for k in OFFLINE_KEYS},
-                         "online": {k: s_on.get(k) for k in ONLINE_KEYS},
-                         "training": {"seconds": round(t_train, 1),
-                                      "samples": bundle.info["samples"],
-                                      "final_loss": bundle.info["loss"][-1],
-                                      "data_hash": bundle.info["data_hash"]}}
-        print(f"{name:<20} offline MPJPE {s_off['mpjpe_cm']:.1f} cm, foot slide "
-              f"{_num(s_off['foot_slide_cm'])} cm/step | online success "
-              f"{s_on['success_rate_pct']:.0f} %, feasibility "
-              f"{_num(s_on['force_feasibility_pct'])} % | trained in {t_train:.0f} s")
-    paths = write_reports(scores, out / "report")
+    trials = online_trials(ds)
+    trials_path = out / "trials.json"
+    if not trials_path.exists() or json.loads(trials_path.read_text()) != trials.to_json():
+        write_trials(trials, trials_path)
+    failed = {}
+    try:
+        report = run_stage(BaselinesStage(trials_path), cfg, workers=1, force=cfg.rerun,
+                           progress=cfg.progress)
+    except StageError as err:
+        report = err.report
+        failed = report.failed
+    print(report.summary())
+    scores = read_scores(out, cfg.methods)
+    for name, s in scores.items():
+        off, on = s["offline"], s["online"]
+        print(f"{name:<20} offline MPJPE {_num(off['mpjpe_cm'], 1)} cm, foot slide "
+              f"{_num(off['foot_slide_cm'], 1)} cm/step, non-collision "
+              f"{_num(off.get('non_collision_pct'), 1)} % | online success "
+              f"{_num(on['success_rate_pct'], 1)} %, diversity {_num(on.get('diversity'), 3)}"
+              f" | {s['training']['curve']['frames'][-1]:,} frames in "
+              f"{s['training']['seconds']:.0f} s")
+    if scores:
+        _write_results(cfg, ds, scores, trials, time.perf_counter() - start)
+    for name, why in sorted(failed.items()):
+        print(f"FAILED {name}: {why.splitlines()[0]}")
+    return 1 if failed else 0
+
+
+def _paired(out: Path, data: Path, a: str, b: str, protocol: str) -> dict:
+    from baselines.stage import slug
+    from benchmark.scoring import compare
+
+    sub = out / "submissions"
+    return compare(sub / f"{slug(a)}_{protocol}.npz", sub / f"{slug(b)}_{protocol}.npz",
+                   data)["metrics"]
+
+
+def _findings(cfg: BaselinesConfig, scores: dict) -> tuple[list[str], dict]:
+    """The paper's orderings, each as FORCE - baseline with its paired 95 % interval."""
+    from benchmark import registry
+
+    notes, pairs = [], {}
+    if "force" not in scores:
+        return notes, pairs
+    for b in (n for n in BASELINE_NAMES if n in scores):
+        for proto in ("offline", "online"):
+            m = _paired(Path(cfg.out), Path(cfg.data), "force", b, proto)
+            pairs[f"force-vs-{b}/{proto}"] = m
+            for p, key in CLAIMS:
+                if p != proto or m.get(key, {}).get("difference") is None:
+                    continue
+                d, ci = m[key]["difference"], m[key]["ci95"]
+                lower = registry.BY_KEY[key].direction == "lower"
+                holds = ci is not None and None not in ci and (ci[1] < 0 if lower else ci[0] > 0)
+                notes.append(f"FORCE vs {b}, {proto} {key}: difference {d:+.2f} "
+                             f"[{_num(ci and ci[0], 2)}, {_num(ci and ci[1], 2)}] — "
+                             + ("FORCE better (interval excludes 0)" if holds else
+                                "the paper's ordering does NOT hold here"))
+    div = {n: s["online"].get("diversity") for n, s in scores.items()}
+    data_div = (scores["force"]["online"].get("dataset") or {}).get("diversity")
+    if data_div is not None and div.get("force") is not None:
+        gaps = {n: abs(v - data_div) for n, v in div.items() if v is not None}
+        best = min(gaps, key=gaps.get)
+        notes.append(f"online diversity closest to the data's ({data_div:.3f} m): {best} "
+                     f"({div[best]:.3f}); FORCE {div['force']:.3f}")
+    return notes, pairs
+
+
+def _write_results(cfg: BaselinesConfig, ds, scores: dict, trials, seconds: float) -> None:
+    from baselines.plots import pearson, plot_com_resistance
+    from baselines.report import com_series, results_doc, results_markdown
+    from baselines.stage import slug
+    from benchmark.report import write_reports
+
+    out = Path(cfg.out)
+    notes, pairs = _findings(cfg, scores)
+    fig5 = None
+    if "force" in scores:
+        sub = out / "submissions"
+        series = com_series(ds, sub / f"{slug('force')}_offline.npz",
+                            sub / f"{slug('force')}_online.npz", trials.trials)
+        labelled = {"data (all sequences)": series["data"],
+                    "FORCE, test split (offline)": series["offline"],
+                    "FORCE, online trials": series["online"]}
+        fig5 = plot_com_resistance(labelled, out / "figure5_com_resistance.png")
+        for label, (r, c) in labelled.items():
+            rr = pearson(r, c)
+            notes.append(f"CoM shift against resistance, {label}: Pearson r = "
+                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises)")
+    paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
+                          out / "report")
     dest = Path(cfg.results) if cfg.results is not None else out
     settings = {"data": str(cfg.data), "train": asdict(cfg.train), "seed": cfg.seed,
-                "sequences": {s: len(ds.split(s)) for s in ("train", "test")},
-                "code_version": _code_version()}
-    atomic_write_json(dest / "results.json", results)
-    atomic_write_text(dest / "RESULTS.md", results_markdown(results, settings))
+                "sequences": {s: len(ds.split(s)) for s in ("train", "val", "test")
+                              if _has_split(ds, s)},
+                "code_version": _code_version(), "wall_seconds_this_run": round(seconds, 1)}
+    doc = {"settings": settings, "methods": results_doc(scores), "paired": pairs,
+           "findings": notes}
+    atomic_write_json(dest / "results.json", doc)
+    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes))
     print(f"results: {dest / 'results.json'}, {dest / 'RESULTS.md'}; report: "
-          f"{paths['markdown']}")
-    return 0
+          f"{paths['markdown']}" + (f"; Figure 5: {fig5}" if fig5 else ""))
 
 
-def _num(v) -> str:
-    return "–" if v is None else f"{v:.0f}"
+def _has_split(ds, name: str) -> bool:
+    from baselines.stage import split_names
+
+    return bool(split_names(ds, name))
+
+
+def _num(v, digits: int = 0) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
 
 
 def _code_version() -> str:
     from core.provenance import code_version
 
     return code_version()
-
-
-def results_markdown(results: dict, settings: dict) -> str:
-    """The offline and online tables of ``results`` (method -> scores), with settings."""
-    def fmt(v):
-        return "–" if v is None else (f"{v:.3f}" if abs(v) < 1 else f"{v:.2f}")
-
-    lines = ["# Baseline results", "",
-             "Produced by `make baselines RESULTS=baselines` (`forcekit baselines`); "
-             "every method trained from scratch on the train split and scored on the "
-             "held-out test split (offline) and the 120 online trials.", "",
-             "## Data and settings", "", "```json", json.dumps(settings, indent=2), "```", ""]
-    for proto, keys in (("offline", OFFLINE_KEYS), ("online", ONLINE_KEYS)):
-        lines += [f"## {proto.capitalize()} protocol", "",
-                  "| method | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-        for name, r in results.items():
-            lines.append(f"| {name} | " + " | ".join(fmt(r[proto][k]) for k in keys) + " |")
-        lines.append("")
-    lines += ["Mesh metrics (non-collision, penetration) are empty: the baselines predict "
-              "joints, not body-model parameters. Each metric is defined in "
-              "docs/submitting.md (benchmark/registry.py).", ""]
-    return "\n".join(lines)
 
 
 COMMANDS = [

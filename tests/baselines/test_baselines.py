@@ -259,3 +259,150 @@ def test_trains_on_a_simulated_session(rig_session, tmp_path):
     eps = [offline_episode(s) for s in ds.sequences("test")]
     sub = atomic_save_npz(tmp_path / "sub.npz", rollout_arrays(bundle, ds, eps, "offline"))
     assert np.isfinite(score(sub, data)["mpjpe_cm"])
+
+
+# --- defects of the first comparison (issue 19) ------------------------------------------
+
+def test_constant_outputs_come_back_as_their_mean(ds, force_bundle):
+    """The pelvis' x/z in its own root frame is always 0 in training: whatever the network
+    outputs there must come back as exactly 0, not in metres."""
+    lout = output_layout("full")
+    ys = force_bundle.y_stats
+    pelvis_xz = [lout["pose"].start + 0, lout["pose"].start + 2]
+    assert ys.constant[pelvis_xz].all()
+    varying = int(np.flatnonzero(~ys.constant[lout["pose"]])[0]) + lout["pose"].start
+    np.testing.assert_array_equal(ys.mean[pelvis_xz], 0.0)
+    wild = np.random.default_rng(0).normal(0, 50, (7, lout.size)).astype(np.float32)
+    back = ys.denorm(wild)
+    np.testing.assert_array_equal(back[:, pelvis_xz], 0.0)
+    assert np.abs(back[:, varying] - ys.mean[varying]).max() > 0  # a varying one does vary
+    torch.testing.assert_close(ys.denorm(torch.from_numpy(wild)), torch.from_numpy(back))
+    # the rollout's predictions, and what normalisation does with a constant input
+    x = build_inputs(*_frame_inputs(ds), "full")
+    y = Rollout(force_bundle, ds).predict(x, [None] * len(x))
+    np.testing.assert_array_equal(y[:, pelvis_xz], 0.0)
+    xs = force_bundle.x_stats
+    assert np.isfinite(xs.norm(x)).all() and (xs.divisor > 0).all()
+
+
+def _frame_inputs(ds):
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    return tracks, ep[::25], t[::25]
+
+
+def test_rotations_are_features_and_submissions_pose_the_body(ds, force_bundle, tmp_path):
+    """Inputs and outputs carry the 22 joints' 6D rotations; every method submits
+    poses / trans whose body model puts the pelvis where its joints are, so the mesh
+    metrics are measured."""
+    tracks, ep, t = _frame_inputs(ds)
+    lin, lout = input_layout("full"), output_layout("full")
+    assert lin["rotations"].stop - lin["rotations"].start == 22 * 6
+    x = build_inputs(tracks, ep, t, "full")
+    y = build_outputs(tracks, ep, t, "full")
+    x1 = build_inputs(tracks, ep, t + 1, "full")
+    np.testing.assert_allclose(y[:, lout["rotations"]], x1[:, lin["rotations"]], atol=1e-5)
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    arrays = rollout_arrays(force_bundle, ds, eps, "offline")
+    model = ds.body_model(force_bundle.info["body_model"], "neutral")
+    for e in eps:
+        poses, trans = arrays[f"{e.name}/poses"], arrays[f"{e.name}/trans"]
+        assert poses.shape == (e.frames, 66) and trans.shape == (e.frames, 3)
+        out = model.forward(poses[::20].astype(np.float64), arrays[f"{e.name}/betas"],
+                            trans[::20].astype(np.float64))
+        np.testing.assert_allclose(out.joints[:, 0], arrays[f"{e.name}/joints"][::20, 0],
+                                   atol=1e-4)
+        # the first frame's rotations are the given pose's
+        np.testing.assert_allclose(poses[0], e.init_poses[:66], atol=1e-4)
+    sub = atomic_save_npz(tmp_path / "off.npz", arrays)
+    res = score(sub, ds.root)
+    assert res["non_collision_pct"] is not None and res["penetration_cm"] is not None
+
+
+def test_facing_is_smoothed_over_the_gait():
+    """A pelvis that swings +-15 deg with every stride on a straight walk: the smoothed
+    facing turns far less than the raw one and keeps the walking direction."""
+    from baselines.common.frames import orient_yaw, turn_rate
+
+    fps = 30.0
+    tt = np.arange(0, 6, 1 / fps)
+    yaw = np.radians(15) * np.sin(2 * np.pi * 1.0 * tt) + 0.2
+    aa = np.stack([np.zeros_like(yaw), yaw, np.zeros_like(yaw)], 1)
+    raw, smooth = orient_yaw(aa), orient_yaw(aa, fps)
+    np.testing.assert_allclose(raw, yaw, atol=1e-9)
+    assert turn_rate(raw, fps) > 50 and turn_rate(smooth, fps) < 0.25 * turn_rate(raw, fps)
+    assert abs(np.median(smooth) - 0.2) < 0.02
+
+
+def test_interdiff_plays_out_its_denoised_window(ds):
+    spec = dataclasses.replace(method("interdiff"), sample_steps=2)
+    bundle = train(spec, ds, cfg=TINY)
+    roll = Rollout(bundle, ds)
+    calls = []
+    real = roll.predict
+
+    def counting(x, eps):
+        calls.append(len(x))
+        return real(x, eps)
+
+    roll.predict = counting
+    ep = offline_episode(ds.sequences("test")[0])
+    frames = len(np.arange(0.0, (ep.frames - 1) / ep.fps + 1e-9, 1 / 30.0))
+    roll.run([ep])
+    stride = spec.window // 2
+    assert len(calls) == -(-(frames - 1) // stride)
+
+
+def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bundle):
+    roll = Rollout(force_bundle, ds)
+    speeds = force_bundle.info["speeds_p90"]
+    assert roll.approach_speed >= roll.speed[1] and roll.approach_speed <= 1.4
+    assert roll.approach_speed == pytest.approx(min(max(speeds.get("1", 0), roll.speed[1]),
+                                                    1.4))
+    trial = dataclasses.replace(online_trials(ds).trials[0], object_position=(0.0, 0.0, 6.0),
+                                start_root=(0.0, 0.0, 0.0))
+    e = roll._episode(online_episode(trial))
+    tr, _, _ = roll._tracks([e])
+    roll._plan(tr, 0, e, 0)
+    ahead = tr.origin[0, 30]  # the plan one second ahead: straight at the object
+    assert ahead[2] == pytest.approx(roll.approach_speed, rel=1e-6) and abs(ahead[0]) < 1e-9
+    # near the stopping point the plan halts there and takes over the root entirely
+    tr.origin[0, 1] = np.array([0.0, 0.0, 6.0 - roll._stop(e) - 0.2])
+    roll._plan(tr, 0, e, 1)
+    assert e.remaining == pytest.approx(0.2) and tr.origin[0, 31][2] == pytest.approx(
+        6.0 - roll._stop(e))
+
+
+def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys):
+    out = tmp_path / "bl"
+    args = ["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "nsm",
+            "force", "--train-budget-frames", "192", "--train-batch-size", "32",
+            "--train-pae-epochs", "1",
+            "--train-curve-points", "3", "--no-progress"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "2 ran" in text
+    for name in ("nsm", "force"):
+        for f in (f"scores/{name}.json", f"checkpoints/{name}.pt", f"curves/{name}.png",
+                  f"submissions/{name}_offline.npz", f"submissions/{name}_online.npz"):
+            assert (out / f).stat().st_size > 0, f
+        doc = json.loads((out / "scores" / f"{name}.json").read_text())
+        curve = doc["training"]["curve"]
+        assert len(curve["train"]) == 3 and curve["frames"][-1] == 192
+        assert all(v is not None and np.isfinite(v) for v in curve["val"])
+        assert doc["offline"]["mpjpe_cm_ci95"] and doc["offline"]["non_collision_pct"] is not None
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["methods"]) == {"nsm", "force"}
+    assert results["settings"]["train"]["budget_frames"] == 192
+    md = (out / "RESULTS.md").read_text()
+    assert "| force |" in md and "FORCE paper" in md and "[" in md
+    assert (out / "figure5_com_resistance.png").stat().st_size > 0
+    assert any("FORCE vs nsm, offline mpjpe_cm" in n for n in results["findings"])
+    # a second run retrains nothing; a method whose outputs went missing reruns alone
+    stamp = (out / "checkpoints" / "force.pt").stat().st_mtime_ns
+    assert main(args) == 0
+    assert "0 ran, 2 up to date" in capsys.readouterr().out
+    (out / "scores" / "nsm.json").unlink()
+    assert main(args) == 0
+    assert "1 ran, 1 up to date" in capsys.readouterr().out
+    assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp

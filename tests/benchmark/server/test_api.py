@@ -229,7 +229,7 @@ def test_baselines_seed_the_leaderboard(server):
     kinds = {e["kind"] for e in board["entries"]}
     assert kinds == {"baseline"} and len(board["entries"]) == 9
     force = next(e for e in board["entries"] if e["method"] == "force")
-    results = json.loads((ROOT / "baselines" / "results.json").read_text())
+    results = json.loads((ROOT / "baselines" / "results.json").read_text())["methods"]
     assert force["scores"]["success_rate_pct"] == results["force"]["online"]["success_rate_pct"]
     assert force["paper_url"].startswith("https://") and "imported" in force["scorer_version"]
     html = server.client.get("/leaderboard", params={"protocol": "online"}).text

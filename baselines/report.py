@@ -1,0 +1,162 @@
+"""The baselines' results: ``results.json`` and ``RESULTS.md`` (every method's offline
+and online figures with their 95 % intervals, beside the FORCE paper's), and the data
+for the paper's Figure 5 (centre-of-mass shift against resistance)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from benchmark import registry
+
+PAPER = {
+    "offline": {"mpjpe_cm": "6.0–8.7", "foot_slide_cm": "4.46 (best)",
+                "non_collision_pct": "84"},
+    "online": {"success_rate_pct": "66–97.5", "diversity": "0.891 (FORCE); data 0.906"},
+}
+"""The FORCE paper's figures (3DV 2025, Tables 1 and 2) as far as this project records
+them: the range over the four methods (FORCE, NSM, SAMP, InterDiff) where a range is
+given, else the figure named. Per-method figures are not transcribed here."""
+
+OFFLINE_KEYS = ("mpjpe_cm", "mpjpe_root_relative_cm", "non_collision_pct", "penetration_cm",
+                "foot_slide_cm", "contact_f1_pct")
+ONLINE_KEYS = ("diversity", "success_rate_pct", "execution_time_s", "non_collision_pct",
+               "foot_slide_cm")
+
+
+def _keys(protocol: str, wanted: tuple[str, ...]) -> list[str]:
+    have = set(registry.keys(protocol))
+    return [k for k in wanted if k in have]
+
+
+def results_doc(scores: dict[str, dict]) -> dict:
+    """method -> {offline, online: {key: value, key_ci95: [lo, hi], dataset: the data's
+    own figures}, training}."""
+    out = {}
+    for name, s in scores.items():
+        entry = {}
+        for proto in ("offline", "online"):
+            sc = s[proto]
+            entry[proto] = {}
+            for k in registry.keys(proto):
+                entry[proto][k] = sc.get(k)
+                if f"{k}_ci95" in sc:
+                    entry[proto][f"{k}_ci95"] = sc[f"{k}_ci95"]
+            entry[proto]["dataset"] = sc.get("dataset")
+        tr = s["training"]
+        entry["training"] = {k: tr[k] for k in ("seconds", "motion_frames_per_s", "samples",
+                                                 "sequences", "final_loss", "data_hash",
+                                                 "code_version", "device")}
+        entry["training"]["frames"] = tr["curve"]["frames"][-1] if tr["curve"]["frames"] else 0
+        entry["training"]["final_val_loss"] = tr["curve"]["val"][-1] if tr["curve"]["val"] \
+            else None
+        entry["rollout_seconds"] = s.get("rollout_seconds")
+        entry["scoring_seconds"] = s.get("scoring_seconds")
+        out[name] = entry
+    return out
+
+
+def _fmt(v) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "–"
+    return f"{v:.3f}" if abs(v) < 1 else f"{v:.1f}"
+
+
+def _cell(entry: dict, key: str) -> str:
+    v, ci = entry.get(key), entry.get(f"{key}_ci95")
+    if v is None:
+        return "–"
+    if ci and None not in ci:
+        return f"{_fmt(v)} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+    return _fmt(v)
+
+
+def _reference_row(scores: dict[str, dict], proto: str, keys: list[str]) -> str | None:
+    """The data's own figures (the ground truth, by each metric's definition)."""
+    any_s = next(iter(scores.values()), None)
+    ref = {} if any_s is None else (any_s[proto].get("dataset") or {})
+    if not any(ref.get(k) is not None for k in keys):
+        return None
+    return "| data (ground truth) | " + " | ".join(_fmt(ref.get(k)) for k in keys) + " |"
+
+
+def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str]) -> str:
+    """RESULTS.md: settings, the offline and online tables (95 % intervals in brackets),
+    the paper's figures, the training record and ``notes``."""
+    doc = results_doc(scores)
+    lines = ["# Baseline results", "",
+             "Produced by `make baselines RESULTS=baselines` (`forcekit baselines`): every "
+             "method trained from scratch with the same budget on the train split, scored on "
+             "the held-out test split (offline) and on the online trials. Figures are "
+             "`value [95 % bootstrap interval]`; each metric is defined in "
+             "`docs/submitting.md` (`benchmark/registry.py`).", "",
+             "## Data and settings", "", "```json", json.dumps(settings, indent=2), "```", ""]
+    for proto, wanted in (("offline", OFFLINE_KEYS), ("online", ONLINE_KEYS)):
+        keys = _keys(proto, wanted)
+        lines += [f"## {proto.capitalize()} protocol", "",
+                  "| method | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+        for name, entry in doc.items():
+            lines.append(f"| {name} | " + " | ".join(_cell(entry[proto], k) for k in keys)
+                         + " |")
+        ref = _reference_row(scores, proto, keys)
+        if ref:
+            lines.append(ref)
+        lines.append("| FORCE paper | " + " | ".join(PAPER[proto].get(k, "") for k in keys)
+                     + " |")
+        lines.append("")
+    lines += ["## Training", "", "| method | frames | frames/s | seconds | final train loss "
+              "| final val loss | rollout s | scoring s |", "|---" * 8 + "|"]
+    for name, entry in doc.items():
+        tr = entry["training"]
+        lines.append(f"| {name} | {tr['frames']:,} | {_fmt(tr['motion_frames_per_s'])} | "
+                     f"{_fmt(tr['seconds'])} | {_fmt(tr['final_loss'])} | "
+                     f"{_fmt(tr['final_val_loss'])} | {_fmt(entry['rollout_seconds'])} | "
+                     f"{_fmt(entry['scoring_seconds'])} |")
+    lines += ["", "Learning curves: `curves/<method>.png` in the output folder.", ""]
+    if notes:
+        lines += ["## Findings", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(lines)
+
+
+def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
+               trials=None, contact_m: float = 0.10) -> dict[str, tuple]:
+    """Figure 5's series: label -> (resistance N, CoM shift m) per sequence / trial.
+
+    data: every sequence of the dataset (its own motion); offline: the submission's
+    test-split motions (resistance of the sequence); online: the submission's
+    trials, interaction frames being those where every required wrist is within
+    ``contact_m`` of the object's surface.
+    """
+    from benchmark import metrics
+    from benchmark.scoring import score_table
+    from core.rotations import axis_angle_to_matrix
+
+    out = {}
+    res, shift = [], []
+    names = sorted(p.stem for p in (Path(dataset.root) / "sequences").glob("*.npz"))
+    for n in names:
+        seq = dataset.sequence(n)
+        c = metrics.com_shift(seq["joints"], seq["obj_trans"], seq.active)
+        res.append(float(np.max(seq["resistance"])))
+        shift.append(np.nan if c is None else c)
+    out["data"] = (np.array(res), np.array(shift))
+    if offline_sub is not None:
+        _, table = score_table(offline_sub, dataset.root)
+        out["offline"] = (table.col("resistance_N"), table.col("com_shift_m"))
+    if online_sub is not None and trials is not None:
+        res, shift = [], []
+        with np.load(online_sub, allow_pickle=False) as z:
+            for tr in trials:
+                j = z[f"{tr.trial_id}/joints"].astype(np.float64)
+                ot = z[f"{tr.trial_id}/obj_trans"].astype(np.float64)
+                rot = axis_angle_to_matrix(z[f"{tr.trial_id}/obj_rot"].astype(np.float64))
+                wd = metrics.wrist_distances(j, dataset.object_mesh(tr.object), rot, ot)
+                need = {"both": [0, 1], "left": [0], "right": [1]}[tr.hands]
+                active = (wd[:, need] < contact_m).all(axis=1)
+                c = metrics.com_shift(j, ot, active)
+                res.append(tr.resistance_N)
+                shift.append(np.nan if c is None else c)
+        out["online"] = (np.array(res), np.array(shift))
+    return out

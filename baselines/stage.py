@@ -1,0 +1,158 @@
+"""``forcekit baselines`` as a stage: one work item per method (train, roll out on the
+test split and on the online trials, score both, draw the learning curve).
+
+Each method's outputs are stamped by the stage runner, so a killed run goes on with
+the methods not yet done, and a finished method is not retrained unless its data,
+its training settings or this stage's version change. Every method gets the same
+training budget (``train.budget_frames``) and seed.
+
+Outputs under ``out``::
+
+    checkpoints/<method>.pt           the trained method
+    submissions/<method>_offline.npz  its test-split submission
+    submissions/<method>_online.npz   its online-trials submission
+    scores/<method>.json              both scores (95 % intervals), training record
+    curves/<method>.png               train and validation loss against frames seen
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from baselines.common.trainer import TrainConfig
+from baselines.methods import METHODS
+from core.atomic_io import atomic_write_json
+from core.config import option
+from core.stage import WorkItem
+
+DEFAULT_TRAIN = dict(budget_frames=500_000, batch_size=256, lr=3e-4, lr_min=1e-5,
+                     pae_epochs=3)
+"""``make baselines``' training, the same for every method: 500k frames (about three
+passes over the full release's train split at 30 Hz) at batch 256, sized so that the
+nine methods train, roll out and score within 150 minutes on 2 cores (the throughput
+behind it is in ``baselines/RESULTS.md``)"""
+
+
+def slug(name: str) -> str:
+    """A method's name as a file name (``nsm+`` -> ``nsm-plus``)."""
+    return name.replace("+", "-plus")
+
+
+@dataclass
+class BaselinesConfig:
+    """Configuration of ``forcekit baselines``."""
+
+    data: Path = option(help="processed dataset folder with splits.json")
+    out: Path = option(Path("baselines_out"), "checkpoints, submissions, scores, curves")
+    results: Path | None = option(None, "also write results.json and RESULTS.md here "
+                                  "(default: in --out)", affects_output=False)
+    methods: list[str] = option(default_factory=lambda: list(METHODS),
+                                help="methods to train and score", affects_output=False)
+    train: TrainConfig = option(default_factory=lambda: TrainConfig(**DEFAULT_TRAIN),
+                                help="training (the same for every method)")
+    seed: int = option(0, "seed of the sampling noise at run time")
+    rerun: bool = option(False, "retrain methods that are up to date", affects_output=False)
+    progress: bool = option(True, "show progress bars", affects_output=False)
+
+
+class BaselinesStage:
+    """Train, predict and score each method (one item per method)."""
+
+    name = "baselines"
+    version = "2"
+
+    def __init__(self, trials: Path):
+        self.trials = Path(trials)
+
+    def plan(self, cfg: BaselinesConfig) -> list[WorkItem]:
+        from baselines.methods import method
+        from benchmark.data import Dataset
+
+        ds = Dataset(cfg.data)
+        root = Path(cfg.data)
+        inputs = [root / "splits.json", self.trials]
+        for split in ("train", cfg.train.val_split, "test"):
+            inputs += [root / "sequences" / f"{n}.npz" for n in split_names(ds, split)]
+        out = Path(cfg.out)
+        items = []
+        for name in cfg.methods:
+            method(name)  # an unknown name is a ConfigError before anything runs
+            s = slug(name)
+            items.append(WorkItem(name, inputs, [
+                out / "scores" / f"{s}.json", out / "checkpoints" / f"{s}.pt",
+                out / "submissions" / f"{s}_offline.npz",
+                out / "submissions" / f"{s}_online.npz", out / "curves" / f"{s}.png"]))
+        return items
+
+    def process(self, item: WorkItem, cfg: BaselinesConfig) -> None:
+        from baselines.common import checkpoint
+        from baselines.common.rollout import rollout_arrays
+        from baselines.common.trainer import shared_pae, train
+        from baselines.methods import method
+        from baselines.plots import plot_curve
+        from benchmark.controller import offline_episode, online_episode
+        from benchmark.data import Dataset
+        from benchmark.protocols import read_trials
+        from benchmark.scoring import score
+        from core.atomic_io import atomic_save_npz
+
+        scores_path, ckpt, off_path, on_path, curve_path = item.outputs
+        ds = Dataset(cfg.data)
+        spec = method(item.id)
+        t0 = time.perf_counter()
+        pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints", cfg.progress)
+        bundle = train(spec, ds, "train", cfg.train, cfg.progress, pae)
+        t_train = time.perf_counter() - t0
+        checkpoint.save(bundle, ckpt)
+        meta = {"split": "test", "baseline": "true", "paper": spec.paper,
+                "description": spec.description, "data_hash": bundle.info["data_hash"],
+                "code_version": bundle.info["code_version"]}
+        t1 = time.perf_counter()
+        atomic_save_npz(off_path, rollout_arrays(
+            bundle, ds, [offline_episode(s) for s in ds.sequences("test")], "offline",
+            cfg.seed, meta=meta, progress=cfg.progress))
+        trials = read_trials(self.trials).trials
+        atomic_save_npz(on_path, rollout_arrays(
+            bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
+            meta={**meta, "split": "online"}, progress=cfg.progress))
+        t_roll = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        s_off, s_on = score(off_path, cfg.data), score(on_path, cfg.data)
+        t_score = time.perf_counter() - t2
+        info = bundle.info
+        plot_curve(info["curve"], f"{item.id}: {info['sequences']} training sequences, "
+                   f"{info['curve']['frames'][-1]:,} frames", curve_path)
+        atomic_write_json(scores_path, {
+            "method": item.id, "offline": s_off, "online": s_on,
+            "training": {"seconds": round(t_train, 1), "motion_frames_per_s":
+                         info["frames_per_s"], "samples": info["samples"],
+                         "sequences": info["sequences"], "curve": info["curve"],
+                         "final_loss": info["loss"][-1], "data_hash": info["data_hash"],
+                         "code_version": info["code_version"], "settings": info["train"],
+                         "device": info["device"]},
+            "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
+
+
+def split_names(ds, split: str) -> list[str]:
+    """The sequence names of ``split``, or none where the dataset has no such split."""
+    from core.errors import SchemaError
+
+    if not split:
+        return []
+    try:
+        return ds.split(split)
+    except SchemaError:
+        return []
+
+
+def read_scores(out: Path, methods: list[str]) -> dict[str, dict]:
+    """The finished methods' score files under ``out/scores``, in ``methods`` order."""
+    res = {}
+    for name in methods:
+        p = Path(out) / "scores" / f"{slug(name)}.json"
+        if p.exists():
+            res[name] = json.loads(p.read_text())
+    return res
