@@ -54,7 +54,8 @@ class MotionCVAE(nn.Module):
 
 def _timestep_embedding(t: torch.Tensor, dim: int = 64) -> torch.Tensor:
     half = dim // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / half)
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32,
+                                                        device=t.device) / half)
     a = t.float()[:, None] * freqs[None]
     return torch.cat([torch.sin(a), torch.cos(a)], dim=1)
 
@@ -96,14 +97,14 @@ class WindowDiffusion(nn.Module):
         ts = torch.linspace(self.steps - 1, 0, sample_steps).round().long()
         cur = noise
         for i, t in enumerate(ts):
-            tt = torch.full((len(x),), int(t), dtype=torch.long)
+            tt = torch.full((len(x),), int(t), dtype=torch.long, device=x.device)
             x0 = self.denoise(x, cur, tt)
-            ab = self.alpha_bar[t]
+            ab = self.alpha_bar[int(t)]
             if i == len(ts) - 1:
                 cur = x0
                 break
             eps = (cur - ab.sqrt() * x0) / (1 - ab).sqrt()
-            ab_next = self.alpha_bar[ts[i + 1]]
+            ab_next = self.alpha_bar[int(ts[i + 1])]
             cur = ab_next.sqrt() * x0 + (1 - ab_next).sqrt() * eps
         return cur
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark import registry
+from core.config import to_dict
 
 PAPER = {
     "offline": {"mpjpe_cm": "6.0–8.7", "foot_slide_cm": "4.46 (best)",
@@ -114,7 +115,9 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str]) 
                      f"{_fmt(tr['seconds'])} | {_fmt(tr['final_loss'])} | "
                      f"{_fmt(tr['final_val_loss'])} | {_fmt(entry['rollout_seconds'])} | "
                      f"{_fmt(entry['scoring_seconds'])} |")
-    lines += ["", "Learning curves: `curves/<method>.png` in the output folder.", ""]
+    lines += ["", "Learning curves (train and validation loss against frames seen): "
+              "`figures/<method>.png` beside this file (`curves/` in the output folder); "
+              "the paper's Figure 5: `figures/figure5_com_resistance.png`.", ""]
     if notes:
         lines += ["## Findings", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
@@ -160,3 +163,103 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                 shift.append(np.nan if c is None else c)
         out["online"] = (np.array(res), np.array(shift))
     return out
+
+
+CLAIMS = (("offline", "mpjpe_cm"), ("offline", "non_collision_pct"),
+          ("offline", "foot_slide_cm"), ("online", "success_rate_pct"),
+          ("online", "execution_time_s"))
+"""The paper's orderings checked: FORCE better than each baseline on these."""
+BASELINE_NAMES = ("nsm", "samp", "interdiff")
+
+
+def _paired(out: Path, data: Path, a: str, b: str, protocol: str) -> dict:
+    from baselines.stage import slug
+    from benchmark.scoring import compare
+
+    sub = out / "submissions"
+    return compare(sub / f"{slug(a)}_{protocol}.npz", sub / f"{slug(b)}_{protocol}.npz",
+                   data)["metrics"]
+
+
+def findings(cfg, scores: dict) -> tuple[list[str], dict]:
+    """The paper's orderings, each as FORCE - baseline with its paired 95 % interval."""
+    from benchmark import registry
+
+    notes, pairs = [], {}
+    if "force" not in scores:
+        return notes, pairs
+    for b in (n for n in BASELINE_NAMES if n in scores):
+        for proto in ("offline", "online"):
+            m = _paired(Path(cfg.out), Path(cfg.data), "force", b, proto)
+            pairs[f"force-vs-{b}/{proto}"] = m
+            for p, key in CLAIMS:
+                if p != proto or m.get(key, {}).get("difference") is None:
+                    continue
+                d, ci = m[key]["difference"], m[key]["ci95"]
+                lower = registry.BY_KEY[key].direction == "lower"
+                holds = ci is not None and None not in ci and (ci[1] < 0 if lower else ci[0] > 0)
+                notes.append(f"FORCE vs {b}, {proto} {key}: difference {d:+.2f} "
+                             f"[{_numstr(ci and ci[0], 2)}, {_numstr(ci and ci[1], 2)}] — "
+                             + ("FORCE better (interval excludes 0)" if holds else
+                                "the paper's ordering does NOT hold here"))
+    div = {n: s["online"].get("diversity") for n, s in scores.items()}
+    data_div = (scores["force"]["online"].get("dataset") or {}).get("diversity")
+    if data_div is not None and div.get("force") is not None:
+        gaps = {n: abs(v - data_div) for n, v in div.items() if v is not None}
+        best = min(gaps, key=gaps.get)
+        notes.append(f"online diversity closest to the data's ({data_div:.3f} m): {best} "
+                     f"({div[best]:.3f}); FORCE {div['force']:.3f}")
+    return notes, pairs
+
+
+def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Path]:
+    """results.json, RESULTS.md (in ``cfg.results`` or ``cfg.out``), the report and
+    Figure 5 from the finished methods' ``scores``; returns their paths."""
+    from baselines.plots import pearson, plot_com_resistance
+    from baselines.stage import slug, split_names
+    from benchmark.report import write_reports
+    from core.atomic_io import atomic_write_json, atomic_write_text
+    from core.provenance import code_version
+
+    out = Path(cfg.out)
+    notes, pairs = findings(cfg, scores)
+    fig5 = None
+    if "force" in scores:
+        sub = out / "submissions"
+        series = com_series(ds, sub / f"{slug('force')}_offline.npz",
+                            sub / f"{slug('force')}_online.npz", trials.trials)
+        labelled = {"data (all sequences)": series["data"],
+                    "FORCE, test split (offline)": series["offline"],
+                    "FORCE, online trials": series["online"]}
+        fig5 = plot_com_resistance(labelled, out / "figure5_com_resistance.png")
+        for label, (r, c) in labelled.items():
+            rr = pearson(r, c)
+            notes.append(f"CoM shift against resistance, {label}: Pearson r = "
+                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises)")
+    paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
+                          out / "report")
+    dest = Path(cfg.results) if cfg.results is not None else out
+    settings = {"data": str(cfg.data), "train": to_dict(cfg.train), "seed": cfg.seed,
+                "sequences": {s: len(ds.split(s)) for s in ("train", "val", "test")
+                              if split_names(ds, s)},
+                "code_version": code_version(), "wall_seconds_this_run": round(seconds, 1),
+                "method_seconds_total": round(sum(
+                    s["training"]["seconds"] + s.get("rollout_seconds", 0)
+                    + s.get("scoring_seconds", 0) for s in scores.values()), 1)}
+    doc = {"settings": settings, "methods": results_doc(scores), "paired": pairs,
+           "findings": notes}
+    if dest.resolve() != out.resolve():  # the figures travel with the results
+        from core.atomic_io import atomic_write_bytes
+
+        figures = [out / "curves" / f"{slug(n)}.png" for n in scores] + ([fig5] if fig5 else [])
+        for f in figures:
+            if f.exists():
+                atomic_write_bytes(dest / "figures" / f.name, f.read_bytes())
+    atomic_write_json(dest / "results.json", doc)
+    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes))
+    return {"results": dest / "results.json", "markdown": dest / "RESULTS.md",
+            "report": paths["markdown"], "figure5": fig5}
+
+
+def _numstr(v, digits: int = 0) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"

@@ -113,11 +113,12 @@ class BaselinesStage:
         t1 = time.perf_counter()
         atomic_save_npz(off_path, rollout_arrays(
             bundle, ds, [offline_episode(s) for s in ds.sequences("test")], "offline",
-            cfg.seed, meta=meta, progress=cfg.progress))
+            cfg.seed, meta=meta, progress=cfg.progress, device=cfg.train.device))
         trials = read_trials(self.trials).trials
         atomic_save_npz(on_path, rollout_arrays(
             bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
-            meta={**meta, "split": "online"}, progress=cfg.progress))
+            meta={**meta, "split": "online"}, progress=cfg.progress, device=cfg.train.device))
+        bundle.net.cpu()
         t_roll = time.perf_counter() - t1
         t2 = time.perf_counter()
         s_off, s_on = score(off_path, cfg.data), score(on_path, cfg.data)

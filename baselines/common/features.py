@@ -23,9 +23,9 @@ Inputs at frame t (``input_layout``)
                 hand contacts at the 13 samples (13 x 2); which of these a method
                 sees is its ``physics`` mode
 Outputs for frame t+1 (``output_layout``)
-    pose, rotations (as the inputs), root update (x/z in frame t, yaw change), future trajectory (6 samples
-    x position/direction in frame t+1), joints and the future trajectory's positions
-    in the object frame, object pose, phase; with physics also the force and
+    pose, rotations (as the inputs), root update (x/z in frame t, yaw change), future
+    trajectory (6 samples x position/direction in frame t+1), joints and the future
+    trajectory's positions in the object frame, object pose, phase; with physics also the force and
     contacts at t+1 and 6 future samples.
 """
 

@@ -46,7 +46,6 @@ from baselines.common.data import (
 from baselines.common.features import (
     FUTURE,
     GOALS,
-    OFFSETS,
     Tracks,
     build_inputs,
     has_contacts,
@@ -126,7 +125,11 @@ def surface_distance(field, points: np.ndarray) -> np.ndarray:
 class Rollout:
     """Runs a trained method on episodes in batches."""
 
-    def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True):
+    def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True,
+                 device: str = "cpu"):
+        self.device = torch.device(device)
+        if self.device.type != "cpu":
+            bundle.net.to(self.device)
         self.b = bundle
         self.spec = bundle.spec
         self.ds = dataset
@@ -154,19 +157,20 @@ class Rollout:
         # a state far outside the training data (z-score beyond INPUT_CLIP) is clipped to
         # its edge, so that one odd frame cannot run the rollout away
         xn = torch.from_numpy(np.clip(self.b.x_stats.norm(x), -INPUT_CLIP, INPUT_CLIP
-                                      ).astype(np.float32))
+                                      ).astype(np.float32)).to(self.device)
         net = self.b.net
         if self.spec.family == "moe":
             yn = net(xn)
         elif self.spec.family == "cvae":
             z = np.stack([e.rng.standard_normal(net.latent) for e in eps]).astype(np.float32)
-            yn = net.decode(xn, torch.from_numpy(z))
+            yn = net.decode(xn, torch.from_numpy(z).to(self.device))
         else:  # the whole denoised window: (B, window, n_out)
             d = net.window * net.n_out
             noise = np.stack([e.rng.standard_normal(d) for e in eps]).astype(np.float32)
-            yn = net.sample(xn, torch.from_numpy(noise), self.spec.sample_steps).reshape(
+            yn = net.sample(xn, torch.from_numpy(noise).to(self.device),
+                            self.spec.sample_steps).reshape(
                 len(x), net.window, net.n_out)
-        return self.b.y_stats.denorm(yn.numpy()).astype(np.float64)
+        return self.b.y_stats.denorm(yn.cpu().numpy()).astype(np.float64)
 
     def _step_outputs(self, x: np.ndarray, act: np.ndarray, eps: list[_Episode], t: int,
                       n_eps: int) -> np.ndarray:
@@ -513,7 +517,7 @@ def _first_model(dataset: Dataset) -> str | None:
 
 def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], protocol: str,
                    seed: int = 0, batch: int = 120, meta: dict[str, str] | None = None,
-                   progress: bool = False) -> dict[str, np.ndarray]:
+                   progress: bool = False, device: str = "cpu") -> dict[str, np.ndarray]:
     """Roll out ``episodes`` in batches; returns a benchmark submission's arrays."""
     from tqdm import tqdm
 
@@ -524,7 +528,7 @@ def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], pr
                                   "meta/protocol": np.array(protocol)}
     for k, v in (meta or {}).items():
         out[f"meta/{k}"] = np.array(str(v))
-    roll = Rollout(bundle, dataset, seed)
+    roll = Rollout(bundle, dataset, seed, device=device)
     for s in tqdm(range(0, len(episodes), batch), desc=f"{bundle.spec.name} {protocol}",
                   disable=not progress, leave=False):
         chunk = episodes[s:s + batch]

@@ -248,7 +248,7 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
     curve: dict[str, list] = {"step": [], "frames": [], "train": [], "val": []}
     convert = _ScheduledStats(*stats)
     step, recent = 0, []
-    for epoch in range(n_epochs):
+    for _ in range(n_epochs):
         net.train()
         for idx in _batches(rng, len(ep), cfg, starts, per_epoch):
             if step >= total:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common.trainer import TrainConfig
 from baselines.methods import METHODS
 from baselines.stage import BaselinesConfig
-from core.atomic_io import atomic_save_npz, atomic_write_json, atomic_write_text
+from core.atomic_io import atomic_save_npz
 from core.config import option
 from forcekit.cli import Command
 
@@ -54,6 +54,7 @@ class PredictConfig:
     split: str = option("test", "split to predict")
     seed: int = option(0, "seed of the sampling noise")
     batch: int = option(120, "episodes rolled out together", affects_output=False)
+    device: str = option("cpu", "torch device of the network: cpu | cuda")
     progress: bool = option(True, "show progress bars", affects_output=False)
 
 
@@ -66,8 +67,10 @@ def _roll_out(cfg, episodes_of, protocol: str, split: str):
     ds = Dataset(cfg.data)
     bundle = checkpoint.load(cfg.checkpoint, cfg.method)
     eps = episodes_of(ds)
+    from baselines.common.trainer import resolve_device
+
     arrays = rollout_arrays(bundle, ds, eps, protocol, cfg.seed, cfg.batch,
-                            _meta(bundle, split), cfg.progress)
+                            _meta(bundle, split), cfg.progress, str(resolve_device(cfg.device)))
     return atomic_save_npz(cfg.out, arrays), len(eps)
 
 
@@ -102,6 +105,7 @@ class OnlineConfig:
     out: Path = option(help="submission .npz to write")
     seed: int = option(0, "seed of the sampling noise")
     batch: int = option(120, "trials rolled out together", affects_output=False)
+    device: str = option("cpu", "torch device of the network: cpu | cuda")
     progress: bool = option(True, "show progress bars", affects_output=False)
 
 
@@ -117,13 +121,6 @@ def run_online(cfg: OnlineConfig) -> int:
     path, n = predict_online(cfg)
     print(f"wrote {path}: {cfg.method}, online, {n} trials")
     return 0
-
-
-CLAIMS = (("offline", "mpjpe_cm"), ("offline", "non_collision_pct"),
-          ("offline", "foot_slide_cm"), ("online", "success_rate_pct"),
-          ("online", "execution_time_s"))
-"""The paper's orderings checked: FORCE better than each baseline on these."""
-BASELINE_NAMES = ("nsm", "samp", "interdiff")
 
 
 def run_baselines(cfg: BaselinesConfig) -> int:
@@ -161,92 +158,14 @@ def run_baselines(cfg: BaselinesConfig) -> int:
               f" | {s['training']['curve']['frames'][-1]:,} frames in "
               f"{s['training']['seconds']:.0f} s")
     if scores:
-        _write_results(cfg, ds, scores, trials, time.perf_counter() - start)
+        from baselines.report import write_results
+
+        paths = write_results(cfg, ds, scores, trials, time.perf_counter() - start)
+        print(f"results: {paths['results']}, {paths['markdown']}; report: {paths['report']}"
+              + (f"; Figure 5: {paths['figure5']}" if paths.get("figure5") else ""))
     for name, why in sorted(failed.items()):
         print(f"FAILED {name}: {why.splitlines()[0]}")
     return 1 if failed else 0
-
-
-def _paired(out: Path, data: Path, a: str, b: str, protocol: str) -> dict:
-    from baselines.stage import slug
-    from benchmark.scoring import compare
-
-    sub = out / "submissions"
-    return compare(sub / f"{slug(a)}_{protocol}.npz", sub / f"{slug(b)}_{protocol}.npz",
-                   data)["metrics"]
-
-
-def _findings(cfg: BaselinesConfig, scores: dict) -> tuple[list[str], dict]:
-    """The paper's orderings, each as FORCE - baseline with its paired 95 % interval."""
-    from benchmark import registry
-
-    notes, pairs = [], {}
-    if "force" not in scores:
-        return notes, pairs
-    for b in (n for n in BASELINE_NAMES if n in scores):
-        for proto in ("offline", "online"):
-            m = _paired(Path(cfg.out), Path(cfg.data), "force", b, proto)
-            pairs[f"force-vs-{b}/{proto}"] = m
-            for p, key in CLAIMS:
-                if p != proto or m.get(key, {}).get("difference") is None:
-                    continue
-                d, ci = m[key]["difference"], m[key]["ci95"]
-                lower = registry.BY_KEY[key].direction == "lower"
-                holds = ci is not None and None not in ci and (ci[1] < 0 if lower else ci[0] > 0)
-                notes.append(f"FORCE vs {b}, {proto} {key}: difference {d:+.2f} "
-                             f"[{_num(ci and ci[0], 2)}, {_num(ci and ci[1], 2)}] — "
-                             + ("FORCE better (interval excludes 0)" if holds else
-                                "the paper's ordering does NOT hold here"))
-    div = {n: s["online"].get("diversity") for n, s in scores.items()}
-    data_div = (scores["force"]["online"].get("dataset") or {}).get("diversity")
-    if data_div is not None and div.get("force") is not None:
-        gaps = {n: abs(v - data_div) for n, v in div.items() if v is not None}
-        best = min(gaps, key=gaps.get)
-        notes.append(f"online diversity closest to the data's ({data_div:.3f} m): {best} "
-                     f"({div[best]:.3f}); FORCE {div['force']:.3f}")
-    return notes, pairs
-
-
-def _write_results(cfg: BaselinesConfig, ds, scores: dict, trials, seconds: float) -> None:
-    from baselines.plots import pearson, plot_com_resistance
-    from baselines.report import com_series, results_doc, results_markdown
-    from baselines.stage import slug
-    from benchmark.report import write_reports
-
-    out = Path(cfg.out)
-    notes, pairs = _findings(cfg, scores)
-    fig5 = None
-    if "force" in scores:
-        sub = out / "submissions"
-        series = com_series(ds, sub / f"{slug('force')}_offline.npz",
-                            sub / f"{slug('force')}_online.npz", trials.trials)
-        labelled = {"data (all sequences)": series["data"],
-                    "FORCE, test split (offline)": series["offline"],
-                    "FORCE, online trials": series["online"]}
-        fig5 = plot_com_resistance(labelled, out / "figure5_com_resistance.png")
-        for label, (r, c) in labelled.items():
-            rr = pearson(r, c)
-            notes.append(f"CoM shift against resistance, {label}: Pearson r = "
-                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises)")
-    paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
-                          out / "report")
-    dest = Path(cfg.results) if cfg.results is not None else out
-    settings = {"data": str(cfg.data), "train": asdict(cfg.train), "seed": cfg.seed,
-                "sequences": {s: len(ds.split(s)) for s in ("train", "val", "test")
-                              if _has_split(ds, s)},
-                "code_version": _code_version(), "wall_seconds_this_run": round(seconds, 1)}
-    doc = {"settings": settings, "methods": results_doc(scores), "paired": pairs,
-           "findings": notes}
-    atomic_write_json(dest / "results.json", doc)
-    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes))
-    print(f"results: {dest / 'results.json'}, {dest / 'RESULTS.md'}; report: "
-          f"{paths['markdown']}" + (f"; Figure 5: {fig5}" if fig5 else ""))
-
-
-def _has_split(ds, name: str) -> bool:
-    from baselines.stage import split_names
-
-    return bool(split_names(ds, name))
 
 
 def _num(v, digits: int = 0) -> str:

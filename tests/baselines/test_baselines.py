@@ -298,7 +298,6 @@ def test_rotations_are_features_and_submissions_pose_the_body(ds, force_bundle, 
     tracks, ep, t = _frame_inputs(ds)
     lin, lout = input_layout("full"), output_layout("full")
     assert lin["rotations"].stop - lin["rotations"].start == 22 * 6
-    x = build_inputs(tracks, ep, t, "full")
     y = build_outputs(tracks, ep, t, "full")
     x1 = build_inputs(tracks, ep, t + 1, "full")
     np.testing.assert_allclose(y[:, lout["rotations"]], x1[:, lin["rotations"]], atol=1e-5)
@@ -406,3 +405,18 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert main(args) == 0
     assert "1 ran, 1 up to date" in capsys.readouterr().out
     assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
+
+
+def test_a_gpu_device_without_a_gpu_is_a_clear_error(bench_data, tmp_path, capsys):
+    from baselines.common.trainer import resolve_device
+    from core.errors import ConfigError
+
+    assert resolve_device("cpu").type == "cpu"
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")  # the error path needs a machine without
+    with pytest.raises(ConfigError, match="no CUDA GPU"):
+        resolve_device("cuda")
+    assert main(["train", "nsm", "--data", str(bench_data), "--out", str(tmp_path / "x.pt"),
+                 "--train-device", "cuda", "--no-progress"]) != 0
+    assert "no CUDA GPU" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

@@ -37,6 +37,81 @@ def _per_call(fn, calls: int) -> float:
     return best_of(many, 3) / calls
 
 
+def _training_throughput(ds) -> list[dict]:
+    """Training frames per second of every method's motion network (its objective, Adam)
+    at batch 32 and 256, on normalised features of the synthetic set (the cost of a
+    step does not depend on the data's values)."""
+    from baselines.common.checkpoint import Stats, build_motion_net
+    from baselines.common.trainer import (
+        _ScheduledStats,
+        clip_length,
+        clip_starts,
+        features,
+        sample_index,
+        training_tracks,
+    )
+    from baselines.methods import METHODS
+
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    out = []
+    for name, spec in METHODS.items():
+        xa, ya = features(tracks, ep, t, spec.physics)
+        xs, ys = Stats.of(xa), Stats.of(ya)
+        x, y = torch.from_numpy(xs.norm(xa)), torch.from_numpy(ys.norm(ya))
+        torch.manual_seed(0)
+        net = build_motion_net(spec)
+        opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+        starts = clip_starts(ep, t, clip_length(spec))
+        gen = torch.Generator().manual_seed(0)
+        conv = _ScheduledStats(xs, ys)
+        frames_per = clip_length(spec) if spec.family == "cvae" else 1
+        for bs in (32, 256):
+            idx = torch.from_numpy(np.resize(starts, bs))
+            t_step = _step_seconds(spec, net, opt, x, y, idx, gen, conv)
+            out.append({"figure": f"{name} training throughput (batch {bs}, Adam)",
+                        "value": round(bs * frames_per / t_step, 1), "unit": "frames/s"})
+    return out
+
+
+def _step_seconds(spec, net, opt, x, y, idx, gen, conv) -> float:
+    """Seconds of one optimiser step of ``spec``'s objective on the samples ``idx``."""
+    from baselines.common.trainer import motion_loss
+
+    def steps():
+        for _ in range(3):
+            loss = motion_loss(spec, net, x, y, idx, gen, 0.25, conv)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    return best_of(steps, 2) / 3
+
+
+def _committed_run() -> list[dict]:
+    """The committed make baselines run (baselines/results.json): its wall time and each
+    method's measured training throughput on the full release."""
+    import json
+
+    path = Path(__file__).resolve().parents[2] / "baselines" / "results.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if "settings" not in doc:
+        return []
+    out = [{"figure": "make baselines (committed run): train + roll out + score, all methods",
+            "value": round(doc["settings"].get("method_seconds_total", 0) / 60, 1),
+            "unit": "min", "target": "<= 150 min on 2 cores",
+            "note": f"data {doc['settings']['data']}; last invocation "
+                    f"{doc['settings'].get('wall_seconds_this_run', 0) / 60:.1f} min"}]
+    for name, m in doc["methods"].items():
+        out.append({"figure": f"{name}: training throughput in the committed run",
+                    "value": m["training"]["motion_frames_per_s"], "unit": "frames/s",
+                    "note": f"{m['training']['frames']:,} frames in "
+                            f"{m['training']['seconds']:.0f} s"})
+    return out
+
+
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
     from baselines.common.rollout import Rollout
@@ -113,23 +188,12 @@ def run():
          "note": f"{total:.1f} s for 120 trials x {eps[0].frames} frames"},
     ]
 
-    x = torch.randn(32, din)
-    y = torch.randn(32, net.layers[-1].n_out)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-4)
-
-    def train_step():
-        loss = ((net(x) - y) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    t_step = best_of(lambda: [train_step() for _ in range(10)], 2) / 10
+    figures += _training_throughput(ds)
     info = bundle.info
     figures += [
-        {"figure": "FORCE MNet training throughput (batch 32, Adam)",
-         "value": round(32 / t_step, 1), "unit": "samples/s"},
         {"figure": "torch CPU threads", "value": torch.get_num_threads(), "unit": ""},
         {"figure": "training samples of the synthetic set", "value": info["samples"],
          "unit": ""},
-    ]
+    ] + _committed_run()
     np.random.seed(0)
     return figures

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import schemas
+from core.errors import ConfigError
 from processing import dataset
 from processing.kinematics import butterworth_derivatives, horizontal
 from processing.sequence import load_sequence
@@ -217,6 +218,12 @@ def test_splits_are_stratified_deterministic_and_archived(imported_sample):
     assert again == {k: doc[k] for k in ("train", "val", "test")}
     other = make_splits(strata, 1, SplitsConfig.test_fraction, SplitsConfig.val_fraction)
     assert other["test"] != doc["test"] or other["val"] != doc["val"]
+    # by count (the paper's 30-sequence test split on the full release)
+    counted = make_splits(strata, 0, 0.1, 0.1, test_count=6, val_count=4)
+    assert (len(counted["test"]), len(counted["val"]), len(counted["train"])) == (6, 4, 14)
+    assert len({s[0] for n, s in strata.items() if n in counted["test"]}) >= 3  # spread
+    with pytest.raises(ConfigError, match="cannot hold 20 test and 4 val"):
+        make_splits(strata, 0, 0.1, 0.1, test_count=20, val_count=4)
     with tarfile.open(root / "archives" / "test.tar.gz") as tar:
         members = tar.getnames()
     assert sorted(m for m in members if m.startswith("sequences/")) == [
