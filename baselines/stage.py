@@ -28,9 +28,9 @@ from core.atomic_io import atomic_write_json
 from core.config import option
 from core.stage import WorkItem
 
-DEFAULT_TRAIN = dict(budget_frames=500_000, batch_size=256, lr=3e-4, lr_min=1e-5,
+DEFAULT_TRAIN = dict(budget_frames=400_000, batch_size=256, lr=3e-4, lr_min=1e-5,
                      pae_epochs=3)
-"""``make baselines``' training, the same for every method: 500k frames (about three
+"""``make baselines``' training, the same for every method: 400k frames (about 2.4
 passes over the full release's train split at 30 Hz) at batch 256, sized so that the
 nine methods train, roll out and score within 150 minutes on 2 cores (the throughput
 behind it is in ``baselines/RESULTS.md``)"""

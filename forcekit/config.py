@@ -30,24 +30,31 @@ def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
-def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
+def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "",
+                  defaults: Any = None) -> None:
     """Add one argument per field of the dataclass ``cls`` to ``parser``.
 
     A field whose type is itself a dataclass adds that dataclass's fields as
-    ``--<field>-<subfield>`` options (in an argument group of their own).
+    ``--<field>-<subfield>`` options (in an argument group of their own), defaulting
+    to the values of the parent field's default (``defaults``: e.g. a
+    ``default_factory`` that sets a nested config's fields), else the nested class's.
     """
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp, _ = _unwrap_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):
             group = parser.add_argument_group(f.name, f.metadata.get("help") or tp.__doc__)
-            add_arguments(group, tp, prefix=f"{prefix}{f.name}.")
+            nested = getattr(defaults, f.name) if defaults is not None else (
+                f.default_factory() if f.default_factory is not _MISSING else None)
+            add_arguments(group, tp, prefix=f"{prefix}{f.name}.", defaults=nested)
             continue
         meta = f.metadata
         help_text = meta.get("help", "")
         has_default = f.default is not _MISSING or f.default_factory is not _MISSING
         default = f.default if f.default is not _MISSING else (
             f.default_factory() if f.default_factory is not _MISSING else None)
+        if defaults is not None:
+            default = getattr(defaults, f.name)
         kwargs: dict[str, Any] = {"help": help_text + (f" (default: {default})"
                                                        if has_default and default not in
                                                        (None, "", []) else "")}

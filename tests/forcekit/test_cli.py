@@ -109,6 +109,26 @@ def test_nested_config_dataclasses_get_prefixed_options():
     assert to_dict(cfg) == {"name": "x", "inner": {"on_m": 0.1}}
 
 
+@dataclass
+class _Tuned:
+    inner: _Inner = option(default_factory=lambda: _Inner(0.5), help="nested, tuned")
+
+
+def test_a_nested_default_factory_sets_the_nested_defaults():
+    """The parent's default of a nested config wins over the nested class's own defaults
+    (``forcekit baselines`` sets its training budget this way)."""
+    parser = build_parser([Command(("tuned",), _Tuned, lambda c: 0, "help")])
+    assert from_namespace(_Tuned, parser.parse_args(["tuned"])) == _Tuned(_Inner(0.5))
+    assert from_namespace(_Tuned, parser.parse_args(["tuned", "--inner-on-m", "2"])
+                          ) == _Tuned(_Inner(2.0))
+    from baselines.stage import DEFAULT_TRAIN, BaselinesConfig
+
+    ns = build_parser([Command(("b",), BaselinesConfig, lambda c: 0, "h")]).parse_args(
+        ["b", "--data", "d"])
+    cfg = from_namespace(BaselinesConfig, ns)
+    assert {k: getattr(cfg.train, k) for k in DEFAULT_TRAIN} == DEFAULT_TRAIN
+
+
 def test_sim_command_writes_a_valid_session_and_refuses_bad_motion(tmp_path, capsys):
     out = tmp_path / "session"
     assert main(["sim", "--out", str(out), "--takes", "1", "--seconds", "5", "--scale", "0.2",
