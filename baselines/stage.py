@@ -62,7 +62,9 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "2"
+    version = "3"
+    """3: online rollout with object-relative interaction, observed contacts and
+    reachable contact points (checkpoints of version 2 are reused: same training)"""
 
     def __init__(self, trials: Path):
         self.trials = Path(trials)
@@ -103,10 +105,16 @@ class BaselinesStage:
         ds = Dataset(cfg.data)
         spec = method(item.id)
         t0 = time.perf_counter()
-        pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints", cfg.progress)
-        bundle = train(spec, ds, "train", cfg.train, cfg.progress, pae)
-        t_train = time.perf_counter() - t0
-        checkpoint.save(bundle, ckpt)
+        bundle = reusable_checkpoint(ckpt, spec, ds, cfg.train)
+        if bundle is None:
+            pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints",
+                             cfg.progress)
+            bundle = train(spec, ds, "train", cfg.train, cfg.progress, pae)
+            t_train = time.perf_counter() - t0
+            checkpoint.save(bundle, ckpt)
+        else:  # trained before with the same data and settings: only roll out and score
+            t_train = float(bundle.info.get("train_seconds", bundle.info["seconds"]))
+        bundle.info["train_seconds"] = round(t_train, 1)
         meta = {"split": "test", "baseline": "true", "paper": spec.paper,
                 "description": spec.description, "data_hash": bundle.info["data_hash"],
                 "code_version": bundle.info["code_version"]}
@@ -135,6 +143,27 @@ class BaselinesStage:
                          "code_version": info["code_version"], "settings": info["train"],
                          "device": info["device"]},
             "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
+
+
+def reusable_checkpoint(path: Path, spec, ds, train_cfg: TrainConfig):
+    """The checkpoint at ``path`` if it holds ``spec`` trained on this dataset's train
+    split with ``train_cfg`` (so a change to the rollout or the scoring need not
+    retrain); else None."""
+    from dataclasses import asdict
+
+    from baselines.common import checkpoint
+    from baselines.common.data import data_hash
+    from core.errors import SchemaError
+
+    if not Path(path).exists():
+        return None
+    try:
+        bundle = checkpoint.load(path, spec.name)
+    except SchemaError:  # another code version's layout: retrain
+        return None
+    same = (asdict(bundle.spec) == asdict(spec) and bundle.info.get("train") == asdict(
+        train_cfg) and bundle.info.get("data_hash") == data_hash(ds, "train"))
+    return bundle if same else None
 
 
 def split_names(ds, split: str) -> list[str]:

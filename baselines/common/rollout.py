@@ -12,13 +12,19 @@ network, and writes frame t+1:
   physics encoding, while the force passes the benchmark's object-motion test,
   :mod:`benchmark.physics`: offline the given ground-truth force, online the
   predicted one capped at the strongest force in the training data);
-- online: a task planner (approach the object, then carry / push / pull it) gives
-  the trajectory and action channels; the root moves by the predicted root update
-  blended half and half with the planned path (as NSM blends the user's control);
-  the object moves by the same rule as above, else stays (or falls back to rest).
+- online: a task planner (approach the object at a brisk walk, then carry / push /
+  pull it) gives the trajectory, action channels and the object window; the root
+  moves by the predicted root update blended half and half with the planned path (as
+  NSM blends the user's control), and by the plan alone near the stopping point and
+  during the interaction, where the plan keeps the pelvis at its spot behind the
+  object and moves on only while the object passed the object-motion test. The
+  object moves by the same rule as above, else stays (or falls back to rest). The
+  hand contacts the network sees for the current frame are the observed ones (wrist
+  within ``TOUCH_M`` of the surface); its predicted future contacts stay ahead.
 
 FORCE's contact network samples the hand contact points once the person nears the
-object, and arm IK makes the wrists meet them. InterDiff's interaction correction
+object, and arm IK makes the wrists meet them (online, a point beyond the arm's reach
+gives way to the object's surface point nearest the shoulder). InterDiff's interaction correction
 pushes joints out of the object and puts hands that nearly touch it onto it.
 All sampling noise is per episode (seeded by the episode's name), so batching does
 not change the result.
@@ -72,6 +78,9 @@ PALM_M = 0.07
 """wrist target: the contact point moved this far towards the shoulder"""
 NEAR_M = 1.2
 """contacts are sampled and IK engages within this distance of the object's box"""
+FULL_REACH_M = 0.6
+"""online: IK reaches the contact points fully within this distance (pelvis to the
+object's half-width; the approach stops at 0.45 m)"""
 MAX_OBJ_SPEED = 2.0
 FALL_M_S = 2.0
 INPUT_CLIP = 5.0
@@ -106,6 +115,8 @@ class _Episode:
     mode: str = "approach"
     remaining: float = np.inf
     """online: distance (m) left to the approach's stopping point"""
+    held: bool = False
+    """online: the object passed the object-motion test at the last step"""
     interact_yaw: float = 0.0
     interact_t: int = 0
 
@@ -288,18 +299,24 @@ class Rollout:
                 d = np.array([np.sin(heading), 0.0, np.cos(heading)])
                 act = WALK if dist - stop > 0.05 else IDLE
             else:
+                # object-relative: the pelvis keeps its spot at the stopping distance
+                # behind the object, and moves on with it only while the person has it
+                # (the last step's object-motion test passed; a carry first lifts for 1 s)
                 heading = e.interact_yaw
                 fwd = np.array([np.sin(heading), 0.0, np.cos(heading)])
                 lift = (t + k - e.interact_t) / MODEL_FPS - 1.0
+                goes = e.held and (e.action != "carry" or lift > 0)
                 speed = {"push": self.speed[PUSH], "pull": -self.speed[PULL]}.get(
-                    e.action, self.speed[CARRY] if lift > 0 else 0.0)
-                step, d = speed * dt, fwd
+                    e.action, self.speed[CARRY]) if goes else 0.0
+                spot = obj - stop * fwd
+                spot[1] = 0.0
+                step, d = 1.0, spot + speed * dt * fwd - o
                 act = ACTION_INDEX[e.action]
             if k > 0:
                 tr.origin[i, f] = o + step * d
                 tr.yaw[i, f] = yaw + np.angle(np.exp(1j * (heading - yaw)))
-                goes = e.mode == "interact" and (e.action != "carry" or lift > 0)
-                tr.obj_trans[i, f] = obj + (step * d if goes else 0.0)
+                moving = e.mode == "interact" and goes
+                tr.obj_trans[i, f] = obj + (speed * dt * fwd if moving else 0.0)
                 tr.obj_rot[i, f] = tr.obj_rot[i, t]
             tr.actions[i, f] = 0.0
             tr.actions[i, f, act] = 1.0
@@ -327,6 +344,14 @@ class Rollout:
             e.contact_points = surf.astype(np.float64)
         world = e.contact_points @ rot.T + trans
         shoulders = joints[[ARMS[0][0], ARMS[1][0]]]
+        if e.ctrl is None:  # online: a point out of the arm's reach gives way to the
+            # object's surface point nearest the shoulder (the best the arm can do)
+            arm = np.array([np.linalg.norm(joints[s] - joints[el]) + np.linalg.norm(
+                joints[el] - joints[w]) for s, el, w in (ARMS[0], ARMS[1])])
+            far = np.linalg.norm(world - shoulders, axis=1) > arm + PALM_M
+            if far.any():
+                _, near = self.ds.object_mesh(e.ep.object).closest((shoulders - trans) @ rot)
+                world[far] = (near @ rot.T + trans)[far]
         toward = shoulders - world
         return world + PALM_M * toward / np.maximum(
             np.linalg.norm(toward, axis=1, keepdims=True), 1e-9)
@@ -339,7 +364,7 @@ class Rollout:
                 w[h] = float(c[:, h].mean()) if len(c) else 0.0
             return w
         gap = np.linalg.norm((tr.obj_trans[i, t1] - tr.origin[i, t1])[[0, 2]]) - e.half
-        ramp = float(np.clip((NEAR_M - gap) / (NEAR_M - 0.4), 0.0, 1.0))
+        ramp = float(np.clip((NEAR_M - gap) / (NEAR_M - FULL_REACH_M), 0.0, 1.0))
         for h in e.hands:
             w[h] = ramp
         return w
@@ -395,7 +420,7 @@ class Rollout:
                     plan_step = (tr.origin[i, ahead] - tr.origin[i, t]) / k
                     plan_turn = (tr.yaw[i, ahead] - y0[n]) / k
                     e = eps[i]
-                    blend = 1.0 if e.mode == "approach" and e.remaining < ARRIVE_M \
+                    blend = 1.0 if e.mode == "interact" or e.remaining < ARRIVE_M \
                         else CONTROL_BLEND
                     step[n] = (1 - blend) * step[n] + blend * plan_step
                     y1[n] = y0[n] + (1 - blend) * root[n, 2] + blend * plan_turn
@@ -455,8 +480,10 @@ class Rollout:
         dist = surface_distance(e.field, (wrists - cur_t) @ cur_r)
         hands = e.hands if online else tuple(h for h in (0, 1) if tr.contacts[i, t1, h] > 0.5)
         gate = bool(hands) and all(dist[h] < TOUCH_M for h in hands)
-        if gate and contact is not None and online:
-            gate = all(contact[h] > 0.5 for h in hands)
+        if online and contact is not None:
+            # the character knows whether its hands touch: the current contacts it sees
+            # next are the observed ones (its predicted future contacts stay ahead)
+            tr.contacts[i, t1] = (dist < TOUCH_M).astype(float)
         if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
@@ -466,6 +493,7 @@ class Rollout:
             f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
             gate = can_move_now(driving_force(f, e.action), tr.resistance[i, t1])
         new = cur_t.copy()
+        e.held = gate
         if gate:
             d = pred - cur_t
             if e.action != "carry":

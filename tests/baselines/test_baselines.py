@@ -372,7 +372,7 @@ def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bu
         6.0 - roll._stop(e))
 
 
-def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys):
+def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch):
     out = tmp_path / "bl"
     args = ["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "nsm",
             "force", "--train-budget-frames", "192", "--train-batch-size", "32",
@@ -405,6 +405,20 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert main(args) == 0
     assert "1 ran, 1 up to date" in capsys.readouterr().out
     assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
+    # a new stage version (a changed rollout) rolls out and scores again, reusing the
+    # checkpoints trained with the same data and settings
+    from baselines.stage import BaselinesStage
+
+    score_stamp = (out / "scores" / "force.json").stat().st_mtime_ns
+    monkeypatch.setattr(BaselinesStage, "version", BaselinesStage.version + "-test")
+    assert main(args) == 0
+    assert "2 ran" in capsys.readouterr().out
+    assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
+    assert (out / "scores" / "force.json").stat().st_mtime_ns != score_stamp
+    # other training settings do retrain
+    assert main([*args[:-1], "--train-lr", "2e-4", "--methods", "nsm", "--no-progress"]) == 0
+    doc = json.loads((out / "scores" / "nsm.json").read_text())
+    assert doc["training"]["settings"]["lr"] == 2e-4
 
 
 def test_a_gpu_device_without_a_gpu_is_a_clear_error(bench_data, tmp_path, capsys):

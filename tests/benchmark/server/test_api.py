@@ -220,20 +220,21 @@ def test_downloads_need_the_license_and_serve_ranges(server):
 
 
 def test_baselines_seed_the_leaderboard(server):
+    committed = json.loads((ROOT / "baselines" / "results.json").read_text())["methods"]
     n = admin.seed_baselines(server.db, server.settings, ROOT / "baselines" / "results.json",
                              "test")
-    assert n == 18  # 9 methods x 2 protocols
+    assert n == 2 * len(committed) and len(committed) >= 2  # methods x (offline, online)
     assert admin.seed_baselines(server.db, server.settings,
                                 ROOT / "baselines" / "results.json", "test") == 0
     board = server.client.get("/api/leaderboard", params={"protocol": "online"}).json()
     kinds = {e["kind"] for e in board["entries"]}
-    assert kinds == {"baseline"} and len(board["entries"]) == 9
+    assert kinds == {"baseline"} and len(board["entries"]) == len(committed)
     force = next(e for e in board["entries"] if e["method"] == "force")
     results = json.loads((ROOT / "baselines" / "results.json").read_text())["methods"]
     assert force["scores"]["success_rate_pct"] == results["force"]["online"]["success_rate_pct"]
     assert force["paper_url"].startswith("https://") and "imported" in force["scorer_version"]
     html = server.client.get("/leaderboard", params={"protocol": "online"}).text
-    assert "baseline" in html and "interdiff" in html
+    assert "baseline" in html and all(m in html for m in committed)
 
 
 def test_admin_cli_and_migrations(db_url, tmp_path, bench_data, capsys):

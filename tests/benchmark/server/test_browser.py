@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -25,6 +26,7 @@ def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path
     settings = make_settings(bench_data, tmp_path / "state", f"sqlite:///{tmp_path / 'b.db'}")
     prep = prepare(settings)
     admin.seed_baselines(prep["db"], settings, ROOT / "baselines" / "results.json", "test")
+    n = len(json.loads((ROOT / "baselines" / "results.json").read_text())["methods"])
     live = LiveServer(settings, tmp_path)
     live.start()
     try:
@@ -41,13 +43,13 @@ def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path
             page = browser.new_page()
             page.goto(f"{live.url}/leaderboard?phase=test&protocol=offline")
             rows = page.locator("#leaderboard tbody tr")
-            assert rows.count() == 10  # 9 baselines + the submission
+            assert rows.count() == n + 1  # the committed baselines + the submission
             first = rows.nth(0)
             assert "browser-method" in first.locator("td.method").inner_text()  # best MPJPE
             assert first.get_attribute("class") == "method"
             assert first.locator("a", has_text="paper").get_attribute("href") == \
                 "https://example.org/paper"
-            assert page.locator("svg.chart rect.baseline").count() == 9
+            assert page.locator("svg.chart rect.baseline").count() == n
 
             def column(key):
                 cells = page.locator(f'#leaderboard tbody td[data-key="{key}"]').all_inner_texts()
@@ -57,9 +59,9 @@ def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path
             page.wait_for_url("**sort=foot_slide_cm**")
             asc = column("foot_slide_cm")
             # the synthetic data glides rigidly: no planted step, so no foot slide ("–"),
-            # and the entry sorts after the 9 baselines whichever the order
-            assert len(asc) == 9 and asc == sorted(asc)
-            last = page.locator("#leaderboard tbody tr").nth(9)
+            # and the entry sorts after the baselines whichever the order
+            assert len(asc) == n and asc == sorted(asc)
+            last = page.locator("#leaderboard tbody tr").nth(n)
             assert "browser-method" in last.locator("td.method").inner_text()
             assert last.locator('td[data-key="foot_slide_cm"]').inner_text() == "–"
             page.click('th a[data-key="foot_slide_cm"]')  # again: descending
