@@ -78,9 +78,11 @@ PALM_M = 0.07
 """wrist target: the contact point moved this far towards the shoulder"""
 NEAR_M = 1.2
 """contacts are sampled and IK engages within this distance of the object's box"""
+STOP_M = 0.35
+"""online: the approach stops with the pelvis this far (m) beyond the object's half-width"""
 FULL_REACH_M = 0.6
 """online: IK reaches the contact points fully within this distance (pelvis to the
-object's half-width; the approach stops at 0.45 m)"""
+object's half-width; the approach stops at STOP_M)"""
 MAX_OBJ_SPEED = 2.0
 FALL_M_S = 2.0
 INPUT_CLIP = 5.0
@@ -324,7 +326,7 @@ class Rollout:
     @staticmethod
     def _stop(e: _Episode) -> float:
         """Where the approach stops: the pelvis this far (m) from the object's centre."""
-        return e.half + 0.45
+        return e.half + STOP_M
 
     # ------------------------------------------------------------------ contacts
     def _contact_targets(self, tr: Tracks, i: int, e: _Episode, t1: int,
