@@ -53,6 +53,8 @@ from core.provenance import code_version
 from core.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 CNET_KL = 0.1
+PAE_VERSION = 1
+"""bump when the phase autoencoder or its training changes (the shared PAE's cache key)"""
 
 
 @dataclass
@@ -491,7 +493,9 @@ def action_speeds(tracks: Tracks, min_frames: int = 30, q: float = 50) -> dict[s
 def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress: bool = False
                ) -> PeriodicAutoencoder:
     """The phase autoencoder of ``split`` for ``cfg``'s settings, trained once and kept
-    in ``folder`` (keyed by the split's data hash, the settings and the code version)."""
+    in ``folder`` (keyed by the split's data hash, the settings and ``PAE_VERSION``; not
+    by the code version, which changes with every commit and would retrain it for
+    every method of a run that spans one)."""
     import hashlib
     import json
     from pathlib import Path
@@ -499,7 +503,7 @@ def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress:
     from core.atomic_io import atomic_path
 
     key = hashlib.sha256(json.dumps([data_hash(dataset, split), cfg.pae_epochs, cfg.pae_lr,
-                                     cfg.seed, code_version()]).encode()).hexdigest()[:16]
+                                     cfg.seed, PAE_VERSION]).encode()).hexdigest()[:16]
     path = Path(folder) / f"pae-{key}.pt"
     pae = PeriodicAutoencoder()
     if path.exists():

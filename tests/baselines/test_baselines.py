@@ -434,3 +434,19 @@ def test_a_gpu_device_without_a_gpu_is_a_clear_error(bench_data, tmp_path, capsy
                  "--train-device", "cuda", "--no-progress"]) != 0
     assert "no CUDA GPU" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_the_phase_autoencoder_is_trained_once_per_split_and_settings(ds, tmp_path):
+    from baselines.common.trainer import shared_pae
+
+    cfg = dataclasses.replace(TINY, pae_epochs=1)
+    a = shared_pae(ds, "train", cfg, tmp_path)
+    files = list(tmp_path.glob("pae-*.pt"))
+    assert len(files) == 1
+    stamp = files[0].stat().st_mtime_ns
+    b = shared_pae(ds, "train", cfg, tmp_path)  # read back, not retrained
+    assert files[0].stat().st_mtime_ns == stamp
+    for k, v in a.state_dict().items():
+        torch.testing.assert_close(v, b.state_dict()[k], rtol=0, atol=0)
+    shared_pae(ds, "train", dataclasses.replace(cfg, pae_lr=2e-3), tmp_path)
+    assert len(list(tmp_path.glob("pae-*.pt"))) == 2  # other settings: another one
