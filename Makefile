@@ -22,7 +22,7 @@ SCORES ?= scores
 PYTEST_ARGS ?=
 
 .PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
-        import-force splits export plot render check-submission score compare trials reference sim \
+        import-force splits export plot render check-submission score compare trials reference inputs sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
         fit-bodies fuse-imu label track train predict online baselines \
         serve worker admin submit status leaderboard download augment shapes \
@@ -38,7 +38,8 @@ help:
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
-	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir [PROTOCOL=offline]"
+	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir|INPUTS=dir [PROTOCOL=offline]"
+	@echo "make inputs DATA=dir [SPLIT=test]   (a split's inputs package: what a method may see)"
 	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
@@ -143,8 +144,11 @@ trials: setup
 	$(FK) benchmark trials --data $(DATA) --out $(or $(TRIALS),trials.json)
 
 reference: setup
-	$(FK) benchmark reference $(or $(METHOD),gt-replay) --data $(DATA) --protocol $(PROTOCOL) \
-	  --split $(SPLIT) --out $(or $(FILE),submission.npz)
+	$(FK) benchmark reference $(or $(METHOD),gt-replay) $(if $(INPUTS),--inputs $(INPUTS),--data $(DATA)) \
+	  --protocol $(PROTOCOL) --split $(SPLIT) --out $(or $(FILE),submission.npz)
+
+inputs: setup
+	$(FK) benchmark inputs --data $(DATA) --split $(SPLIT)
 
 sim: setup
 	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR]" >&2; exit 2; }
@@ -260,9 +264,9 @@ leaderboard: setup
 	$(FK) leaderboard --server $(SERVER) --phase $(PHASE) --protocol $(PROTOCOL) $(if $(JSON),--json,)
 
 download: setup
-	@test -n "$(TOKEN)" || { echo "usage: make download SPLIT=train TOKEN=token OUT_DIR=dir [SERVER=url] [ACCEPT=1]" >&2; exit 2; }
+	@test -n "$(TOKEN)" || { echo "usage: make download SPLIT=train TOKEN=token OUT_DIR=dir [SERVER=url] [ACCEPT=1] [INPUTS=1]" >&2; exit 2; }
 	$(FK) download --split $(or $(SPLIT),train) --server $(SERVER) --token $(TOKEN) \
-	  --out $(or $(OUT_DIR),downloads) $(if $(ACCEPT),--accept-license,)
+	  --out $(or $(OUT_DIR),downloads) $(if $(ACCEPT),--accept-license,) $(if $(INPUTS),--inputs,)
 
 clean:
 	rm -rf $(VENV) $(OUT) perf_out .pytest_cache .ruff_cache *.egg-info

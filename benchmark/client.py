@@ -17,14 +17,19 @@ from core.optional import require
 
 CHUNK = 1 << 20
 DONE_STATES = ("scored", "failed", "dead")
+BUSY_TRIES, MAX_WAIT_S = 5, 30.0
+"""A submission refused because the server is busy (503, or 429 for uploads in flight)
+is sent again up to this many times, waiting as ``Retry-After`` says (at most 30 s)."""
 
 
 class ClientError(ForcekitError):
     """The server refused a request (or could not be reached)."""
 
-    def __init__(self, message: str, status: int | None = None, body: dict | None = None):
+    def __init__(self, message: str, status: int | None = None, body: dict | None = None,
+                 retry_after: str | None = None):
         super().__init__(message)
         self.status, self.body = status, body or {}
+        self.retry_after = retry_after
 
 
 class Client:
@@ -60,7 +65,7 @@ class Client:
             problems = body.get("problems") or []
             text = f"{method} {url}: HTTP {r.status_code}: {msg}" + "".join(
                 f"\n  problem: {p}" for p in problems)
-            raise ClientError(text, r.status_code, body)
+            raise ClientError(text, r.status_code, body, r.headers.get("Retry-After"))
         return r
 
     # ---------------------------------------------------------------- calls
@@ -80,10 +85,18 @@ class Client:
                 while chunk := fh.read(CHUNK):
                     yield chunk
 
-        r = self._call("POST", "/api/submissions", params=params, content=body(),
-                       headers={"Content-Type": "application/octet-stream",
-                                "Content-Length": str(path.stat().st_size)})
-        return r.json()
+        for attempt in range(BUSY_TRIES):
+            try:
+                r = self._call("POST", "/api/submissions", params=params, content=body(),
+                               headers={"Content-Type": "application/octet-stream",
+                                        "Content-Length": str(path.stat().st_size)})
+                return r.json()
+            except ClientError as exc:  # the server is busy: wait as it asks, then again
+                busy = exc.status == 503 or (exc.status == 429 and "quota" not in exc.body)
+                if not busy or attempt == BUSY_TRIES - 1:
+                    raise
+                time.sleep(min(MAX_WAIT_S, _seconds(exc.retry_after)))
+        raise AssertionError("unreachable")
 
     def status(self, submission_id: int) -> dict:
         return self._call("GET", f"/api/submissions/{int(submission_id)}").json()
@@ -166,3 +179,11 @@ class Client:
         raise ClientError(f"{entry['path']}: the download does not match its SHA-256 "
                           f"{entry['sha256'][:12]}... after 3 tries")
 
+
+
+def _seconds(retry_after: str | None, default: float = 5.0) -> float:
+    """A ``Retry-After`` header in seconds (an HTTP date or garbage: the default)."""
+    try:
+        return max(0.0, float(retry_after))
+    except (TypeError, ValueError):
+        return default

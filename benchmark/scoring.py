@@ -16,7 +16,7 @@ import numpy as np
 
 from benchmark import bootstrap, metrics, registry
 from benchmark.apd import canonical_motion, pair_distances
-from benchmark.checker import check_against, load_submission
+from benchmark.checker import check_against, check_file, load_submission
 from benchmark.data import Dataset, TestSequence
 from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
@@ -135,8 +135,9 @@ def offline_table(data: dict, dataset: Dataset, seqs: list[TestSequence],
             pb = data.get(f"{seq.name}/betas")
             if pb is None:
                 pb = betas
-            else:
-                pb = np.asarray(pb, np.float64).reshape(-1, np.shape(pb)[-1])[0]
+            else:  # (B,) or (S, B): the first sample's; none given (B = 0) is the mean shape
+                pb = np.asarray(pb, np.float64)
+                pb = pb.reshape(-1, pb.shape[-1])[0] if pb.size else None
             pens = [_collision(dataset, model_id, gender, str(seq["obj_id"]), poses[i], pb,
                                trans[i], obj_rot_m, obj_trans, tolerance_m)
                     for i in range(poses.shape[0])]
@@ -268,6 +269,12 @@ def _any_model(dataset: Dataset) -> tuple[str, str]:
     return str(seq["body_model"]), str(seq["gender"])
 
 
+def dataset_num_betas(dataset: Dataset) -> int:
+    """Shape coefficients of the dataset's body model (what a submission's ``betas`` may
+    hold at most)."""
+    return int(dataset.body_model(*_any_model(dataset)).num_betas)
+
+
 def protocol_targets(dataset: Dataset, protocol: str, split: str = "test"
                      ) -> tuple[list[TestSequence] | TrialSet, dict[str, int]]:
     """What a protocol scores against (the split's sequences, or the online trials) and
@@ -285,12 +292,19 @@ def score_table(path: str | Path, data_root: str | Path, split: str = "test",
     the first SchemaError of an invalid one."""
     start = time.perf_counter()
     dataset = Dataset(data_root)
+    betas = dataset_num_betas(dataset)
+    # the server's checker first (headers, then values one array at a time), so that
+    # what it passes is what the scorer takes
+    _, errors = check_file(path, lambda p: protocol_targets(dataset, p, split)[1],
+                           num_betas=betas)
+    if errors:
+        raise errors[0]
     data, errors = load_submission(path)
     if errors:
         raise errors[0]
     protocol = str(data["meta/protocol"])
     targets, expected = protocol_targets(dataset, protocol, split)
-    errors = check_against(data, path, expected, protocol)
+    errors = check_against(data, path, expected, protocol, betas)
     if errors:
         raise errors[0]
     if protocol == "offline":

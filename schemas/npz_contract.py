@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +69,22 @@ class Field:
         return re.compile("^" + re.sub(r"\\\{\w+\\\}", r"(.+)", re.escape(self.key)) + "$")
 
 
+@dataclass(frozen=True)
+class ArrayHeader:
+    """What a ``.npy`` member's header says: its shape and dtype (nothing decompressed)."""
+
+    shape: tuple[int, ...]
+    dtype: np.dtype
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+
+def _arr(v):
+    return v if isinstance(v, ArrayHeader) else np.asarray(v)
+
+
 def _kind_ok(arr: np.ndarray, dtype: str) -> bool:
     k = arr.dtype.kind
     return {"float": k == "f", "int": k in "iu", "bool": k == "b", "str": k == "U"}[dtype]
@@ -95,6 +112,39 @@ class NpzContract:
     def field(self, key: str) -> Field:
         return next(f for f in self.fields if f.key == key)
 
+    def field_for(self, key: str) -> Field | None:
+        """The field that describes ``key`` (a plain key or a member of a family)."""
+        for f in self.fields:
+            if f.key == key if f.pattern() is None else f.pattern().match(key):
+                return f
+        return None
+
+    def check_values(self, path: str | Path, headers: Mapping[str, ArrayHeader],
+                     keep: Callable[[str], bool] = lambda key: False
+                     ) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
+        """Load the members of an archive whose headers passed :meth:`validate_headers`
+        one at a time and check their values (choices, finiteness, ranges), holding only
+        one array in memory; returns the arrays ``keep(key)`` asks for and the problems.
+        A key whose field has ``nan_unless`` is checked without its mask."""
+        path = Path(path)
+        kept: dict[str, np.ndarray] = {}
+        errors: list[SchemaError] = []
+        try:
+            with zipfile.ZipFile(path) as zf:
+                for key in headers:
+                    with zf.open(key + ".npy") as fh:
+                        arr = np.lib.format.read_array(fh, allow_pickle=False)
+                    f = self.field_for(key)
+                    if f is not None:
+                        errors += self._check_values(f, key, arr, {}, str(path))
+                    if keep(key):
+                        kept[key] = arr
+                    del arr
+        except ZIP_ERRORS as exc:
+            errors.append(SchemaError(path, None, "an NPZ (zip of .npy) archive",
+                                      f"unreadable data ({_zip_reason(exc)})"))
+        return kept, errors
+
     # -------------------------------------------------------------- reading
     def load(self, path: str | Path, max_unpacked_bytes: int | None = None
              ) -> tuple[dict[str, np.ndarray], list[SchemaError]]:
@@ -115,14 +165,16 @@ class NpzContract:
                 for key in z.files:
                     try:
                         data[key] = z[key]
-                    except ValueError:
+                    except ValueError as exc:
+                        if "pickle" not in str(exc).lower():
+                            raise
                         errors.append(SchemaError(path, key, "a numeric or string array "
                                                   "(no pickle)", "a pickled object array"))
         except FileNotFoundError:
             errors.append(SchemaError(path, None, "an existing .npz file", "no such file"))
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        except ZIP_ERRORS as exc:
             errors.append(SchemaError(path, None, "an NPZ (zip of .npy) archive",
-                                      f"unreadable data ({exc})"))
+                                      f"unreadable data ({_zip_reason(exc)})"))
         return data, errors
 
     def validate_file(self, path: str | Path) -> list[SchemaError]:
@@ -132,12 +184,17 @@ class NpzContract:
         return errors + self.validate(data, str(path))
 
     # ----------------------------------------------------------- validation
-    def validate(self, data: Mapping[str, np.ndarray], file: str | None = None
-                 ) -> list[SchemaError]:
-        """All violations of the contract by ``data`` (an empty list when valid)."""
+    def validate(self, data: Mapping[str, np.ndarray], file: str | None = None,
+                 headers_only: bool = False) -> list[SchemaError]:
+        """All violations of the contract by ``data`` (an empty list when valid).
+
+        headers_only : ``data`` holds :class:`ArrayHeader` values; only keys, dtypes and
+            shapes are checked (see :meth:`validate_headers`)
+        """
         errors: list[SchemaError] = []
         version = data.get("schema_version")
-        if version is not None and str(np.asarray(version)) != self.version:
+        if (version is not None and not isinstance(version, ArrayHeader)
+                and str(np.asarray(version)) != self.version):
             errors.append(SchemaError(file, "schema_version", f"'{self.version}'",
                                       f"'{np.asarray(version)}'"))
         plain = [f for f in self.fields if f.pattern() is None]
@@ -148,7 +205,7 @@ class NpzContract:
                 if f.required:
                     errors.append(SchemaError(file, f.key, f.describe(), "the key is missing"))
                 continue
-            errors += self._check(f, f.key, np.asarray(data[f.key]), data, bound, file)
+            errors += self._check(f, f.key, _arr(data[f.key]), data, bound, file)
         known = {f.key for f in plain}
         groups: dict[str, dict[str, int]] = {}
         for key in data:
@@ -158,7 +215,7 @@ class NpzContract:
                 m = f.pattern().match(key)
                 if m:
                     local = groups.setdefault(m.group(1), dict(bound))
-                    errors += self._check(f, key, np.asarray(data[key]), data, local, file)
+                    errors += self._check(f, key, _arr(data[key]), data, local, file)
                     break
             else:
                 if not key.startswith((EXTRA_PREFIX, *self.free_prefixes)):
@@ -172,10 +229,16 @@ class NpzContract:
                     key = f.key.replace(f.key[f.key.index("{"):f.key.index("}") + 1], name)
                     if key not in data:
                         errors.append(SchemaError(file, key, f.describe(), "the key is missing"))
-        if not errors:
+        if not errors and not headers_only:
             for check in self.checks:
                 errors += check(data, file)
         return errors
+
+    def validate_headers(self, headers: Mapping[str, ArrayHeader], file: str | None = None
+                         ) -> list[SchemaError]:
+        """The violations that the members' headers alone show (keys, dtypes, shapes and
+        the symbols they bind), from :func:`read_headers`: nothing is decompressed."""
+        return self.validate(headers, file, headers_only=True)
 
     def _check(self, f: Field, key: str, arr: np.ndarray, data: Mapping[str, np.ndarray],
                bound: dict[str, int], file: str | None) -> list[SchemaError]:
@@ -193,6 +256,14 @@ class NpzContract:
                                         "before it)", f"shape {_shape_text(arr.shape)}")
         if shape_err:
             return [shape_err]
+        if isinstance(arr, ArrayHeader):
+            return []
+        return self._check_values(f, key, arr, data, file)
+
+    def _check_values(self, f: Field, key: str, arr: np.ndarray,
+                      data: Mapping[str, np.ndarray], file: str | None) -> list[SchemaError]:
+        """The value checks of one array whose dtype and shape passed: choices,
+        finiteness, range."""
         if f.dtype == "str" and f.choices is not None:
             values = np.unique(arr)
             bad = [str(v) for v in values if str(v) not in f.choices]
@@ -259,31 +330,62 @@ class NpzContract:
 
 
 MAX_MEMBERS = 100_000
+ZIP_ERRORS = (zipfile.BadZipFile, OSError, ValueError, EOFError, SyntaxError,
+              NotImplementedError, RuntimeError, zlib.error, KeyError, OverflowError)
+"""What reading a hostile zip can raise: a corrupt deflate stream (``zlib.error``), an
+unsupported method such as deflate64 (``NotImplementedError``), an encrypted member
+(``RuntimeError``), a CRC mismatch or truncation (``BadZipFile``, ``EOFError``), a
+malformed ``.npy`` header (``ValueError``, ``SyntaxError``)."""
+COMPRESSIONS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate"}
 
 
-def inspect_archive(path: str | Path, max_unpacked_bytes: int) -> list[SchemaError]:
-    """Problems of an NPZ archive found from its zip directory and ``.npy`` headers
-    alone, before any array is decompressed: members that are not ``.npy``, object
-    (pickle) arrays, headers whose shape disagrees with the member's size, and a
-    total decompressed size above ``max_unpacked_bytes`` (a compressed bomb)."""
+def _zip_reason(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, zlib.error):
+        return f"a corrupt deflate stream ({text})"
+    return text[:200]
+
+
+def read_headers(path: str | Path, max_unpacked_bytes: int
+                 ) -> tuple[dict[str, ArrayHeader], list[SchemaError]]:
+    """Every member's :class:`ArrayHeader`, read from the zip directory and the ``.npy``
+    headers alone, before any array is decompressed, with the problems found: members
+    that are not ``.npy``, repeated names, encrypted members or compression other than
+    stored / deflate, object (pickle) arrays, headers whose shape disagrees with the
+    member's declared size, and a total decompressed size above ``max_unpacked_bytes``
+    (a compressed bomb). Reading a member later yields at most its declared size (zip
+    readers stop there and check the CRC), so the headers bound what loading costs."""
     path = Path(path)
     errors: list[SchemaError] = []
+    headers: dict[str, ArrayHeader] = {}
     total = 0
     try:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
             if len(infos) > MAX_MEMBERS:
-                return [SchemaError(path, None, f"at most {MAX_MEMBERS} arrays",
-                                    f"{len(infos)} zip members")]
+                return {}, [SchemaError(path, None, f"at most {MAX_MEMBERS} arrays",
+                                        f"{len(infos)} zip members")]
             for info in infos:
                 key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
                 if not info.filename.endswith(".npy") or info.is_dir():
                     errors.append(SchemaError(path, info.filename, "only .npy members",
                                               "another kind of zip member"))
                     continue
+                if key in headers:
+                    errors.append(SchemaError(path, key, "each array once",
+                                              "a repeated zip member name"))
+                    continue
+                if info.flag_bits & 0x1:
+                    errors.append(SchemaError(path, key, "an unencrypted member",
+                                              "an encrypted member"))
+                    continue
+                if info.compress_type not in COMPRESSIONS:
+                    errors.append(SchemaError(path, key, "stored or deflate compression",
+                                              f"zip compression method {info.compress_type}"))
+                    continue
                 total += info.file_size
                 if total > max_unpacked_bytes:
-                    return errors + [SchemaError(
+                    return headers, errors + [SchemaError(
                         path, key, f"at most {max_unpacked_bytes / 2**20:.0f} MiB of arrays "
                         "once decompressed", f"more than that (declared {total / 2**20:.0f}"
                         " MiB so far; a compressed bomb?)")]
@@ -302,9 +404,16 @@ def inspect_archive(path: str | Path, max_unpacked_bytes: int) -> list[SchemaErr
                     errors.append(SchemaError(path, key, f"{nbytes} bytes of data for shape "
                                               f"{shape} {dtype}",
                                               f"{info.file_size - header} bytes"))
+                    continue
+                headers[key] = ArrayHeader(tuple(int(d) for d in shape), dtype)
     except FileNotFoundError:
-        return [SchemaError(path, None, "an existing .npz file", "no such file")]
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, SyntaxError) as exc:
-        return [SchemaError(path, None, "an NPZ (zip of .npy) archive",
-                            f"unreadable data ({exc})")]
-    return errors
+        return {}, [SchemaError(path, None, "an existing .npz file", "no such file")]
+    except ZIP_ERRORS as exc:
+        return {}, [SchemaError(path, None, "an NPZ (zip of .npy) archive",
+                                f"unreadable data ({_zip_reason(exc)})")]
+    return headers, errors
+
+
+def inspect_archive(path: str | Path, max_unpacked_bytes: int) -> list[SchemaError]:
+    """The problems :func:`read_headers` finds (nothing is decompressed)."""
+    return read_headers(path, max_unpacked_bytes)[1]

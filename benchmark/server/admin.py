@@ -76,12 +76,20 @@ def create_phase(db: Database, settings: ServerSettings, name: str, split: str, 
 
 def add_split(db: Database, settings: ServerSettings, name: str, license_text: str) -> int:
     """Offer split ``name`` for download under ``license_text``; checks every file
-    against the manifest. A split a hidden phase scores against is refused."""
+    against the manifest. A split a hidden phase scores against is refused; its inputs
+    package ``<split>-inputs`` (:mod:`benchmark.inputs`: control signals, no body
+    motion) is written from the split and offered."""
     from sqlalchemy import select
+
+    from benchmark.inputs import SUFFIX, package_files, write_inputs
 
     if not license_text.strip():
         raise ConfigError("a downloadable split needs a license text (--license FILE)")
-    files = split_files(settings.data, name)
+    if name.endswith(SUFFIX):  # a split's inputs package: (re)written from the split
+        write_inputs(settings.data, name[:-len(SUFFIX)])
+        files = package_files(settings.data, name)
+    else:
+        files = split_files(settings.data, name)
     verify(settings.data, files)
     digest = hashlib.sha256(license_text.encode()).hexdigest()
     with db.write() as s:
@@ -181,6 +189,7 @@ def init(db: Database, settings: ServerSettings, license_text: str | None = None
                      "validation split: its ground truth is public")
         offered.append("val")
     text = license_text or LICENSE_TEMPLATE.read_text()
+    offered.append("test-inputs")  # what a method needs for a test submission
     for split in offered:
         add_split(db, settings, split, text)
     seeded = seed_baselines(db, settings, results, "test") if results else 0

@@ -19,10 +19,11 @@ with uvicorn beside scoring workers. Routes (``/docs`` shows the schema):
 import dataclasses
 import json
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
-from benchmark.server import leaderboard, queue
+from benchmark.server import leaderboard, queue, views
 from benchmark.server.auth import AuthError, authenticate
 from benchmark.server.db import Database
 from benchmark.server.downloads import resolve, split_files
@@ -39,6 +40,7 @@ from benchmark.server.quotas import quota_of
 from benchmark.server.settings import ServerSettings
 from benchmark.server.submissions import (
     UploadError,
+    UploadSlots,
     check,
     clean_incoming,
     find_duplicate,
@@ -49,6 +51,7 @@ from benchmark.server.submissions import (
 from core.optional import require
 
 MAX_TEXT = 300
+CHECK_RETRY_S = 5
 SETTINGS_ENV = "FORCEKIT_SERVER_SETTINGS"
 """Set by ``forcekit serve --api-workers N`` for the API processes it starts."""
 
@@ -69,10 +72,14 @@ def app_from_environment():
     fields = {f.name for f in dataclasses.fields(ServerSettings)}
     for key in ("state", "data"):
         doc[key] = Path(doc[key])
-    return create_app(ServerSettings(**{k: v for k, v in doc.items() if k in fields}))
+    return create_app(ServerSettings(**{k: v for k, v in doc.items() if k in fields}),
+                      warm=True)
 
 
-def create_app(settings: ServerSettings, db: Database | None = None):
+def create_app(settings: ServerSettings, db: Database | None = None, warm: bool = False):
+    """The application. ``warm``: load what checking a submission needs (each phase's
+    expected sequences and frame counts, the body model's size) in a background thread
+    at once, so that the first uploads do not pay for it."""
     require("fastapi", "the benchmark server", "forcekit[server]")
     from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
     from fastapi import Path as PathParam
@@ -93,6 +100,7 @@ def create_app(settings: ServerSettings, db: Database | None = None):
                   description="Submissions, scoring queue, leaderboard and downloads of the "
                   "forcekit (FORCE) benchmark.")
     app.state.db, app.state.settings = db, settings
+    commit_key = views.commitment_key(settings.state)
     targets: dict[tuple[str, str], dict[str, int]] = {}
     lock = threading.Lock()
 
@@ -107,6 +115,18 @@ def create_app(settings: ServerSettings, db: Database | None = None):
                                                               protocol, split)[1]
             return targets[(split, protocol)]
 
+    betas: list[int] = []
+
+    def num_betas() -> int:
+        """Shape coefficients of the served dataset's body model."""
+        from benchmark.data import Dataset
+        from benchmark.scoring import dataset_num_betas
+
+        with lock:
+            if not betas:
+                betas.append(dataset_num_betas(Dataset(settings.data)))
+            return betas[0]
+
     def hidden_splits() -> set[str]:
         with db.read() as s:
             return set(s.scalars(select(Phase.split).where(Phase.hidden.is_(True))))
@@ -118,17 +138,40 @@ def create_app(settings: ServerSettings, db: Database | None = None):
             body["quota"] = exc.quota.as_dict()
         return JSONResponse(body, status_code=exc.status, headers=exc.headers)
 
-    def auth(scope: str):
-        def dep(authorization: Annotated[str | None, Header()] = None) -> User:
+    def caller(scope: str):
+        def dep(authorization: Annotated[str | None, Header()] = None
+                ) -> tuple[User, int]:
             with db.read() as s:
                 try:
-                    user, _ = authenticate(s, authorization, scope)
+                    user, token = authenticate(s, authorization, scope)
                 except AuthError as exc:
                     raise HTTPException(exc.status, exc.message,
                                         headers={"WWW-Authenticate": "Bearer"}) from exc
                 s.expunge(user)
-                return user
+                return user, token.id
         return dep
+
+    def auth(scope: str):
+        inner = caller(scope)
+
+        def dep(authorization: Annotated[str | None, Header()] = None) -> User:
+            return inner(authorization)[0]
+        return dep
+
+    checks = threading.BoundedSemaphore(max(1, settings.max_concurrent_checks))
+
+    @contextmanager
+    def check_slot():
+        """One of the value-check slots, or 503: value checks hold arrays in memory."""
+        if not checks.acquire(blocking=False):
+            raise UploadError(503, "the server is checking as many submissions as it can; "
+                              "send it again shortly",
+                              headers={"Retry-After": str(CHECK_RETRY_S)})
+        try:
+            yield
+        finally:
+            checks.release()
+    uploads = UploadSlots(settings.max_uploads_per_token)
 
     def phase_named(s, name: str) -> Phase:
         phase = s.scalar(select(Phase).where(Phase.name == name))
@@ -155,38 +198,39 @@ def create_app(settings: ServerSettings, db: Database | None = None):
 
     Protocol = Annotated[str, Query(pattern="^(offline|online)$")]
 
-    boards = leaderboard.Cache()
+    boards = leaderboard.Cache(db, commit_key, settings.leaderboard_refresh_s)
+    app.add_middleware(leaderboard.FastPath, cache=boards)
 
-    def board(s, p: Phase, protocol: str) -> tuple[list[dict], bytes]:
-        def render(rows: list[dict]) -> bytes:
-            return json.dumps({
-                "phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
-                "metrics": [{"key": m.key, "label": m.header,
-                             "lower_is_better": m.lower_is_better}
-                            for m in leaderboard.METRICS[protocol]],
-                "entries": rows}).encode()
-        return boards.get(s, p, protocol, render)
+    def board(phase: str, protocol: str) -> leaderboard.Board:
+        b = boards.get(phase, protocol)
+        if b is None:
+            with db.read() as s:
+                phase_named(s, phase)  # 404 naming the phases there are
+        return b
+
+    def cached(body: bytes, etag: str, media: str, if_none_match: str | None) -> Response:
+        headers = {"ETag": etag, "Cache-Control": "no-cache"}
+        if if_none_match and etag in (t.strip() for t in if_none_match.split(",")):
+            return Response(status_code=304, headers=headers)
+        return Response(body, media_type=media, headers=headers)
 
     @app.get("/api/leaderboard", responses={200: {"content": {"application/json": {}}}})
     def leaderboard_json(phase: Annotated[str, Query(max_length=50)] = "test",
-                         protocol: Protocol = "offline"):
-        """Ranked entries with full-precision scores (cached until a score changes)."""
-        with db.read() as s:
-            _, doc = board(s, phase_named(s, phase), protocol)
-        return Response(doc, media_type="application/json")
+                         protocol: Protocol = "offline",
+                         if_none_match: Annotated[str | None, Header()] = None):
+        """Ranked entries with full-precision scores, from rendered bytes with an ETag
+        (304 on a match)."""
+        b = board(phase, protocol)
+        return cached(b.json, b.etag, "application/json", if_none_match)
 
     @app.get("/leaderboard", response_class=HTMLResponse)
     def leaderboard_page(phase: Annotated[str, Query(max_length=50)] = "test",
                          protocol: Protocol = "offline",
                          sort: Annotated[str | None, Query(max_length=50)] = None,
-                         order: Annotated[str | None, Query(pattern="^(asc|desc)$")] = None):
-        with db.read() as s:
-            p = phase_named(s, phase)
-            all_phases = list(s.scalars(select(Phase).order_by(Phase.id)))
-            rows, _ = board(s, p, protocol)
-        key = sort or leaderboard.METRICS[protocol][0].key
-        rows = leaderboard.sort_entries(rows, protocol, key, order)
-        return HTMLResponse(leaderboard.render_page(p, all_phases, protocol, rows, key, order))
+                         order: Annotated[str | None, Query(pattern="^(asc|desc)$")] = None,
+                         if_none_match: Annotated[str | None, Header()] = None):
+        body, etag = board(phase, protocol).page(sort, order)
+        return cached(body, etag, "text/html; charset=utf-8", if_none_match)
 
     @app.get("/", include_in_schema=False)
     def root():
@@ -196,27 +240,32 @@ def create_app(settings: ServerSettings, db: Database | None = None):
     @app.post("/api/submissions", status_code=201, openapi_extra={"requestBody": {
         "required": True, "content": {"application/octet-stream": {
             "schema": {"type": "string", "format": "binary"}}}}})
-    async def submit(request: Request, user: Annotated[User, Depends(auth("submit"))],
+    async def submit(request: Request,
+                     who: Annotated[tuple[User, int], Depends(caller("submit"))],
                      phase: Annotated[str, Query(max_length=50)],
                      method: Annotated[str | None, Query(max_length=100)] = None,
                      paper_url: Annotated[str, Query(max_length=MAX_TEXT)] = "",
                      code_url: Annotated[str, Query(max_length=MAX_TEXT)] = "",
                      anonymous: bool = False):
-        """Upload a submission .npz as the request body (streamed; size-capped)."""
+        """Upload a submission .npz as the request body (streamed; size-capped; a body
+        that arrives too slowly is dropped)."""
+        user, token_id = who
         with db.read() as s:
             p = phase_named(s, phase)
             quota = quota_of(s, p, user.team_id)
         if not quota.available:
             raise quota_error(quota)
         declared = request.headers.get("content-length")
-        upload = await receive(request.stream(), settings,
-                               int(declared) if declared and declared.isdigit() else None)
+        with uploads.slot(token_id):
+            upload = await receive(request.stream(), settings,
+                                   int(declared) if declared and declared.isdigit() else None)
         try:
             with db.read() as s:
                 dup = find_duplicate(s, user.team_id, p.id, upload.sha256)
             if dup is None:
-                meta = await run_in_threadpool(check, upload, settings, None,
-                                               lambda proto: expected(p.split, proto))
+                meta = await run_in_threadpool(
+                    check, upload, settings, lambda proto: expected(p.split, proto),
+                    num_betas(), check_slot)
                 fields = {"method": (method or meta.get("method") or "unnamed")[:100],
                           "protocol": meta["protocol"], "paper_url": _url(paper_url),
                           "code_url": _url(code_url), "anonymous": anonymous}
@@ -254,15 +303,18 @@ def create_app(settings: ServerSettings, db: Database | None = None):
             job = s.scalar(select(Job).where(Job.submission_id == sub.id)
                            .order_by(Job.id.desc()))
             body["attempts"] = job.attempts if job else 0
+            phase = s.get(Phase, sub.phase_id)
             scores = list(s.scalars(select(Score).where(Score.submission_id == sub.id)
                                     .order_by(Score.version)))
-            body["scores"] = scores[-1].values if scores else None
+            body["scores"] = views.public_scores(scores[-1].values if scores else None,
+                                                 sub.protocol, phase.hidden)
             body["score_versions"] = [
                 {"version": x.version, "scorer_version": x.scorer_version,
-                 "gt_sha256": x.gt_sha256, "settings": x.settings, "seconds": x.seconds,
+                 **views.ground_truth_fields(commit_key, x.gt_sha256, phase.hidden),
+                 "settings": x.settings, "seconds": x.seconds,
                  "source": x.source, "created_at": x.created_at.isoformat() + "Z"}
                 for x in scores]
-            body["phase"] = s.get(Phase, sub.phase_id).name
+            body["phase"] = phase.name
         return body
 
     @app.get("/api/phases/{name}/quota")
@@ -280,7 +332,10 @@ def create_app(settings: ServerSettings, db: Database | None = None):
             row = s.scalar(select(DownloadSplit).where(DownloadSplit.name == name))
         if row is None:
             raise HTTPException(404, f"no downloadable split {name!r}")
-        return row, split_files(settings.data, name)
+        from benchmark.inputs import package_files
+
+        files = package_files(settings.data, name)  # a hidden split's inputs package
+        return row, files if files is not None else split_files(settings.data, name)
 
     def accepted(user: User, row: DownloadSplit) -> bool:
         with db.read() as s:
@@ -334,6 +389,25 @@ def create_app(settings: ServerSettings, db: Database | None = None):
         return FileResponse(target, filename=Path(path).name,
                             headers={"X-Checksum-SHA256": entry["sha256"]})
 
+    def warm_up() -> None:
+        import logging
+
+        try:
+            num_betas()
+            with db.read() as s:
+                splits = set(s.scalars(select(Phase.split)))
+            for split in splits:
+                for protocol in ("offline", "online"):
+                    expected(split, protocol)
+        except Exception:  # noqa: BLE001 - a cold start only costs the first upload time
+            logging.getLogger("forcekit.server").exception("warm-up failed")
+
+    if warm:
+        threading.Thread(target=warm_up, name="warm-up", daemon=True).start()
+
+    from benchmark.server.requestlog import RequestLog
+
+    app.add_middleware(RequestLog)  # outermost: every answer is logged, the fast path's too
     return app
 
 

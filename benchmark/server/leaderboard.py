@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
 import html
+import json
+from dataclasses import dataclass, field
 from urllib.parse import urlencode
 
 from benchmark import registry
 from benchmark.registry import Metric
+from benchmark.server import views
 from benchmark.server.models import Phase, Score, Submission, Team
 
 METRICS = {p: registry.leaderboard(p) for p in ("offline", "online")}
@@ -14,9 +18,10 @@ METRICS = {p: registry.leaderboard(p) for p in ("offline", "online")}
 DISPLAY_DECIMALS = 2
 
 
-def entries(session, phase: Phase, protocol: str) -> list[dict]:
+def entries(session, phase: Phase, protocol: str, commit_key: bytes = b"") -> list[dict]:
     """Every scored submission of ``phase`` / ``protocol`` with its latest score version,
-    ranked by the protocol's first metric."""
+    ranked by the protocol's first metric. A hidden phase shows the ground truth's
+    commitment (:mod:`benchmark.server.views`), a public one its SHA-256."""
     from sqlalchemy import func, select
 
     latest = (select(Score.submission_id, func.max(Score.version).label("v"))
@@ -36,7 +41,8 @@ def entries(session, phase: Phase, protocol: str) -> list[dict]:
             "kind": kind, "paper_url": sub.paper_url, "code_url": sub.code_url,
             "submitted_at": sub.created_at.isoformat(timespec="seconds") + "Z",
             "score_version": score.version, "scorer_version": score.scorer_version,
-            "gt_sha256": score.gt_sha256, "source": score.source,
+            **views.ground_truth_fields(commit_key, score.gt_sha256, phase.hidden),
+            "source": score.source,
             "scores": {m.key: score.values.get(m.key) for m in METRICS[protocol]},
         })
     return sort_entries(out, protocol, METRICS[protocol][0].key)
@@ -52,31 +58,104 @@ def stamp(session, phase: Phase) -> tuple:
                              .where(Submission.phase_id == phase.id)).one()
     subs = session.execute(select(func.count(Submission.id), func.max(Submission.updated_at))
                            .where(Submission.phase_id == phase.id)).one()
-    return (phase.id, phase.split, *scores, *subs)
+    return (phase.id, phase.split, phase.hidden, *scores, *subs)
+
+
+def _etag(body: bytes) -> str:
+    import hashlib
+
+    return '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
+
+
+@dataclass
+class Board:
+    """One leaderboard, rendered once: its entries, the JSON document and its ETag, and
+    the HTML page per (sort, order), each with its ETag."""
+
+    stamp: tuple
+    phase: Phase
+    phases: list[Phase]
+    protocol: str
+    rows: list[dict]
+    json: bytes
+    etag: str
+    checked: float
+    pages: dict = field(default_factory=dict)
+
+    def page(self, sort: str | None, order: str | None) -> tuple[bytes, str]:
+        """The HTML page sorted by ``sort`` / ``order`` and its ETag."""
+        key = next((m.key for m in METRICS[self.protocol] if m.key == sort),
+                   METRICS[self.protocol][0].key)
+        order = order if order in ("asc", "desc") else None
+        hit = self.pages.get((key, order))
+        if hit is None:
+            rows = sort_entries(self.rows, self.protocol, key, order)
+            body = render_page(self.phase, self.phases, self.protocol, rows, key,
+                               order).encode()
+            hit = self.pages[(key, order)] = (body, _etag(body))
+        return hit
 
 
 class Cache:
-    """Leaderboards by (phase, protocol), rebuilt when their :func:`stamp` changes; safe
-    with several API processes, since the stamp is read from the database each time."""
+    """Leaderboards by (phase, protocol), answered from rendered bytes.
 
-    def __init__(self):
+    A board is re-validated against the database's :func:`stamp` at most every
+    ``refresh_s`` seconds (0: on every request) and rebuilt only when the stamp
+    changed; the stamp is read from the database, so several API processes stay
+    consistent within ``refresh_s``."""
+
+    def __init__(self, db, commit_key: bytes = b"", refresh_s: float = 1.0):
         import threading
 
+        self.db, self.commit_key, self.refresh_s = db, commit_key, refresh_s
         self._lock = threading.Lock()
-        self._store: dict[tuple[str, str], tuple[tuple, list[dict], bytes]] = {}
+        self._store: dict[tuple[str, str], Board] = {}
 
-    def get(self, session, phase: Phase, protocol: str, render) -> tuple[list[dict], bytes]:
-        """The entries and their JSON document (``render(entries) -> bytes``)."""
-        key, now = (phase.name, protocol), stamp(session, phase)
+    def fresh(self, phase: str, protocol: str) -> Board | None:
+        """The cached board if it was checked less than ``refresh_s`` ago (no database
+        access: what the fast path answers from)."""
+        import time
+
+        hit = self._store.get((phase, protocol))
+        if hit is not None and time.monotonic() - hit.checked < self.refresh_s:
+            return hit
+        return None
+
+    def peek(self, phase: str, protocol: str) -> Board | None:
+        """The cached board however old (``None`` if there is none yet)."""
+        return self._store.get((phase, protocol))
+
+    def get(self, phase: str, protocol: str) -> Board | None:
+        """The board of ``phase`` / ``protocol`` (``None``: no such phase)."""
+        import time
+
+        from sqlalchemy import select
+
+        hit = self.fresh(phase, protocol)
+        if hit is not None:
+            return hit
+        with self.db.read() as s:
+            p = s.scalar(select(Phase).where(Phase.name == phase))
+            if p is None:
+                return None
+            phases = list(s.scalars(select(Phase).order_by(Phase.id)))
+            now = (stamp(s, p), tuple((x.id, x.name) for x in phases))
+            with self._lock:
+                hit = self._store.get((phase, protocol))
+            if hit is not None and hit.stamp == now:
+                hit.checked = time.monotonic()
+                return hit
+            rows = entries(s, p, protocol, self.commit_key)
+            s.expunge_all()
+        doc = json.dumps({
+            "phase": p.name, "split": p.split, "hidden": p.hidden, "protocol": protocol,
+            "metrics": [{"key": m.key, "label": m.header, "lower_is_better": m.lower_is_better}
+                        for m in METRICS[protocol]],
+            "entries": rows}).encode()
+        board = Board(now, p, phases, protocol, rows, doc, _etag(doc), time.monotonic())
         with self._lock:
-            hit = self._store.get(key)
-        if hit is not None and hit[0] == now:
-            return hit[1], hit[2]
-        rows = entries(session, phase, protocol)
-        doc = render(rows)
-        with self._lock:
-            self._store[key] = (now, rows, doc)
-        return rows, doc
+            self._store[(phase, protocol)] = board
+        return board
 
 
 def sort_entries(rows: list[dict], protocol: str, key: str, order: str | None = None
@@ -110,7 +189,7 @@ def _chart(rows: list[dict], metric: Metric) -> str:
         y = 5 + i * bar_h
         w = max(1.0, width * abs(v) / top)
         parts.append(f'<text x="{label_w - 6}" y="{y + 13}" text-anchor="end">'
-                     f'{html.escape(r["method"])[:32]}</text>'
+                     f'{html.escape(r["method"][:32])}</text>'
                      f'<rect class="{r["kind"]}" x="{label_w}" y="{y + 2}" width="{w:.1f}" '
                      f'height="{bar_h - 4}"/><text x="{label_w + w + 4:.1f}" y="{y + 13}">'
                      f'{_fmt(v)}</text>')
@@ -185,3 +264,91 @@ def _arrow(m: Metric, current: Metric, order: str | None) -> str:
         return ""
     now = order or ("asc" if m.lower_is_better else "desc")
     return " ▲" if now == "asc" else " ▼"
+
+
+class FastPath:
+    """ASGI middleware that answers ``GET /api/leaderboard`` and ``GET /leaderboard``
+    straight from the :class:`Cache`'s rendered bytes, before FastAPI's routing and
+    validation (about a tenth of the cost per request). Anything it does not
+    recognise as a well-formed request for an existing phase goes on to the routes,
+    which give the same answer or the error."""
+
+    PATHS = {"/api/leaderboard": "json", "/leaderboard": "html"}
+
+    def __init__(self, app, cache: Cache):
+        self.app, self.cache = app, cache
+        self._refreshing: set[tuple[str, str]] = set()
+        self._tasks: set = set()
+
+    async def _refresh(self, phase: str, protocol: str) -> None:
+        import anyio
+
+        try:
+            await anyio.to_thread.run_sync(self.cache.get, phase, protocol)
+        finally:
+            self._refreshing.discard((phase, protocol))
+            self._tasks = {t for t in self._tasks if not t.done()}
+
+    async def __call__(self, scope, receive, send):
+        kind = self.PATHS.get(scope.get("path")) if scope["type"] == "http" else None
+        if kind is None or scope.get("method") not in ("GET", "HEAD"):
+            return await self.app(scope, receive, send)
+        q = _query(scope.get("query_string", b""))
+        if q is None:
+            return await self.app(scope, receive, send)
+        phase, protocol = q.get("phase", "test"), q.get("protocol", "offline")
+        sort, order = q.get("sort"), q.get("order")
+        if (protocol not in METRICS or len(phase) > 50 or (sort is not None and len(sort) > 50)
+                or (order is not None and order not in ("asc", "desc"))
+                or (kind == "json" and (sort is not None or order is not None))):
+            return await self.app(scope, receive, send)
+        board = self.cache.fresh(phase, protocol)
+        if board is None:
+            import anyio
+
+            stale = self.cache.peek(phase, protocol)
+            if stale is not None and self.cache.refresh_s > 0:
+                # answer from the board we have; one refresh at a time in the background
+                # (no request waits on the database, and no herd of refreshes)
+                board = stale
+                if (phase, protocol) not in self._refreshing:
+                    self._refreshing.add((phase, protocol))
+                    self._tasks.add(asyncio.ensure_future(self._refresh(phase, protocol)))
+            else:
+                board = await anyio.to_thread.run_sync(self.cache.get, phase, protocol)
+                if board is None:
+                    return await self.app(scope, receive, send)
+        if kind == "json":
+            body, etag, media = board.json, board.etag, b"application/json"
+        else:
+            body, etag = board.page(sort, order)
+            media = b"text/html; charset=utf-8"
+        match = _header(scope, b"if-none-match")
+        headers = [(b"etag", etag.encode()), (b"cache-control", b"no-cache")]
+        if match is not None and etag in (t.strip() for t in match.split(",")):
+            await send({"type": "http.response.start", "status": 304, "headers": headers})
+            return await send({"type": "http.response.body", "body": b""})
+        headers += [(b"content-type", media), (b"content-length", str(len(body)).encode())]
+        await send({"type": "http.response.start", "status": 200, "headers": headers})
+        await send({"type": "http.response.body",
+                    "body": b"" if scope["method"] == "HEAD" else body})
+
+
+def _query(raw: bytes) -> dict[str, str] | None:
+    """The query string as a dict, or ``None`` when a key repeats or it does not decode."""
+    from urllib.parse import parse_qsl
+
+    try:
+        pairs = parse_qsl(raw.decode("latin-1"), keep_blank_values=True, strict_parsing=False,
+                          max_num_fields=20)
+    except ValueError:
+        return None
+    out = dict(pairs)
+    return out if len(out) == len(pairs) else None
+
+
+def _header(scope, name: bytes) -> str | None:
+    for k, v in scope.get("headers", ()):
+        if k == name:
+            return v.decode("latin-1")
+    return None

@@ -2,8 +2,9 @@
 
 Runs :func:`benchmark.scoring.score` under the CPU, memory and time limits the
 worker sets, and writes only numbers to ``OUT`` (JSON). Exit codes: 0 scored;
-3 the submission cannot be scored (``{"error": message}``); 4 out of memory;
-anything else is a server-side failure.
+3 the submission cannot be scored, whatever the scorer raised on a file that the
+checker passed (``{"error": message}``); 4 out of memory; 5 (or anything else) a
+failure of the server's own: its ground truth could not be loaded, or the disk.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 
 from benchmark import registry
 
+EXIT_FILE, EXIT_MEMORY, EXIT_SERVER = 3, 4, 5
 SUMMARY_KEYS = (*registry.keys(), "sequences")
 """The figures a score keeps (aggregates only: no per-sequence rows of a hidden split)."""
 BREAKDOWN_GROUPS = ("carry", "push", "pull")
@@ -46,20 +48,57 @@ def numbers_only(res: dict) -> dict:
     return out
 
 
+def _preflight(data: str, sub: str, split: str) -> None:
+    """Load what the server provides (the split's ground truth, the online trials, the
+    object table) before touching the submission: a failure here is the server's."""
+    from benchmark.checker import PROTOCOL_KEY, _small_string
+    from benchmark.data import Dataset
+    from benchmark.scoring import protocol_targets
+    from schemas.npz_contract import read_headers
+
+    headers, _ = read_headers(sub, 2**40)
+    protocol = _small_string(sub, PROTOCOL_KEY, headers.get(PROTOCOL_KEY)) or "offline"
+    dataset = Dataset(data)
+    targets, _ = protocol_targets(dataset, protocol if protocol in ("offline", "online")
+                                  else "offline", split)
+    for seq in targets if isinstance(targets, list) else ():
+        seq["joints"]
+    dataset.object_table()
+
+
 def main(argv: list[str]) -> int:
+    """Exit 0 scored; 3 the file's fault (``{"error": ...}``); 4 out of memory; 5 the
+    server's (ground truth, disk)."""
     sub, data, split, tol, out = argv
+    import traceback
+
     from core.atomic_io import atomic_write_json
     from core.errors import SchemaError
 
+    try:
+        _preflight(data, sub, split)
+    except MemoryError:
+        return EXIT_MEMORY
+    except Exception:  # noqa: BLE001 - whatever it is, the server's data or disk failed
+        traceback.print_exc()
+        return EXIT_SERVER
     try:
         from benchmark.scoring import score
 
         res = score(sub, data, split, float(tol))
     except SchemaError as exc:
         atomic_write_json(out, {"error": exc.message()})
-        return 3
+        return EXIT_FILE
     except MemoryError:
-        return 4
+        return EXIT_MEMORY
+    except OSError:  # the disk, not the file: the file was read and checked before
+        traceback.print_exc()
+        return EXIT_SERVER
+    except Exception as exc:  # noqa: BLE001 - the file passed the checker but not the scorer
+        traceback.print_exc()
+        atomic_write_json(out, {"error": "the scorer could not score this file "
+                                f"({type(exc).__name__}: {exc})"})
+        return EXIT_FILE
     atomic_write_json(out, {"scores": numbers_only(res), "seconds": res["seconds"]})
     return 0
 

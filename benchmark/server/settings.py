@@ -33,6 +33,16 @@ class ServerSettings(DatabaseSettings):
     max_upload_mb: float = option(256.0, "largest submission upload accepted (MB)")
     max_unpacked_mb: float = option(2048.0, "largest total size of a submission's arrays "
                                     "once decompressed (MB): compressed bombs are refused")
+    upload_idle_s: float = option(20.0, "an upload whose body stops for this long is "
+                                  "dropped (s)")
+    upload_grace_s: float = option(30.0, "time an upload may take before the minimum "
+                                   "rate applies (s)")
+    upload_min_rate_kbs: float = option(64.0, "slowest average upload rate accepted once "
+                                        "the grace time has passed (KiB/s)")
+    max_uploads_per_token: int = option(2, "uploads in flight at once per API token (per "
+                                        "API process)")
+    max_concurrent_checks: int = option(2, "submissions checked at once per API process; "
+                                        "more get 503 with Retry-After")
     score_timeout_s: float = option(900.0, "wall-clock limit of one scoring run (s)")
     score_cpu_s: int = option(1800, "CPU-time limit of one scoring run (s)")
     score_memory_mb: int = option(8192, "address-space limit of one scoring run (MB)")
@@ -41,6 +51,9 @@ class ServerSettings(DatabaseSettings):
     heartbeat_s: float = option(10.0, "interval of a worker's heartbeats (s)")
     max_attempts: int = option(3, "scoring attempts before a job is dead-lettered")
     tolerance_m: float = option(0.02, "penetration tolerance of the mesh metrics (m)")
+    leaderboard_refresh_s: float = option(1.0, "how often an API process checks the "
+                                          "database for a changed leaderboard (s; 0: on "
+                                          "every request)")
 
     @property
     def uploads(self) -> Path:

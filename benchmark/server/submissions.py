@@ -10,9 +10,12 @@ removes.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,17 +73,64 @@ def clean_incoming(settings: ServerSettings) -> int:
     return removed
 
 
+class UploadSlots:
+    """At most ``per_token`` uploads in flight per API token (in this API process)."""
+
+    def __init__(self, per_token: int):
+        import threading
+
+        self.per_token = max(1, int(per_token))
+        self._lock = threading.Lock()
+        self._busy: dict[int, int] = {}
+
+    @contextmanager
+    def slot(self, token_id: int):
+        with self._lock:
+            if self._busy.get(token_id, 0) >= self.per_token:
+                raise UploadError(429, f"this token already has {self.per_token} upload(s) in "
+                                  "flight; wait for one to finish",
+                                  headers={"Retry-After": "10"})
+            self._busy[token_id] = self._busy.get(token_id, 0) + 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._busy[token_id] -= 1
+                if not self._busy[token_id]:
+                    del self._busy[token_id]
+
+
 async def receive(stream, settings: ServerSettings, declared: int | None) -> Upload:
-    """Write the request body to a temp file, hashing it; 413 past the size cap."""
+    """Write the request body to a temp file, hashing it; 413 past the size cap, 408
+    (and the ``.part`` removed) when the body stalls for ``upload_idle_s`` or falls
+    behind ``upload_min_rate_kbs`` once ``upload_grace_s`` have passed."""
+    import asyncio
+
     cap = int(settings.max_upload_mb * 2**20)
     if declared is not None and declared > cap:
         raise UploadError(413, f"upload of {declared} bytes is over the "
                           f"{settings.max_upload_mb:g} MB limit")
+    rate = max(1.0, settings.upload_min_rate_kbs * 1024.0)
     path = incoming_path(settings)
     h, size = hashlib.sha256(), 0
+    start = time.monotonic()
+    chunks = stream.__aiter__()
     try:
         with open(path, "wb") as fh:
-            async for chunk in stream:
+            while True:
+                # the next chunk must come within the idle limit and in time for the rate
+                due = settings.upload_grace_s + size / rate - (time.monotonic() - start)
+                wait = min(settings.upload_idle_s, max(due, 0.0))
+                try:
+                    chunk = await asyncio.wait_for(chunks.__anext__(), timeout=wait)
+                except StopAsyncIteration:
+                    break
+                except TimeoutError:
+                    raise UploadError(408, f"the upload stalled or came slower than "
+                                      f"{settings.upload_min_rate_kbs:g} KiB/s after "
+                                      f"{size} bytes in {time.monotonic() - start:.0f} s; "
+                                      "the connection is closed",
+                                      headers={"Connection": "close"}) from None
                 size += len(chunk)
                 if size > cap:
                     raise UploadError(413, f"upload is over the {settings.max_upload_mb:g} MB "
@@ -95,24 +145,23 @@ async def receive(stream, settings: ServerSettings, declared: int | None) -> Upl
     return Upload(path, h.hexdigest(), size)
 
 
-def check(upload: Upload, settings: ServerSettings, expected: dict[str, int] | None,
-          protocol_of_phase=None) -> dict:
-    """Inspect (bomb / pickle), load and check the upload; its ``meta/*`` on success.
+def check(upload: Upload, settings: ServerSettings, expected_of,
+          num_betas: int | None = None, gate=contextlib.nullcontext) -> dict:
+    """Check the upload headers first, then values one array at a time
+    (:func:`benchmark.checker.check_file`); its ``meta/*`` strings on success.
 
-    expected : name -> frame count for the submission's protocol (from ``protocol_of_phase``)
+    expected_of : ``protocol -> {name: frames}`` of the phase's split
+    num_betas : shape coefficients of the dataset's body model
+    gate : entered around the value checks (see :func:`benchmark.checker.check_file`)
     """
-    from benchmark.checker import check_against, load_submission
+    from benchmark.checker import check_file
 
     limit = int(settings.max_unpacked_mb * 2**20)
-    data, errors = load_submission(upload.path, max_unpacked_bytes=limit)
-    if not errors:
-        protocol = str(data["meta/protocol"])
-        exp = protocol_of_phase(protocol) if protocol_of_phase else expected
-        errors = check_against(data, upload.path, exp, protocol)
+    meta, errors = check_file(upload.path, expected_of, None, limit, num_betas, gate)
     if errors:
         raise UploadError(422, f"the submission has {len(errors)} problem(s)",
                           [_public(e) for e in errors[:50]])
-    return {k[5:]: str(v) for k, v in data.items() if k.startswith("meta/")}
+    return meta
 
 
 def _public(err: SchemaError) -> str:

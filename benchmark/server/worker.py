@@ -8,6 +8,7 @@ its worker dies.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -16,20 +17,25 @@ import sys
 import tempfile
 import threading
 import time
-import traceback
 import uuid
 from pathlib import Path
 
 from benchmark.server import queue
 from benchmark.server.db import Database
 from benchmark.server.models import Phase, Submission
+from benchmark.server.score_job import EXIT_FILE as EXIT_INVALID
+from benchmark.server.score_job import EXIT_MEMORY
 from benchmark.server.settings import ServerSettings
+from core.logs import event
 
-EXIT_INVALID, EXIT_MEMORY = 3, 4
+LIMIT_STRIKES = 2
+"""A scoring run that hits its time, CPU or memory limit this many times (its attempts
+so far) is the file's doing: ``failed``, counted against the quota."""
 MEMORY_MARKERS = ("memoryerror", "memory allocation", "cannot allocate memory",
                   "failed to map segment")
 """What a scorer out of address space prints (Python, OpenBLAS, libc, the loader)."""
 REASON_CHARS = 500
+LOG = logging.getLogger("forcekit.server.worker")
 
 
 def scorer_version() -> str:
@@ -89,14 +95,32 @@ class Worker:
         claim = queue.claim(self.db, self.worker_id, self.settings.lease_s)
         if claim is None:
             return False
+        event(LOG, "job claimed", worker=self.worker_id, job_id=claim.job_id,
+              submission_id=claim.submission_id, attempt=claim.attempt)
+        start = time.monotonic()
         try:
             self._process(claim)
         except Exception as exc:  # a bug or an outage here must not take the worker down
-            traceback.print_exc(file=sys.stderr)
+            LOG.exception("job error", extra={"fields": {"worker": self.worker_id,
+                                                         "job_id": claim.job_id}})
             queue.retry_or_dead(self.db, claim, self.worker_id,
                                 f"internal error in the worker ({type(exc).__name__})")
+        self._log_outcome(claim, time.monotonic() - start)
         self.handled += 1
         return True
+
+    def _log_outcome(self, claim: queue.Claim, seconds: float) -> None:
+        from benchmark.server.models import Job
+
+        try:
+            with self.db.read() as s:
+                job = s.get(Job, claim.job_id)
+                state, error = job.state, job.last_error
+        except Exception:  # noqa: BLE001 - logging must not fail the job
+            state, error = "unknown", ""
+        event(LOG, "job " + state, worker=self.worker_id, job_id=claim.job_id,
+              submission_id=claim.submission_id, attempt=claim.attempt, state=state,
+              reason=error[:REASON_CHARS], seconds=round(seconds, 3))
 
     def pending(self) -> int:
         """Jobs queued or running (under any worker's lease): work that may still come."""
@@ -138,8 +162,8 @@ class Worker:
                 return
             secrets = (str(path), str(Path(s.data).resolve()), str(Path(s.state).resolve()))
             if outcome == "timeout":
-                queue.retry_or_dead(self.db, claim, self.worker_id, "scoring exceeded the "
-                                    f"time limit of {s.score_timeout_s:g} s")
+                self._limit_reached(claim, "scoring exceeded the time limit of "
+                                    f"{s.score_timeout_s:g} s")
                 return
             rc = proc.returncode
             if rc == 0:
@@ -154,14 +178,26 @@ class Worker:
             else:
                 low = stderr.lower()
                 if rc == EXIT_MEMORY or any(m in low for m in MEMORY_MARKERS):
-                    why = f"scoring ran out of its {s.score_memory_mb} MB memory limit"
-                elif rc == -signal.SIGXCPU:
-                    why = f"scoring exceeded its CPU-time limit of {s.score_cpu_s} s"
-                elif rc < 0:
+                    self._limit_reached(claim, "scoring ran out of its "
+                                        f"{s.score_memory_mb} MB memory limit")
+                    return
+                if rc == -signal.SIGXCPU:
+                    self._limit_reached(claim, "scoring exceeded its CPU-time limit of "
+                                        f"{s.score_cpu_s} s")
+                    return
+                if rc < 0:
                     why = f"the scoring process was killed by signal {-rc}"
                 else:
                     why = f"the scoring process failed (exit code {rc})"
                 queue.retry_or_dead(self.db, claim, self.worker_id, why)
+
+    def _limit_reached(self, claim: queue.Claim, why: str) -> None:
+        """A limit reached: tried again once (the machine may have been busy), then the
+        file's fault."""
+        if claim.attempt >= LIMIT_STRIKES:
+            queue.reject(self.db, claim, self.worker_id, f"{why} in {claim.attempt} attempts")
+        else:
+            queue.retry_or_dead(self.db, claim, self.worker_id, why)
 
     def _watch(self, proc: subprocess.Popen, claim: queue.Claim, start: float) -> str:
         """Wait for the scorer while heartbeating; ``done``, ``timeout`` or ``lost``."""

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Literal
 
 from benchmark import registry
-from benchmark.checker import check_against, load_submission
 from benchmark.controller import (
     ConstantVelocity,
     GroundTruthReplay,
@@ -22,6 +21,7 @@ from benchmark.report import write_reports
 from benchmark.scoring import compare, online_trials, protocol_targets, score
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.config import option
+from core.errors import ConfigError
 from forcekit.cli import Command
 
 
@@ -36,11 +36,15 @@ class CheckConfig:
 
 
 def run_check(cfg: CheckConfig) -> int:
-    data, errors = load_submission(cfg.file)
-    if cfg.data is not None and not errors:
-        protocol = str(data["meta/protocol"])
-        _, expected = protocol_targets(Dataset(cfg.data), protocol, cfg.split)
-        errors = check_against(data, cfg.file, expected, protocol)
+    from benchmark.checker import check_file
+    from benchmark.scoring import dataset_num_betas
+
+    if cfg.data is None:
+        _, errors = check_file(cfg.file)
+    else:  # what the server and the scorer check, in the same order
+        ds = Dataset(cfg.data)
+        _, errors = check_file(cfg.file, lambda p: protocol_targets(ds, p, cfg.split)[1],
+                               None, num_betas=dataset_num_betas(ds))
     for e in errors:
         print(f"problem: {e.message()}")
     print(f"{cfg.file}: " + (f"{len(errors)} problem(s)" if errors else "valid submission"))
@@ -140,13 +144,30 @@ class ReferenceConfig:
 
     method: Literal["gt-replay", "constant-velocity"] = option(help="reference method",
                                                               positional=True)
-    data: Path = option(help="processed dataset folder with splits.json")
+    data: Path | None = option(None, "processed dataset folder with splits.json")
+    inputs: Path | None = option(None, "instead of --data: a split's inputs package "
+                                 "(forcekit download --split test --inputs; offline, "
+                                 "constant-velocity only)")
     protocol: Literal["offline", "online"] = option("offline", "protocol to run")
     split: str = option("test", "split (offline)")
     out: Path = option(Path("submission.npz"), "submission to write")
 
 
 def run_reference(cfg: ReferenceConfig) -> int:
+    if cfg.inputs is not None:
+        from benchmark.inputs import read_episodes
+
+        if cfg.method != "constant-velocity" or cfg.protocol != "offline":
+            raise ConfigError("--inputs runs the offline protocol of constant-velocity (the "
+                              "ground-truth replay needs the ground truth)")
+        episodes, ctl = read_episodes(cfg.inputs), ConstantVelocity()
+        atomic_save_npz(cfg.out, run_protocol(ctl, episodes, "offline",
+                                              {"reference": "true", "split": cfg.split}))
+        print(f"wrote {cfg.out}: {ctl.name}, offline, {len(episodes)} episodes from "
+              f"{cfg.inputs}")
+        return 0
+    if cfg.data is None:
+        raise ConfigError("give --data (a processed dataset) or --inputs (an inputs package)")
     ds = Dataset(cfg.data)
     ctl = GroundTruthReplay(ds) if cfg.method == "gt-replay" else ConstantVelocity()
     if cfg.protocol == "offline":
@@ -159,6 +180,24 @@ def run_reference(cfg: ReferenceConfig) -> int:
     return 0
 
 
+@dataclass
+class InputsConfig:
+    """Configuration of ``forcekit benchmark inputs``."""
+
+    data: Path = option(help="processed dataset folder with splits.json")
+    split: str = option("test", "split whose inputs package to write")
+
+
+def run_inputs(cfg: InputsConfig) -> int:
+    from benchmark.inputs import package_files, package_name, write_inputs
+
+    manifest = write_inputs(cfg.data, cfg.split)
+    files = package_files(cfg.data, package_name(cfg.split))
+    print(f"inputs package {package_name(cfg.split)}: {len(files)} files "
+          f"({sum(f['size'] for f in files) / 2**20:.1f} MB), manifest {manifest}")
+    return 0
+
+
 COMMANDS = [
     Command(("check-submission",), CheckConfig, run_check,
             "check a benchmark submission; exit 1 naming every problem"),
@@ -168,6 +207,8 @@ COMMANDS = [
             "paired difference of every metric between two submissions, with 95-percent intervals"),
     Command(("benchmark", "trials"), TrialsConfig, run_trials,
             "write the online protocol's 120 trial specs (JSON)"),
+    Command(("benchmark", "inputs"), InputsConfig, run_inputs,
+            "write a split's inputs package (control signals, no body motion) for download"),
     Command(("benchmark", "reference"), ReferenceConfig, run_reference,
             "run a reference method (ground-truth replay, constant velocity) to a submission"),
 ]

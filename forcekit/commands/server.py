@@ -16,6 +16,7 @@ from pathlib import Path
 from benchmark.server.settings import DatabaseSettings, ServerSettings
 from core.config import option
 from core.errors import ConfigError
+from core.logs import setup_json_logging
 from forcekit.cli import Command
 
 TOKEN_ENV = "FORCEKIT_TOKEN"
@@ -44,6 +45,8 @@ class ServeConfig(ServerSettings):
     api_workers: int = option(1, "API processes serving the port (more than one needs no "
                               "proxy: uvicorn shares the socket)")
     migrate: bool = option(True, "apply the database migrations first")
+    log_level: str = option("info", "level of the JSON log lines on stderr (debug, info, "
+                            "warning, error)", affects_output=False)
 
 
 def _check_data(cfg: ServerSettings) -> None:
@@ -59,10 +62,13 @@ def run_serve(cfg: ServeConfig) -> int:
     from benchmark.server.db import migrate
 
     _check_data(cfg)
+    setup_json_logging(cfg.log_level.upper())
     if cfg.migrate:
         migrate(cfg.database_url)
-    procs = [subprocess.Popen([sys.executable, "-m", "forcekit", "worker", *settings_args(cfg)],
-                              preexec_fn=_die_with_parent) for _ in range(cfg.workers)]
+    supervisor = WorkerSupervisor([sys.executable, "-m", "forcekit", "worker",
+                                   *settings_args(cfg), "--log-level", cfg.log_level],
+                                  cfg.workers)
+    supervisor.start()
     print(f"forcekit server: http://{cfg.host}:{cfg.port}/leaderboard (API docs: /docs); "
           f"database {_safe_url(cfg.database_url)}; {cfg.api_workers} API process(es), "
           f"{cfg.workers} scoring worker(s); uploads in {Path(cfg.state) / 'submissions'}",
@@ -78,16 +84,81 @@ def run_serve(cfg: ServeConfig) -> int:
                         host=cfg.host, port=cfg.port, workers=cfg.api_workers,
                         log_level="warning")
         else:
-            uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+            uvicorn.run(create_app(cfg, warm=True), host=cfg.host, port=cfg.port,
+                        log_level="warning")
     finally:
-        for p in procs:
+        supervisor.stop()
+    return 0
+
+
+class WorkerSupervisor:
+    """Keeps ``count`` scoring workers running beside ``serve``: a worker that exits is
+    started again after a back-off (1 s, doubling up to 60 s while workers keep dying
+    within a minute of their start), and every start and exit is logged."""
+
+    BACKOFF_S, MAX_BACKOFF_S, HEALTHY_S = 1.0, 60.0, 60.0
+
+    def __init__(self, cmd: list[str], count: int, poll_s: float = 0.5):
+        import logging
+
+        self.cmd, self.count, self.poll_s = cmd, count, poll_s
+        self.procs: list[subprocess.Popen | None] = [None] * count
+        self._started = [0.0] * count
+        self._due = [0.0] * count
+        self._backoff = [self.BACKOFF_S] * count
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="worker-supervisor",
+                                        daemon=True)
+        self.log = logging.getLogger("forcekit.server.supervisor")
+
+    def start(self) -> None:
+        for i in range(self.count):
+            self._spawn(i)
+        if self.count:
+            self._thread.start()
+
+    def _spawn(self, i: int) -> None:
+        import time
+
+        from core.logs import event
+
+        p = subprocess.Popen(self.cmd, preexec_fn=_die_with_parent)
+        self.procs[i], self._started[i] = p, time.monotonic()
+        event(self.log, "worker started", slot=i, pid=p.pid)
+
+    def _run(self) -> None:
+        import logging
+        import time
+
+        from core.logs import event
+
+        while not self._stop.wait(self.poll_s):
+            now = time.monotonic()
+            for i, p in enumerate(self.procs):
+                if p is not None and p.poll() is not None:
+                    lived = now - self._started[i]
+                    if lived >= self.HEALTHY_S:
+                        self._backoff[i] = self.BACKOFF_S
+                    event(self.log, "worker exited", logging.WARNING, slot=i, pid=p.pid,
+                          returncode=p.returncode, ran_s=round(lived, 1),
+                          restart_in_s=self._backoff[i])
+                    self.procs[i], self._due[i] = None, now + self._backoff[i]
+                    self._backoff[i] = min(self.MAX_BACKOFF_S, 2 * self._backoff[i])
+                elif p is None and now >= self._due[i] and not self._stop.is_set():
+                    self._spawn(i)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5)
+        live = [p for p in self.procs if p is not None]
+        for p in live:
             p.send_signal(signal.SIGTERM)
-        for p in procs:
+        for p in live:
             try:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
-    return 0
 
 
 def _die_with_parent() -> None:
@@ -118,35 +189,42 @@ class WorkerConfig(ServerSettings):
     poll_s: float = option(1.0, "seconds between looks at an empty queue", affects_output=False)
     max_jobs: int | None = option(None, "stop after this many jobs (default: run until "
                                   "SIGTERM / Ctrl-C)", affects_output=False)
+    log_level: str = option("info", "level of the JSON log lines on stderr",
+                            affects_output=False)
     exit_when_idle: bool = option(False, "stop once no job is queued or running (a running "
                                   "job whose worker died is taken over first)",
                                   affects_output=False)
 
 
 def run_worker(cfg: WorkerConfig) -> int:
+    import logging
+
     from benchmark.server.worker import Worker
+    from core.logs import event
 
     _check_data(cfg)
+    setup_json_logging(cfg.log_level.upper())
+    log = logging.getLogger("forcekit.server.worker")
     worker = Worker(cfg)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    print(f"forcekit worker {worker.worker_id}: scoring jobs from "
-          f"{_safe_url(cfg.database_url)}", flush=True)
+    event(log, "worker ready", worker=worker.worker_id, pid=os.getpid(),
+          database=_safe_url(cfg.database_url))
     from sqlalchemy.exc import OperationalError
 
     while not stop.is_set() and (cfg.max_jobs is None or worker.handled < cfg.max_jobs):
         try:
             worked = worker.run_once()
         except OperationalError as exc:  # the database is away: wait and try again
-            print(f"forcekit worker: database unavailable ({exc.orig}); retrying",
-                  file=sys.stderr, flush=True)
+            event(log, "database unavailable", logging.WARNING, worker=worker.worker_id,
+                  error=str(exc.orig)[:300])
             stop.wait(max(5.0, cfg.poll_s))
             continue
         if not worked:
             if cfg.exit_when_idle and worker.pending() == 0:
                 break
             stop.wait(cfg.poll_s)
-    print(f"forcekit worker {worker.worker_id}: {worker.handled} job(s) done", flush=True)
+    event(log, "worker stopped", worker=worker.worker_id, jobs=worker.handled)
     return 0
 
 
@@ -413,6 +491,9 @@ class DownloadConfig(ClientConfig):
     """Configuration of ``forcekit download``."""
 
     split: str = option("train", "split to download")
+    inputs: bool = option(False, "download the split's inputs package instead (what the "
+                          "offline protocol gives a method: control signals, first frame, "
+                          "objects, online trials; the way to a hidden test split)")
     out: Path = option(Path("downloads"), "folder to download into")
     accept_license: bool = option(False, "accept the split's license (printed otherwise)")
 
@@ -428,11 +509,17 @@ def run_download(cfg: DownloadConfig) -> int:
         bar.n = done
         bar.refresh()
 
+    from benchmark.inputs import INPUTS_DIR, package_name
+
+    name = package_name(cfg.split) if cfg.inputs else cfg.split
     with cfg.client() as c:
-        paths = c.download(cfg.split, cfg.out, cfg.accept_license, progress)
+        paths = c.download(name, cfg.out, cfg.accept_license, progress)
     for bar in bars.values():
         bar.close()
-    print(f"split {cfg.split}: {len(paths)} files in {cfg.out}, every SHA-256 verified")
+    print(f"{name}: {len(paths)} files in {cfg.out}, every SHA-256 verified")
+    if cfg.inputs:
+        print(f"run a method on {cfg.out / INPUTS_DIR / cfg.split}, e.g. forcekit benchmark "
+              f"reference constant-velocity --inputs {cfg.out / INPUTS_DIR / cfg.split}")
     return 0
 
 

@@ -93,7 +93,8 @@ class Server:
 def make_settings(data: Path, state: Path, db_url: str, **kw):
     from benchmark.server.settings import ServerSettings
 
-    opts = dict(lease_s=3.0, heartbeat_s=0.5, score_timeout_s=120.0, max_attempts=3)
+    opts = dict(lease_s=3.0, heartbeat_s=0.5, score_timeout_s=120.0, max_attempts=3,
+                leaderboard_refresh_s=0.0)
     opts.update(kw)
     return ServerSettings(data=data, state=state, db=db_url, **opts)
 
@@ -175,8 +176,9 @@ def settings_cli(settings) -> list[str]:
 class LiveServer:
     """``forcekit serve`` (API only) on a free loopback port, plus worker processes."""
 
-    def __init__(self, settings, log_dir: Path):
-        self.settings, self.log_dir = settings, log_dir
+    def __init__(self, settings, log_dir: Path, workers: int = 0, api_workers: int = 1):
+        self.settings, self.log_dir, self.n_workers = settings, log_dir, workers
+        self.n_api = api_workers
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc = None
@@ -187,7 +189,8 @@ class LiveServer:
 
         import httpx
 
-        self.proc = forcekit_process("serve", "--workers", "0", "--port", str(self.port),
+        self.proc = forcekit_process("serve", "--workers", str(self.n_workers),
+                                     "--api-workers", str(self.n_api), "--port", str(self.port),
                                      "--no-migrate", *settings_cli(self.settings),
                                      log=self.log_dir / "server.log")
         end = time.monotonic() + timeout_s
@@ -235,3 +238,23 @@ def live(bench_data, tmp_path, db_url):
     yield srv.start()
     srv.stop()
     prep["db"].dispose()
+
+
+def post_submission(url: str, path: Path, token: str, phase: str = "test", tries: int = 200):
+    """Upload as a well-behaved client does: on 503 (checks busy) or 429 for uploads in
+    flight (not for a used-up quota) it waits (at most 0.5 s here) and sends it again."""
+    import time
+
+    import httpx
+
+    body = Path(path).read_bytes()
+    for _ in range(tries):
+        with httpx.Client(timeout=120) as c:
+            r = c.post(f"{url}/api/submissions", params={"phase": phase}, content=body,
+                       headers={"Authorization": f"Bearer {token}",
+                                "Content-Type": "application/octet-stream"})
+        busy = r.status_code == 503 or (r.status_code == 429 and "quota" not in r.json())
+        if not busy:
+            return r
+        time.sleep(min(0.5, float(r.headers.get("Retry-After", 1))))
+    return r

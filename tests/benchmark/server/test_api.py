@@ -37,8 +37,9 @@ def test_submission_is_queued_scored_and_ranked(server, reference_submission, tm
     # offset 1 mm on every joint of the ground truth: MPJPE = sqrt(3) mm
     assert st["scores"]["mpjpe_cm"] == pytest.approx(0.1 * 3 ** 0.5, abs=1e-5)  # float32
     ver = st["score_versions"][0]
-    assert ver["version"] == 1 and len(ver["gt_sha256"]) == 64 and "metrics v" in \
-        ver["scorer_version"]
+    # a hidden phase shows the ground truth's commitment, never its hash
+    assert ver["version"] == 1 and len(ver["gt_commitment"]) == 64 and "metrics v" in \
+        ver["scorer_version"] and "gt_sha256" not in ver
     assert ver["settings"] == {"protocol": "offline", "split": "test", "tolerance_m": 0.02}
     assert "per_sequence" not in st["scores"]  # aggregates only for a hidden split
     board = server.client.get("/api/leaderboard", params={"phase": "test"}).json()
@@ -98,18 +99,21 @@ def test_daily_quota_next_slot_and_checker_before_quota(server, reference_submis
 
 @pytest.mark.parametrize("limit,value,reason", [("score_timeout_s", 0.05, "time limit"),
                                                 ("score_memory_mb", 100, "memory limit")])
-def test_server_side_failures_are_retried_then_dead_and_refunded(server, reference_submission,
-                                                                  tmp_path, limit, value,
-                                                                  reason):
+def test_a_limit_reached_twice_fails_and_counts(server, reference_submission, tmp_path, limit,
+                                                value, reason):
     setattr(server.settings, limit, value)  # every attempt runs out of time / memory
     r = server.upload(variant(reference_submission, tmp_path, 4))
     sid = r.json()["id"]
-    assert _score_all(server) == 3
+    w = server.worker()
+    assert w.run_once()
     st = server.client.get(f"/api/submissions/{sid}", headers=server.auth("alice")).json()
-    assert st["state"] == "dead" and st["refunded"] and st["attempts"] == 3
+    assert st["state"] == "queued"  # the first time may be a busy machine: tried again
+    assert _score_all(server) == 1
+    st = server.client.get(f"/api/submissions/{sid}", headers=server.auth("alice")).json()
+    assert st["state"] == "failed" and not st["refunded"] and st["attempts"] == 2
     assert reason in st["reason"] and "/" not in st["reason"]
     quota = server.client.get("/api/phases/test/quota", headers=server.auth("alice")).json()
-    assert quota["total_used"] == 0
+    assert quota["total_used"] == 1
 
 
 def test_an_internal_error_is_retried_without_stopping_the_worker(server, reference_submission,
@@ -129,7 +133,10 @@ def test_an_internal_error_is_retried_without_stopping_the_worker(server, refere
     assert _score_all(server) == 2  # the first attempt failed, the worker went on
     st = server.client.get(f"/api/submissions/{sid}", headers=server.auth("alice")).json()
     assert st["state"] == "scored" and st["attempts"] == 2
-    assert st["score_versions"][0]["gt_sha256"] == "f" * 64
+    from benchmark.server.views import commitment, commitment_key
+
+    assert st["score_versions"][0]["gt_commitment"] == commitment(
+        commitment_key(server.settings.state), "f" * 64)
 
 
 def test_a_submission_the_scorer_refuses_fails_and_counts(server, reference_submission,

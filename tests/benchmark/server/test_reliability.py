@@ -32,13 +32,10 @@ def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.05):
 def test_fifty_concurrent_uploads_are_stored_and_scored_once(live, reference_submission,
                                                              tmp_path):
     files = [variant(reference_submission, tmp_path, i) for i in range(50)]
-    headers = {"Authorization": f"Bearer {live.tokens['alice']}",
-               "Content-Type": "application/octet-stream"}
+    from tests.benchmark.server.conftest import post_submission
 
-    def post(path):
-        with httpx.Client(timeout=120) as c:
-            return c.post(f"{live.url}/api/submissions", params={"phase": "test"},
-                          content=path.read_bytes(), headers=headers)
+    def post(path):  # 50 at once: most wait for a check or upload slot and come back
+        return post_submission(live.url, path, live.tokens["alice"])
 
     with ThreadPoolExecutor(50) as pool:
         responses = list(pool.map(post, files))
@@ -170,6 +167,7 @@ def test_two_api_processes_and_two_workers_on_postgresql_score_each_once(
         forcekit_process,
         free_port,
         make_settings,
+        post_submission,
         prepare,
         settings_cli,
     )
@@ -183,12 +181,10 @@ def test_two_api_processes_and_two_workers_on_postgresql_score_each_once(
     try:
         _wait(lambda: _up(url), 90, "the API processes")
         assert len(_children(proc.pid)) >= 4  # 2 API processes + 2 scoring workers
-        headers = {"Authorization": f"Bearer {prep['tokens']['alice']}"}
         files = [variant(reference_submission, tmp_path, i) for i in range(20)]
         with ThreadPoolExecutor(10) as pool:
-            codes = list(pool.map(lambda p: httpx.post(
-                f"{url}/api/submissions", params={"phase": "test"}, content=p.read_bytes(),
-                headers=headers, timeout=120).status_code, files))
+            codes = list(pool.map(lambda p: post_submission(
+                url, p, prep["tokens"]["alice"]).status_code, files))
         assert codes == [201] * 20
         db = prep["db"]
 
