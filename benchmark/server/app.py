@@ -250,36 +250,48 @@ def create_app(settings: ServerSettings, db: Database | None = None, warm: bool 
         """Upload a submission .npz as the request body (streamed; size-capped; a body
         that arrives too slowly is dropped)."""
         user, token_id = who
-        with db.read() as s:
-            p = phase_named(s, phase)
-            quota = quota_of(s, p, user.team_id)
+
+        def before() -> tuple[Phase, object]:
+            with db.read() as s:
+                p = phase_named(s, phase)
+                s.expunge(p)
+                return p, quota_of(s, p, user.team_id)
+
+        # the database and the checker run in the thread pool: the event loop only moves
+        # bytes, so the leaderboard and other uploads never wait on them
+        p, quota = await run_in_threadpool(before)
         if not quota.available:
             raise quota_error(quota)
         declared = request.headers.get("content-length")
         with uploads.slot(token_id):
             upload = await receive(request.stream(), settings,
                                    int(declared) if declared and declared.isdigit() else None)
-        try:
+
+        def checked_and_stored() -> tuple[Submission, bool]:
             with db.read() as s:
                 dup = find_duplicate(s, user.team_id, p.id, upload.sha256)
-            if dup is None:
-                meta = await run_in_threadpool(
-                    check, upload, settings, lambda proto: expected(p.split, proto),
-                    num_betas(), check_slot)
-                fields = {"method": (method or meta.get("method") or "unnamed")[:100],
-                          "protocol": meta["protocol"], "paper_url": _url(paper_url),
-                          "code_url": _url(code_url), "anonymous": anonymous}
-                sub, duplicate = await run_in_threadpool(store, db, settings, upload,
-                                                         user.id, p.id, fields)
-            else:
-                sub, duplicate = dup, True
+            if dup is not None:
+                return dup, True
+            meta = check(upload, settings, lambda proto: expected(p.split, proto),
+                         num_betas(), check_slot)
+            fields = {"method": (method or meta.get("method") or "unnamed")[:100],
+                      "protocol": meta["protocol"], "paper_url": _url(paper_url),
+                      "code_url": _url(code_url), "anonymous": anonymous}
+            return store(db, settings, upload, user.id, p.id, fields)
+
+        def after(sub: Submission, duplicate: bool) -> dict:
+            body = _submission_view(sub)
+            body["duplicate"] = duplicate
+            with db.read() as s:
+                body["queue_position"] = queue.position(s, sub.id)
+                body["quota"] = quota_of(s, p, user.team_id).as_dict()
+            return body
+
+        try:
+            sub, duplicate = await run_in_threadpool(checked_and_stored)
         finally:
             upload.path.unlink(missing_ok=True)
-        body = _submission_view(sub)
-        body["duplicate"] = duplicate
-        with db.read() as s:
-            body["queue_position"] = queue.position(s, sub.id)
-            body["quota"] = quota_of(s, p, user.team_id).as_dict()
+        body = await run_in_threadpool(after, sub, duplicate)
         return JSONResponse(body, status_code=200 if duplicate else 201)
 
     @app.get("/api/submissions")
