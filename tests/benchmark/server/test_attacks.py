@@ -529,9 +529,11 @@ def test_a_method_author_goes_from_downloads_alone_to_a_scored_test_submission(
     admin.add_split(live_sqlite.db, live_sqlite.settings, "test-inputs", LICENSE)
     token = live_sqlite.tokens["alice"]
     out = tmp_path / "downloads"
-    with Client(live_sqlite.url, token) as c:
-        paths = c.download("test-inputs", out, accept_license=True)
-    assert paths and all(p.is_file() for p in paths)
+    from forcekit.cli import main
+
+    assert main(["download", "--split", "test", "--inputs", "--server", live_sqlite.url,
+                 "--token", token, "--out", str(out), "--accept-license"]) == 0
+    assert (out / "inputs" / "test" / "trials.json").is_file() and (out / "objects").is_dir()
     # no body motion of a test sequence is anywhere in what came down
     ds = Dataset(bench_data)
     gts = ds.sequences("test")
