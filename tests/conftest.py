@@ -16,6 +16,89 @@ FORCE_SAMPLE = Path(os.environ.get("FORCEKIT_FORCE_SAMPLE",
                                    REPO.parent / "shared" / "data" / "force_release_sample"))
 
 
+# --- requirements: skipped when absent, or failed under FORCEKIT_REQUIRE ---------------
+REQUIRE_ENV = "FORCEKIT_REQUIRE"
+PG_URL = os.environ.get("FORCEKIT_TEST_POSTGRES", "postgresql://127.0.0.1:5432/test")
+
+
+def _have_data() -> str | None:
+    if not (FORCE_SAMPLE / "force_npz").is_dir():
+        return f"the FORCE release sample is not at {FORCE_SAMPLE} (../shared/data)"
+    return None
+
+
+def _have_postgres() -> str | None:
+    try:
+        import psycopg
+
+        with psycopg.connect(PG_URL, connect_timeout=3):
+            return None
+    except Exception as exc:  # noqa: BLE001 - any failure means it is not usable
+        return f"PostgreSQL is not reachable at {PG_URL} ({str(exc).splitlines()[0][:120]})"
+
+
+def _have_chromium() -> str | None:
+    import shutil
+
+    return None if shutil.which("/usr/bin/chromium") else \
+        "Debian's chromium is not at /usr/bin/chromium (make system-deps installs it)"
+
+
+def _have_module(name: str):
+    def check() -> str | None:
+        import importlib.util
+
+        return None if importlib.util.find_spec(name) else \
+            f"the Python package {name} is not installed (make setup installs it)"
+    return check
+
+
+REQUIREMENTS = {"data": _have_data, "postgres": _have_postgres, "chromium": _have_chromium,
+                "ray": _have_module("ray"), "depthai": _have_module("depthai")}
+"""What some tests need from the machine, each with a check that says why it is missing."""
+
+
+def required() -> set[str]:
+    """Requirements named in ``$FORCEKIT_REQUIRE`` (comma-separated; ``all``: every one,
+    and every skip of any kind fails)."""
+    names = {n.strip() for n in os.environ.get(REQUIRE_ENV, "").split(",") if n.strip()}
+    return set(REQUIREMENTS) | {"all"} if "all" in names else names
+
+
+def need(name: str, reason: str | None = None) -> None:
+    """Skip the test when requirement ``name`` is missing, or fail it when
+    ``$FORCEKIT_REQUIRE`` names it: CI cannot pass by skipping."""
+    missing = reason or REQUIREMENTS[name]()
+    if missing is None:
+        return
+    if name in required():
+        pytest.fail(f"{REQUIRE_ENV} names {name!r}, which is missing: {missing}", pytrace=False)
+    pytest.skip(missing, allow_module_level=True)
+
+
+def pytest_sessionstart(session):
+    """Under ``$FORCEKIT_REQUIRE``, check every named requirement before collecting
+    anything and stop with a one-line reason when one is missing."""
+    for name in sorted(required() - {"all"}):
+        if name not in REQUIREMENTS:
+            pytest.exit(f"{REQUIRE_ENV}: unknown requirement {name!r} (known: "
+                        f"{', '.join(REQUIREMENTS)}, all)", returncode=4)
+        missing = REQUIREMENTS[name]()
+        if missing:
+            pytest.exit(f"{REQUIRE_ENV} needs {name}: {missing}", returncode=4)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under ``FORCEKIT_REQUIRE=all`` a test that skips, for whatever reason, fails."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and "all" in required() and not hasattr(report, "wasxfail"):
+        report.outcome = "failed"
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.longrepr = f"{REQUIRE_ENV}=all: the test skipped ({reason})"
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _isolated_cache(tmp_path_factory):
     """Build the stand-in into a fresh cache and never use real SMPL files by accident."""
@@ -39,8 +122,7 @@ def standin():
 
 @pytest.fixture(scope="session")
 def force_sample() -> Path:
-    if not (FORCE_SAMPLE / "force_npz").is_dir():
-        pytest.skip(f"FORCE release sample not found at {FORCE_SAMPLE}")
+    need("data")
     return FORCE_SAMPLE
 
 

@@ -281,10 +281,10 @@ class FastPath:
         self._tasks: set = set()
 
     async def _refresh(self, phase: str, protocol: str) -> None:
-        import anyio
+        from fastapi.concurrency import run_in_threadpool
 
         try:
-            await anyio.to_thread.run_sync(self.cache.get, phase, protocol)
+            await run_in_threadpool(self.cache.get, phase, protocol)
         finally:
             self._refreshing.discard((phase, protocol))
             self._tasks = {t for t in self._tasks if not t.done()}
@@ -304,7 +304,7 @@ class FastPath:
             return await self.app(scope, receive, send)
         board = self.cache.fresh(phase, protocol)
         if board is None:
-            import anyio
+            from fastapi.concurrency import run_in_threadpool
 
             stale = self.cache.peek(phase, protocol)
             if stale is not None and self.cache.refresh_s > 0:
@@ -315,7 +315,7 @@ class FastPath:
                     self._refreshing.add((phase, protocol))
                     self._tasks.add(asyncio.ensure_future(self._refresh(phase, protocol)))
             else:
-                board = await anyio.to_thread.run_sync(self.cache.get, phase, protocol)
+                board = await run_in_threadpool(self.cache.get, phase, protocol)
                 if board is None:
                     return await self.app(scope, receive, send)
         if kind == "json":

@@ -73,7 +73,9 @@ def test_user_meshes_shapenet_tree_and_bad_meshes_are_catalogued(tmp_path):
 def augmented(imported_sample, tmp_path_factory):
     root = imported_sample["root"]
     if not (root / "sequences" / f"{SEQ}.npz").is_file():
-        pytest.skip(f"{SEQ} is not in the FORCE sample here")
+        from tests.conftest import need
+
+        need("data", f"{SEQ} is not in the FORCE sample here")
     out = tmp_path_factory.mktemp("aug") / "out"
     cfg = AugmentConfig(input=root, out=out, variants=3, seed=0, only=[SEQ], per_category=1,
                         categories=["table", "bag", "shelf", "chair", "basket"],

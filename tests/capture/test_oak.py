@@ -7,7 +7,10 @@ import json
 import numpy as np
 import pytest
 
-dai = pytest.importorskip("depthai")
+from tests.conftest import need
+
+need("depthai")
+import depthai as dai  # noqa: E402
 
 
 def _video(path, frames):

@@ -20,7 +20,9 @@ def _files(root):
 
 @pytest.mark.slow
 def test_ray_outputs_equal_the_local_executor_byte_for_byte(tmp_path):
-    pytest.importorskip("ray")
+    from tests.conftest import need
+
+    need("ray")
     seqs = {f"s{i}": synthetic_sequence(frames=120, lift_at=1.0, seed=i) for i in range(3)}
     release = write_release(tmp_path / "release", seqs,
                             [(n, 1, "B", "F", 1, 0) for n in seqs])

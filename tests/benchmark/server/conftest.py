@@ -35,8 +35,9 @@ def _pg_available() -> bool:
 @contextmanager
 def postgres_database():
     """A new, empty PostgreSQL database on the local server (skips when it is down)."""
-    if not _pg_available():
-        pytest.skip(f"PostgreSQL is not reachable at {PG_SERVER}")
+    from tests.conftest import need
+
+    need("postgres", None if _pg_available() else f"PostgreSQL is not reachable at {PG_SERVER}")
     import psycopg
 
     name = f"fk_test_{uuid.uuid4().hex[:12]}"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import httpx
@@ -11,16 +10,16 @@ import pytest
 
 from benchmark.server import admin
 from tests.benchmark.server.conftest import LiveServer, make_settings, prepare, variant
+from tests.conftest import need
 
 CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="Debian's chromium is not "
-                    "installed (make system-deps installs it)")
 def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path,
                                                             reference_submission):
+    need("chromium")
     from playwright.sync_api import sync_playwright
 
     settings = make_settings(bench_data, tmp_path / "state", f"sqlite:///{tmp_path / 'b.db'}")
