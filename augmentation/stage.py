@@ -18,7 +18,7 @@ from typing import Literal
 from augmentation.ik import IKConfig
 from augmentation.shapes import CATEGORIES
 from core.atomic_io import atomic_path, atomic_save_npz, atomic_write_json
-from core.config import executor_option, option
+from core.config import RunOptions, option, run_options
 from core.errors import ConfigError, SchemaError
 from core.hashing import sha256_file
 from core.stage import WorkItem
@@ -49,11 +49,7 @@ class AugmentConfig:
     replay: Path | None = option(None, "an augmentation.json (or one variant's record): "
                                  "rebuild exactly those variants")
     ik: IKConfig = option(default_factory=IKConfig, help="inverse kinematics")
-    workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = executor_option()
-    rerun: bool = option(False, "recompute even when outputs are up to date",
-                         affects_output=False)
-    progress: bool = option(True, "show progress bars", affects_output=False)
+    run: RunOptions = run_options()
 
 
 def _records(path: Path) -> list[dict]:
@@ -93,7 +89,7 @@ class AugmentStage:
         if cfg.variants < 1:
             raise ConfigError(f"--variants {cfg.variants}: expected at least 1")
         library = build_library(out / "shapes", cats, cfg.per_category, cfg.seed, cfg.library,
-                                cfg.max_faces, progress=cfg.progress)
+                                cfg.max_faces, progress=cfg.run.progress)
         if not library.usable:
             raise ConfigError(f"{out / 'shapes'}: no usable shape in the library")
         replay = _records(cfg.replay) if cfg.replay is not None else None

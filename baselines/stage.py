@@ -25,7 +25,7 @@ from pathlib import Path
 from baselines.common.trainer import TrainConfig
 from baselines.methods import METHODS
 from core.atomic_io import atomic_write_json
-from core.config import option
+from core.config import RunOptions, option, run_options
 from core.stage import WorkItem
 
 DEFAULT_TRAIN = dict(budget_frames=400_000, batch_size=256, lr=3e-4, lr_min=1e-5,
@@ -54,8 +54,7 @@ class BaselinesConfig:
     train: TrainConfig = option(default_factory=lambda: TrainConfig(**DEFAULT_TRAIN),
                                 help="training (the same for every method)")
     seed: int = option(0, "seed of the sampling noise at run time")
-    rerun: bool = option(False, "retrain methods that are up to date", affects_output=False)
-    progress: bool = option(True, "show progress bars", affects_output=False)
+    run: RunOptions = run_options()
 
 
 class BaselinesStage:
@@ -108,8 +107,8 @@ class BaselinesStage:
         bundle = reusable_checkpoint(ckpt, spec, ds, cfg.train)
         if bundle is None:
             pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints",
-                             cfg.progress)
-            bundle = train(spec, ds, "train", cfg.train, cfg.progress, pae)
+                             cfg.run.progress)
+            bundle = train(spec, ds, "train", cfg.train, cfg.run.progress, pae)
             t_train = time.perf_counter() - t0
             checkpoint.save(bundle, ckpt)
         else:  # trained before with the same data and settings: only roll out and score
@@ -121,11 +120,11 @@ class BaselinesStage:
         t1 = time.perf_counter()
         atomic_save_npz(off_path, rollout_arrays(
             bundle, ds, [offline_episode(s) for s in ds.sequences("test")], "offline",
-            cfg.seed, meta=meta, progress=cfg.progress, device=cfg.train.device))
+            cfg.seed, meta=meta, progress=cfg.run.progress, device=cfg.train.device))
         trials = read_trials(self.trials).trials
         atomic_save_npz(on_path, rollout_arrays(
             bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
-            meta={**meta, "split": "online"}, progress=cfg.progress, device=cfg.train.device))
+            meta={**meta, "split": "online"}, progress=cfg.run.progress, device=cfg.train.device))
         bundle.net.cpu()
         t_roll = time.perf_counter() - t1
         t2 = time.perf_counter()

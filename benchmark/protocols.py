@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic_io import atomic_write_json
-from core.errors import SchemaError
+from core.errors import ConfigError, SchemaError
 
 ONLINE_SEED = 0
 ONLINE_FPS = 30.0
@@ -79,7 +79,8 @@ def object_configs(table: dict, seed: int = ONLINE_SEED) -> list[dict]:
     rng = np.random.default_rng(seed)
     objs = [o for o in table["objects"] if o.get("centred_mesh")]
     if not objs:
-        raise ValueError("the dataset's object table has no object with a mesh")
+        raise ConfigError("the dataset's object table has no object with a mesh: the online "
+                          "protocol needs at least one (objects/objects.json)")
     configs = []
     for i in range(OBJECT_CONFIGS):
         o = objs[i % len(objs)]

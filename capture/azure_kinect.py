@@ -65,13 +65,15 @@ def color_mode(tag: str) -> tuple[str, Mode]:
     """``MJPG_720P`` -> (``MJPG``, the 720P mode)."""
     fmt, _, res = str(tag).partition("_")
     if fmt not in COLOR_FORMATS or res not in COLOR_MODES:
-        raise ValueError(f"unknown colour mode {tag!r}")
+        raise SchemaError(None, "colour mode", f"FORMAT_RESOLUTION with FORMAT in "
+                          f"{sorted(COLOR_FORMATS)} and RESOLUTION in {sorted(COLOR_MODES)}",
+                          repr(tag))
     return fmt, COLOR_MODES[res]
 
 
 def depth_mode(tag: str) -> Mode:
     if tag not in DEPTH_MODES:
-        raise ValueError(f"unknown depth mode {tag!r}")
+        raise SchemaError(None, "depth mode", f"one of {sorted(DEPTH_MODES)}", repr(tag))
     return DEPTH_MODES[tag]
 
 
@@ -94,7 +96,8 @@ def mode_intrinsics(params: list[float], mode: Mode, size: tuple[int, int] | Non
     (w, h; default the mode's own size)."""
     p = [float(x) for x in params]
     if len(p) < 14:
-        raise ValueError(f"expected 14 Brown-Conrady parameters, got {len(p)}")
+        raise SchemaError(None, "ModelParameters", "14 Brown-Conrady parameters",
+                          f"{len(p)}")
     w, h = size or mode.size
     k = w / mode.size[0]
     cx = (p[0] * mode.native[0] - mode.crop[0]) * mode.scale * k - 0.5

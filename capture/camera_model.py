@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import SchemaError
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -53,7 +55,9 @@ class Intrinsics:
         flat = np.asarray(dist, np.float64).ravel()
         d[: flat.size] = flat
         if np.any(d[8:] != 0):
-            raise ValueError("thin-prism and tilt distortion terms are not supported")
+            raise SchemaError(None, "distortion", "k1 k2 p1 p2 [k3 [k4 k5 k6]] (thin-prism "
+                              "and tilt terms zero)", f"{np.count_nonzero(d[8:])} non-zero "
+                              "thin-prism / tilt terms")
         return cls(int(width), int(height), float(m[0, 0]), float(m[1, 1]), float(m[0, 2]),
                    float(m[1, 2]), (d[0], d[1], d[4], d[5], d[6], d[7]), (d[2], d[3]))
 

@@ -9,6 +9,7 @@ read from the environment or from files at import time.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,8 @@ _MISSING = dataclasses.MISSING
 
 def option(default: Any = _MISSING, help: str = "", *, positional: bool = False,
            flag: str | None = None, default_factory: Any = _MISSING,
-           affects_output: bool = True) -> Any:
+           affects_output: bool = True, aliases: tuple[str, ...] = (),
+           flatten: bool = False) -> Any:
     """A documented dataclass field.
 
     default : omitted -> the argument is required
@@ -26,19 +28,38 @@ def option(default: Any = _MISSING, help: str = "", *, positional: bool = False,
     flag : the option's name if not ``--field-name``
     affects_output : ``False`` for fields such as ``workers`` that never
         change what a stage writes (left out of up-to-date checks)
+    aliases : further option names (e.g. ``("--force",)``)
+    flatten : a nested config whose options keep their own names (``--workers``, not
+        ``--run-workers``)
     """
     meta = {"help": help, "positional": positional, "flag": flag,
-            "affects_output": affects_output}
+            "affects_output": affects_output, "aliases": aliases, "flatten": flatten}
     if default_factory is not _MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
-def executor_option() -> Any:
-    """The ``executor`` field of every per-item stage's config (see ``forcekit.runner``)."""
-    return option("local", "where items run: 'local' (a process pool of --workers) or 'ray' "
-                  "(one task per item on a local Ray instance, or on the cluster at "
-                  "$RAY_ADDRESS)", affects_output=False)
+@dataclass
+class RunOptions:
+    """How a stage runs, never what it writes: shared by every stage's config (its field
+    ``run``) and read by :func:`core.runner.run_stage`."""
+
+    workers: int = option(1, "parallel worker processes (one work item each)",
+                          affects_output=False)
+    executor: str = option("local", "where items run: 'local' (a process pool of "
+                           "--workers) or 'ray' (one task per item on a local Ray instance, "
+                           "or on the cluster at $RAY_ADDRESS)", affects_output=False)
+    rerun: bool = option(False, "recompute items even when their outputs are up to date",
+                         affects_output=False, aliases=("--force",))
+    progress: bool = option(True, "show progress bars", affects_output=False)
+
+
+def run_options(**defaults: Any) -> Any:
+    """The ``run`` field of a stage's config (its options are ``--workers``,
+    ``--executor``, ``--rerun`` / ``--force`` and ``--progress``); ``defaults`` change
+    the stage's own defaults (e.g. ``progress=False``)."""
+    return option(default_factory=lambda: RunOptions(**defaults), help="how the stage runs "
+                  "(never what it writes)", affects_output=False, flatten=True)
 
 
 def to_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:

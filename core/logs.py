@@ -13,6 +13,9 @@ import logging
 import sys
 import time
 
+HANDLER = "forcekit-log"
+"""The name of the handler this module installs (replaced, never stacked)."""
+
 
 class JsonFormatter(logging.Formatter):
     """A record as one JSON line: time (UTC, ISO 8601), level, logger, event (the
@@ -34,18 +37,38 @@ def setup_json_logging(level: str | int = "INFO", stream=None,
                        loggers: tuple[str, ...] = ("forcekit",)) -> logging.Handler:
     """Send ``loggers`` (and their children) to ``stream`` (default stderr) as JSON lines;
     returns the handler. Repeated calls replace the handler instead of adding one."""
+    return _install(JsonFormatter(), level, stream, loggers)
+
+
+def _install(formatter: logging.Formatter, level, stream, loggers: tuple[str, ...]
+             ) -> logging.Handler:
     handler = logging.StreamHandler(stream or sys.stderr)
-    handler.setFormatter(JsonFormatter())
-    handler.set_name("forcekit-json")
+    handler.setFormatter(formatter)
+    handler.set_name(HANDLER)
     for name in loggers:
         log = logging.getLogger(name)
         for h in list(log.handlers):
-            if h.get_name() == "forcekit-json":
+            if h.get_name() == HANDLER:
                 log.removeHandler(h)
         log.addHandler(handler)
         log.setLevel(level)
         log.propagate = False
     return handler
+
+
+PACKAGES = ("forcekit", "core", "schemas", "capture", "processing", "augmentation",
+            "baselines", "benchmark")
+"""The project's loggers: one per package (``logging.getLogger(__name__)`` inside it)."""
+
+
+def setup_logging(level: str | int = "WARNING", json_lines: bool = False, stream=None
+                  ) -> logging.Handler:
+    """What the CLI calls once: every package's logger to ``stream`` (default stderr) at
+    ``level``, as JSON lines or as ``forcekit: level: message`` lines."""
+    if json_lines:
+        return setup_json_logging(level, stream, PACKAGES)
+    return _install(logging.Formatter("forcekit: %(levelname)s: %(name)s: %(message)s"),
+                    level, stream, PACKAGES)
 
 
 def event(logger: logging.Logger, name: str, level: int = logging.INFO, **fields) -> None:

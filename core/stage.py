@@ -2,7 +2,7 @@
 outputs, and a ``process`` that makes one item's outputs.
 
 Stages live in the packages of their step (``processing/``, ``capture/``, ...);
-``forcekit.runner`` runs them (skipping up-to-date items, in parallel,
+``core.runner`` runs them (skipping up-to-date items, in parallel,
 recording provenance).
 """
 

@@ -64,6 +64,11 @@ def build_parser(commands: Sequence[Command] | None = None) -> argparse.Argument
     from core.provenance import code_version
 
     parser.add_argument("--version", action="version", version=code_version())
+    parser.add_argument("--log-level", dest="_log_level", default="warning",
+                        choices=("debug", "info", "warning", "error"),
+                        help="level of the packages' log messages on stderr (default warning)")
+    parser.add_argument("--log-json", dest="_log_json", action="store_true",
+                        help="log as JSON lines (one object per message) instead of text")
     subs = parser.add_subparsers(dest="_command", metavar="COMMAND")
     subs.required = True
     groups: dict[tuple[str, ...], Any] = {(): subs}
@@ -86,6 +91,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     ns = parser.parse_args(argv)
     cmd: Command = ns._run
+    from core.logs import setup_logging
+
+    setup_logging(ns._log_level.upper(), ns._log_json)
     try:
         config = from_namespace(cmd.config, ns)
         code = cmd.run(config)

@@ -31,14 +31,16 @@ def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "",
-                  defaults: Any = None) -> None:
+                  defaults: Any = None, flag_prefix: str | None = None) -> None:
     """Add one argument per field of the dataclass ``cls`` to ``parser``.
 
     A field whose type is itself a dataclass adds that dataclass's fields as
-    ``--<field>-<subfield>`` options (in an argument group of their own), defaulting
-    to the values of the parent field's default (``defaults``: e.g. a
+    ``--<field>-<subfield>`` options (in an argument group of their own; a field made
+    with ``flatten=True``, such as every stage's ``run``, keeps ``--<subfield>``),
+    defaulting to the values of the parent field's default (``defaults``: e.g. a
     ``default_factory`` that sets a nested config's fields), else the nested class's.
     """
+    flag_prefix = prefix if flag_prefix is None else flag_prefix
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp, _ = _unwrap_optional(hints[f.name])
@@ -46,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "",
             group = parser.add_argument_group(f.name, f.metadata.get("help") or tp.__doc__)
             nested = getattr(defaults, f.name) if defaults is not None else (
                 f.default_factory() if f.default_factory is not _MISSING else None)
-            add_arguments(group, tp, prefix=f"{prefix}{f.name}.", defaults=nested)
+            flat = f.metadata.get("flatten", False)
+            add_arguments(group, tp, prefix=f"{prefix}{f.name}.", defaults=nested,
+                          flag_prefix=flag_prefix if flat else f"{flag_prefix}{f.name}.")
             continue
         meta = f.metadata
         help_text = meta.get("help", "")
@@ -76,12 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "",
                 kwargs["default"] = default
             parser.add_argument(prefix + f.name, metavar=f.name.upper(), **kwargs)
             continue
-        flag = meta.get("flag") or "--" + (prefix + f.name).replace(".", "-").replace("_", "-")
+        flag = meta.get("flag") or "--" + (flag_prefix + f.name).replace(".", "-").replace(
+            "_", "-")
         if has_default:
             kwargs["default"] = default
         else:
             kwargs["required"] = True
-        parser.add_argument(flag, dest=prefix + f.name, **kwargs)
+        if tp is not bool and "choices" not in kwargs:
+            kwargs["metavar"] = f.name.upper()
+        parser.add_argument(flag, *meta.get("aliases", ()), dest=prefix + f.name, **kwargs)
 
 
 def from_namespace(cls: type, ns: argparse.Namespace, prefix: str = "") -> Any:

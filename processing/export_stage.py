@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from core.config import executor_option, option
+from core.config import RunOptions, option, run_options
 from core.errors import ConfigError
 from core.stage import WorkItem
 from processing import dataset
@@ -22,11 +22,7 @@ class ExportConfig:
     data: Path = option(help="processed dataset folder, or one processed sequence .npz")
     out: Path | None = option(None, "output folder (default: <data>/exports/<format>)")
     only: list[str] | None = option(None, "export only these sequences")
-    workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = executor_option()
-    rerun: bool = option(False, "recompute even when outputs are up to date",
-                         affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 def export_one(fmt: str, src: Path, out: Path) -> Path:

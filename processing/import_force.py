@@ -29,8 +29,8 @@ import numpy as np
 
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
-from core.config import executor_option, option
-from core.errors import SchemaError
+from core.config import RunOptions, option, run_options
+from core.errors import SchemaError, StageError
 from core.hashing import sha256_file
 from core.optional import require
 from core.provenance import code_version
@@ -73,11 +73,7 @@ class ImportForceConfig:
     contact: ContactConfig = option(default_factory=ContactConfig, help="hand contact")
     action: ActionConfig = option(default_factory=ActionConfig, help="action labels")
     force: ForceConfig = option(default_factory=ForceConfig, help="human force")
-    workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = executor_option()
-    rerun: bool = option(False, "recompute even when outputs are up to date",
-                         affects_output=False)
-    progress: bool = option(True, "show progress bars", affects_output=False)
+    run: RunOptions = run_options()
 
 
 @dataclass
@@ -365,3 +361,31 @@ def write_report(plan: ImportPlan, cfg: ImportForceConfig, class_max: dict[str, 
         "sequences": seqs,
     }
     return atomic_write_json(out / dataset.REPORTS / "import.json", doc)
+
+
+def import_force(cfg: ImportForceConfig) -> dict:
+    """Run the whole import (analyse every sequence, then assemble with the class
+    maxima, objects, report and manifest) through the stage runner; returns a summary
+    (the plan, both stages' reports, failures, paths, class maxima)."""
+    from core.runner import run_stage
+    from processing import dataset
+    plan = plan_import(cfg)
+    model, _ = resolve_body_model(cfg)
+    failures: dict[str, str] = {}
+    try:
+        first = run_stage(AnalyseStage(plan, model.id), cfg)
+    except StageError as err:
+        first = err.report
+        failures.update(first.failed)
+    analyses = {Path(p).name[: -len(".analysis.npz")]: Path(p) for p in first.outputs}
+    class_max = class_maxima(analyses, plan)
+    try:
+        second = run_stage(AssembleStage(analyses, plan, class_max), cfg)
+    except StageError as err:
+        second = err.report
+        failures.update(second.failed)
+    write_objects(plan, cfg)
+    report = write_report(plan, cfg, class_max, failures)
+    manifest = dataset.write_manifest(cfg.out)
+    return {"plan": plan, "analyse": first, "assemble": second, "failures": failures,
+            "report": report, "manifest": manifest, "class_max": class_max}

@@ -23,7 +23,7 @@ import numpy as np
 from core.atomic_io import atomic_save_npz
 from core.body import load_body_model
 from core.body.skeleton import NUM_BODY_JOINTS
-from core.config import executor_option, option
+from core.config import RunOptions, option, run_options
 from core.errors import ConfigError, SchemaError
 from core.hashing import sha256_file
 from core.provenance import code_version
@@ -87,11 +87,7 @@ class BodyPoseConfig:
         "auto", "body model: auto = SMPL-H or SMPL from FORCEKIT_BODY_MODELS, else the stand-in")
     gender: Literal["neutral", "male", "female"] = option("neutral", "body model gender")
     fps: float = option(60.0, "frame rate of files that do not store one (FORCE: 60 Hz)")
-    workers: int = option(1, "parallel worker processes", affects_output=False)
-    executor: str = executor_option()
-    force: bool = option(False, "recompute even when outputs are up to date",
-                         affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 class BodyPoseStage:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.errors import SchemaError
+from core.errors import ConfigError, SchemaError
 from schemas import manifest, processed, raw_session, rig, submission
 
 KINDS = ("processed", "submission", "session", "take", "rig", "manifest")
@@ -88,7 +88,7 @@ def validate_path(path: str | Path, kind: str | None = None,
         except SchemaError as err:
             return "unknown", [err]
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        raise ConfigError(f"kind must be one of {KINDS}, got {kind!r}")
     if kind == "processed":
         return kind, processed.CONTRACT.validate_file(path)
     if kind == "submission":

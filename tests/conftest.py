@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.config import RunOptions
+
 REPO = Path(__file__).resolve().parents[1]
 FORCE_SAMPLE = Path(os.environ.get("FORCEKIT_FORCE_SAMPLE",
                                    REPO.parent / "shared" / "data" / "force_release_sample"))
@@ -205,13 +207,12 @@ def rig_doc(num_cameras: int = 2) -> dict:
 @pytest.fixture(scope="session")
 def imported_sample(force_sample, tmp_path_factory):
     """The whole FORCE sample imported (stand-in body) and split, once per run."""
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from processing.splits import SplitsConfig, run_splits
 
     out = tmp_path_factory.mktemp("force_import")
-    cfg = ImportForceConfig(release=force_sample, out=out, model="standin", workers=2,
-                            progress=False)
+    cfg = ImportForceConfig(release=force_sample, out=out, model="standin",
+                            run=RunOptions(workers=2, progress=False))
     result = import_force(cfg)
     result["splits_result"] = run_splits(SplitsConfig(data=out))
     result["root"] = out
@@ -223,8 +224,7 @@ def imported_sample(force_sample, tmp_path_factory):
 def bench_data(tmp_path_factory) -> Path:
     """A small processed dataset (5 synthetic sequences, 200 frames at 60 Hz) with
     splits: the benchmark's and the baselines' tests score and train on it."""
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from processing.splits import SplitsConfig, run_splits
     from tests.processing.release_builder import synthetic_sequence, write_release
 
@@ -233,7 +233,8 @@ def bench_data(tmp_path_factory) -> Path:
     ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
     release = write_release(root / "release", seqs, ann)
     out = root / "data"
-    import_force(ImportForceConfig(release=release, out=out, model="standin", progress=False))
+    import_force(ImportForceConfig(release=release, out=out, model="standin",
+                                   run=RunOptions(progress=False)))
     run_splits(SplitsConfig(data=out, test_fraction=0.4, val_fraction=0.2))
     return out
 
@@ -242,15 +243,15 @@ def bench_data(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def processed(tmp_path_factory):
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from tests.processing.release_builder import synthetic_sequence, write_release
 
     root = tmp_path_factory.mktemp("simsrc")
     release = write_release(root / "release", {"s0": synthetic_sequence(frames=120)},
                             [("s0", 1, "B", "F", 1, 5)])
     out = root / "data"
-    import_force(ImportForceConfig(release=release, out=out, model="standin", progress=False))
+    import_force(ImportForceConfig(release=release, out=out, model="standin",
+                                   run=RunOptions(progress=False)))
     return out / "sequences" / "s0.npz"
 
 

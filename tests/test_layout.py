@@ -42,3 +42,12 @@ def test_package_imports_follow_design(package):
 def test_every_design_package_exists():
     for package in ORDER:
         assert (REPO / package / "__init__.py").is_file(), package
+
+
+@pytest.mark.parametrize("package", ["core", "schemas", "processing", "augmentation"])
+def test_library_tests_use_the_library_not_the_cli(package):
+    """A library package's tests call its functions (pipelines included), never the
+    ``forcekit`` CLI package: what they test can be called without it."""
+    for path in (REPO / "tests" / package).rglob("*.py"):
+        bad = _imports(path) & {"forcekit"}
+        assert not bad, f"{path.relative_to(REPO)} imports the forcekit package"

@@ -84,7 +84,8 @@ def build_motion_net(spec: MethodSpec) -> torch.nn.Module:
     if spec.family == "diffusion":
         return WindowDiffusion(lin.size, lout.size, spec.window, spec.diffusion_steps,
                                spec.hidden)
-    raise ValueError(spec.family)
+    raise SchemaError(None, "family", "moe, cvae or diffusion",
+                      repr(spec.family))
 
 
 @dataclass

@@ -120,7 +120,7 @@ class AzureKinectMkv:
             tag = tags.get("K4A_COLOR_MODE")
             try:
                 self.color_format, self.color_mode = k4a.color_mode(tag)
-            except ValueError as exc:
+            except SchemaError as exc:
                 raise SchemaError(self.path, "K4A_COLOR_MODE", "a colour mode such as "
                                   "MJPG_720P", repr(tag)) from exc
         self.depth_mode = None
@@ -128,7 +128,7 @@ class AzureKinectMkv:
             tag = tags.get("K4A_DEPTH_MODE")
             try:
                 self.depth_mode = k4a.depth_mode(tag)
-            except ValueError as exc:
+            except SchemaError as exc:
                 raise SchemaError(self.path, "K4A_DEPTH_MODE", "a depth mode such as "
                                   "NFOV_UNBINNED", repr(tag)) from exc
         name = tags.get("K4A_CALIBRATION_FILE", "calibration.json")

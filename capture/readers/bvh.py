@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.errors import SchemaError
+from core.errors import ConfigError, SchemaError
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
 _AXES = {"X": 0, "Y": 1, "Z": 2}
@@ -111,7 +111,7 @@ def read_bvh(path: str | Path, units: str = "auto") -> BvhMotion:
     """Parse a BVH file; ``units``: ``auto`` or one of :data:`UNITS_M`."""
     path = Path(path)
     if units != "auto" and units not in UNITS_M:
-        raise ValueError(f"units must be auto or one of {sorted(UNITS_M)}, got {units!r}")
+        raise ConfigError(f"BVH units must be auto or one of {sorted(UNITS_M)}, got {units!r}")
     try:
         text = path.read_text()
     except OSError as exc:

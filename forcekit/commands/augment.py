@@ -8,13 +8,12 @@ from pathlib import Path
 from augmentation.shapes import CATEGORIES
 from augmentation.stage import AugmentConfig, AugmentStage, finalize
 from core.config import option
+from core.runner import run_stage
 from forcekit.cli import Command
-from forcekit.runner import run_stage
 
 
 def run_augment(cfg: AugmentConfig) -> int:
-    report = run_stage(AugmentStage(), cfg, workers=cfg.workers, force=cfg.rerun,
-                       progress=cfg.progress)
+    report = run_stage(AugmentStage(), cfg)
     print(report.summary())
     for item, reason in report.failed.items():
         print(f"failed: {item}: {reason}")

@@ -131,7 +131,7 @@ def run_baselines(cfg: BaselinesConfig) -> int:
     from benchmark.protocols import write_trials
     from benchmark.scoring import online_trials
     from core.errors import StageError
-    from forcekit.runner import run_stage
+    from core.runner import run_stage
 
     start = time.perf_counter()
     ds = Dataset(cfg.data)
@@ -142,8 +142,7 @@ def run_baselines(cfg: BaselinesConfig) -> int:
         write_trials(trials, trials_path)
     failed = {}
     try:
-        report = run_stage(BaselinesStage(trials_path), cfg, workers=1, force=cfg.rerun,
-                           progress=cfg.progress)
+        report = run_stage(BaselinesStage(trials_path), cfg)
     except StageError as err:
         report = err.report
         failed = report.failed

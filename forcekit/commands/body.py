@@ -11,8 +11,8 @@ from core.atomic_io import atomic_write_bytes
 from core.body import load_body_model
 from core.config import option
 from core.optional import require
+from core.runner import run_stage
 from forcekit.cli import Command
-from forcekit.runner import run_stage
 from processing.motion_joints import BodyPoseConfig, BodyPoseStage
 
 Kind = Literal["auto", "smplh", "smpl", "standin"]
@@ -94,8 +94,7 @@ def run_mesh(cfg: BodyMeshConfig) -> int:
 
 
 def run_pose(cfg: BodyPoseConfig) -> int:
-    report = run_stage(BodyPoseStage(), cfg, workers=cfg.workers, force=cfg.force,
-                       progress=cfg.progress)
+    report = run_stage(BodyPoseStage(), cfg)
     print(report.summary())
     print(f"outputs in {cfg.out}")
     return 0

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.atomic_io import atomic_save_npz
-from core.config import option
+from core.config import RunOptions, option
 from core.errors import ConfigError
+from core.runner import run_stage
 from forcekit.cli import Command
 from forcekit.commands.body import BodyMeshConfig, body_info, run_mesh
-from forcekit.runner import run_stage
 from processing.motion_joints import BodyPoseConfig, BodyPoseStage
 from schemas import validate_path
 
@@ -122,9 +122,9 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
     print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
           f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
     steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
-    from forcekit.commands.track import TrackConfig, run_track
+    from processing.tracking.pipeline import TrackConfig, run_track
 
-    tr = run_track(TrackConfig(session=session, progress=False))
+    tr = run_track(TrackConfig(session=session, run=RunOptions(progress=False)))
     ev = evaluate_capture(session)
     print(f"      tracked in {sum(tr['seconds'].values()):.0f} s "
           f"({', '.join(f'{k} {v:.0f} s' for k, v in tr['seconds'].items())}): object "
@@ -155,8 +155,8 @@ def _augment(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
     t = time.perf_counter()
     first = sorted((data / "sequences").glob("*.npz"))[0].stem
     cfg = AugmentConfig(input=data, out=out / "sim_augmented", variants=2, per_category=1,
-                        only=[first], progress=False)
-    report = run_stage(AugmentStage(), cfg, progress=False)
+                        only=[first], run=RunOptions(progress=False))
+    report = run_stage(AugmentStage(), cfg)
     if report.failed:
         raise ConfigError(f"augmentation failed: {report.failed}")
     res = finalize(cfg)
@@ -246,8 +246,8 @@ def _dataset_steps(data: Path, render_dir: Path, steps: list[tuple[str, str]],
     seqs = sorted((data / "sequences").glob("*.npz"))
     first = seqs[0]
     for fmt in ("amass", "usd", "bvh"):
-        run_stage(ExportStage(), ExportConfig(format=fmt, data=first, progress=False),
-                  progress=False)
+        run_stage(ExportStage(), ExportConfig(format=fmt, data=first,
+                                              run=RunOptions(progress=False)))
     steps.append((f"{label}: exports (AMASS, USD, BVH)", str(data / "exports")))
     plots = data / "reports" / "plots"
     plot_timeline(load_sequence(first), plots / f"{first.stem}_timeline.png")
@@ -264,8 +264,7 @@ def _dataset_steps(data: Path, render_dir: Path, steps: list[tuple[str, str]],
 def _force_pipeline(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool:
     """Body pose stage, import of a few release sequences, dataset steps, a replayed take."""
     from capture.sim.session import SimConfig, simulate
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
 
     src = Path(cfg.release) / "force_npz"
     files = sorted(src.glob("*.npz"), key=lambda p: p.stat().st_size)[: cfg.sequences]
@@ -277,16 +276,17 @@ def _force_pipeline(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) ->
         link = motion_dir / f.name
         if not link.exists():
             link.symlink_to(f.resolve())
-    pose_cfg = BodyPoseConfig(motion=motion_dir, out=out / "body_pose", progress=False)
-    first_run = run_stage(BodyPoseStage(), pose_cfg, progress=False)
-    second_run = run_stage(BodyPoseStage(), pose_cfg, progress=False)
+    pose_cfg = BodyPoseConfig(motion=motion_dir, out=out / "body_pose",
+                              run=RunOptions(progress=False))
+    first_run = run_stage(BodyPoseStage(), pose_cfg)
+    second_run = run_stage(BodyPoseStage(), pose_cfg)
     print(f"[4/4] FORCE release: {len(files)} sequence(s) from {src}")
     print(f"      body pose stage: {first_run.summary()}; rerun: {second_run.summary()}")
     steps.append(("FORCE: joints + centre of mass", str(pose_cfg.out)))
     data = out / "force"
     res = import_force(ImportForceConfig(release=Path(cfg.release), out=data,
-                                         only=[f.stem for f in files], workers=2,
-                                         progress=False))
+                                         only=[f.stem for f in files],
+                                         run=RunOptions(workers=2, progress=False)))
     print(f"      import: {res['assemble'].summary()}; "
           f"{len(res['plan'].index.annotated_without_npz)} annotated sequences lack an npz")
     steps += [("FORCE: processed dataset", str(data)), ("FORCE: import report",

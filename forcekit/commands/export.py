@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+from core.runner import run_stage
 from forcekit.cli import Command
-from forcekit.runner import run_stage
 from processing.export_stage import ExportConfig, ExportStage
 
 
 def run(cfg: ExportConfig) -> int:
     stage = ExportStage()
-    report = run_stage(stage, cfg, workers=cfg.workers, force=cfg.rerun, progress=cfg.progress)
+    report = run_stage(stage, cfg)
     print(report.summary())
     if report.outputs:
         print(f"outputs in {report.outputs[0].parent}")

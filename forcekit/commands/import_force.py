@@ -1,48 +1,13 @@
-"""``forcekit import-force``: wire the FORCE-import stages to the runner."""
+"""``forcekit import-force``: run the FORCE import (:func:`processing.import_force.import_force`)
+and print what it did."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from core.errors import StageError
 from forcekit.cli import Command
-from forcekit.runner import run_stage
 from processing import dataset
-from processing.import_force import (
-    AnalyseStage,
-    AssembleStage,
-    ImportForceConfig,
-    class_maxima,
-    plan_import,
-    resolve_body_model,
-    write_objects,
-    write_report,
-)
-
-
-def import_force(cfg: ImportForceConfig) -> dict:
-    """Run the whole import; returns a summary (counts, paths, failures)."""
-    plan = plan_import(cfg)
-    model, _ = resolve_body_model(cfg)
-    failures: dict[str, str] = {}
-    opts = {"workers": cfg.workers, "force": cfg.rerun, "progress": cfg.progress}
-    try:
-        first = run_stage(AnalyseStage(plan, model.id), cfg, **opts)
-    except StageError as err:
-        first = err.report
-        failures.update(first.failed)
-    analyses = {Path(p).name[: -len(".analysis.npz")]: Path(p) for p in first.outputs}
-    class_max = class_maxima(analyses, plan)
-    try:
-        second = run_stage(AssembleStage(analyses, plan, class_max), cfg, **opts)
-    except StageError as err:
-        second = err.report
-        failures.update(second.failed)
-    write_objects(plan, cfg)
-    report = write_report(plan, cfg, class_max, failures)
-    manifest = dataset.write_manifest(cfg.out)
-    return {"plan": plan, "analyse": first, "assemble": second, "failures": failures,
-            "report": report, "manifest": manifest, "class_max": class_max}
+from processing.import_force import ImportForceConfig, import_force
 
 
 def run_import(cfg: ImportForceConfig) -> int:

@@ -17,7 +17,7 @@ object fitness, IMU vs fit orientation error, fused-to-fit distance, sync
 residual, valid), ``objects/``, ``reports/tracking.json`` and
 ``reports/tracking.png``, and the manifest.
 
-:mod:`forcekit.runner` runs them: a take is skipped when its inputs, the
+:mod:`core.runner` runs them: a take is skipped when its inputs, the
 configuration and the stage are unchanged, every file is written atomically,
 and a killed run resumes where it stopped with what an uninterrupted run gives.
 """
@@ -33,7 +33,7 @@ import numpy as np
 from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
-from core.config import executor_option, option
+from core.config import RunOptions, option, run_options
 from core.errors import CaptureError
 from core.provenance import code_version
 from core.rotations import matrix_to_axis_angle
@@ -110,10 +110,7 @@ class FitBodiesConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     model: str = option("standin", "body model: standin, smpl, smplh (FORCEKIT_BODY_MODELS)")
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
-    workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = executor_option()
-    force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 class FitBodiesStage:
@@ -167,10 +164,7 @@ class FuseConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     model: str = option("standin", "body model (as fit-bodies)")
     fusion: FusionConfig = option(default_factory=FusionConfig, help="IMU fusion")
-    workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = executor_option()
-    force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 class FuseStage:
@@ -216,10 +210,7 @@ class LabelConfig:
     min_fitness: float = option(0.3, "object fitness below this makes a frame invalid")
     max_residual_m: float = option(0.04, "fit residual above this makes a frame invalid")
     moved_m: float = option(0.05, "an object that never moves this far: a failed attempt")
-    workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = executor_option()
-    force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 def processed_root(cfg: LabelConfig) -> Path:

@@ -10,7 +10,7 @@ which body fitting reads instead of fusing the depth again. A take.json may
 carry ``object_keypoints`` (``object``: template points, ``world``: where they lie
 in the calibrated world in the first frame; three or more) to start the track
 from. Run by
-:mod:`forcekit.runner` (skips up-to-date takes, resumes after a kill).
+:mod:`core.runner` (skips up-to-date takes, resumes after a kill).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic_io import atomic_save_npz
-from core.config import executor_option, option
+from core.config import RunOptions, option, run_options
 from core.errors import SchemaError
 from core.stage import WorkItem
 from processing.tracking.object_track import ObjectTrackConfig, track_object
@@ -46,10 +46,7 @@ class TrackObjectsConfig:
     session: Path = option(help="raw session folder, calibrated")
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
-    workers: int = option(1, "parallel worker processes (one take each)", affects_output=False)
-    executor: str = executor_option()
-    force: bool = option(False, "rerun takes whose output is up to date", affects_output=False)
-    progress: bool = option(True, "show a progress bar", affects_output=False)
+    run: RunOptions = run_options()
 
 
 def read_clouds(path: Path) -> list[np.ndarray]:

@@ -14,8 +14,9 @@ import trimesh
 from augmentation.library import build_library, load_catalogue
 from augmentation.shapes import CATEGORIES, build_shape
 from augmentation.stage import AugmentConfig, AugmentStage, finalize
+from core.config import RunOptions
 from core.errors import ConfigError, SchemaError
-from forcekit.runner import run_stage
+from core.runner import run_stage
 
 SEQ = "040723_11_1_3"  # a two-handed suitcase carry of the sample (977 frames)
 LEGS_AND_PELVIS = [0, 1, 2, 4, 5, 7, 8, 10, 11]
@@ -79,8 +80,8 @@ def augmented(imported_sample, tmp_path_factory):
     out = tmp_path_factory.mktemp("aug") / "out"
     cfg = AugmentConfig(input=root, out=out, variants=3, seed=0, only=[SEQ], per_category=1,
                         categories=["table", "bag", "shelf", "chair", "basket"],
-                        progress=False)
-    report = run_stage(AugmentStage(), cfg, progress=False)
+                        run=RunOptions(progress=False))
+    report = run_stage(AugmentStage(), cfg)
     assert not report.failed, report.failed
     return cfg, finalize(cfg)
 
@@ -156,9 +157,9 @@ def test_penetration_does_not_grow(augmented, imported_sample):
 def test_replaying_the_records_reproduces_every_variant(augmented, imported_sample, tmp_path):
     cfg, res = augmented
     again = AugmentConfig(input=cfg.input, out=tmp_path / "replay", replay=cfg.out /
-                          "augmentation.json", progress=False, include_source=False,
-                          per_category=1, categories=cfg.categories)
-    assert not run_stage(AugmentStage(), again, progress=False).failed
+                          "augmentation.json", include_source=False,
+                          per_category=1, categories=cfg.categories, run=RunOptions(progress=False))
+    assert not run_stage(AugmentStage(), again).failed
     for v in res["variants"]:
         a = np.load(cfg.out / "sequences" / f"{v['variant_id']}.npz")
         b = np.load(again.out / "sequences" / f"{v['variant_id']}.npz")
@@ -178,7 +179,7 @@ def test_augmented_dataset_validates_and_exports(augmented, tmp_path):
     first = cfg.out / "sequences" / f"{res['variants'][0]['variant_id']}.npz"
     for fmt in ("amass", "usd"):
         rep = run_stage(ExportStage(), ExportConfig(format=fmt, data=first, out=tmp_path / fmt,
-                                                     progress=False), progress=False)
+                                                    run=RunOptions(progress=False)))
         assert not rep.failed and all(p.is_file() for p in rep.outputs)
     table = json.loads((cfg.out / "objects" / "objects.json").read_text())
     row = next(o for o in table["objects"] if o["name"] == res["variants"][0]["variant_id"])
@@ -188,15 +189,17 @@ def test_augmented_dataset_validates_and_exports(augmented, tmp_path):
 def test_bad_requests_are_refused(augmented, tmp_path):
     cfg, res = augmented
     with pytest.raises(ConfigError, match="must differ"):
-        AugmentStage().plan(AugmentConfig(input=cfg.input, out=cfg.input, progress=False))
+        AugmentStage().plan(AugmentConfig(input=cfg.input, out=cfg.input,
+                                          run=RunOptions(progress=False)))
     with pytest.raises(ConfigError, match="categories"):
         AugmentStage().plan(AugmentConfig(input=cfg.input, out=tmp_path / "x",
-                                          categories=["spaceship"], progress=False))
+                                          categories=["spaceship"], run=RunOptions(progress=False)))
     rec = dict(res["variants"][0], source_sha256="0" * 64)
     bad = tmp_path / "rec.json"
     bad.write_text(json.dumps(rec))
-    replay = AugmentConfig(input=cfg.input, out=tmp_path / "r", replay=bad, progress=False,
-                           per_category=1, categories=cfg.categories)
+    replay = AugmentConfig(input=cfg.input, out=tmp_path / "r", replay=bad,
+                           per_category=1, categories=cfg.categories,
+                           run=RunOptions(progress=False))
     stage = AugmentStage()
     item = stage.plan(replay)[0]
     with pytest.raises(SchemaError, match="source_sha256"):

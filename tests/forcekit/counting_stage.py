@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.atomic_io import atomic_write_text
-from core.config import option
+from core.config import RunOptions, option, run_options
 from core.stage import WorkItem
 
 
@@ -20,6 +20,7 @@ class CountingConfig:
     suffix: str = option("", "appended to every output (changes outputs)")
     sleep: float = option(0.0, "seconds per item", affects_output=False)
     fail: str = option("", "item id that raises", affects_output=False)
+    run: RunOptions = run_options(progress=False)
 
 
 class CountingStage:
@@ -48,7 +49,7 @@ def executions(config) -> list[str]:
 if __name__ == "__main__":  # used by the resume test: run slowly until killed
     import sys
 
-    from forcekit.runner import run_stage
+    from core.runner import run_stage
 
     cfg = CountingConfig(src=Path(sys.argv[1]), out=Path(sys.argv[2]), sleep=float(sys.argv[3]))
-    run_stage(CountingStage(), cfg, progress=False)
+    run_stage(CountingStage(), cfg)

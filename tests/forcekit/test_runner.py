@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from core.config import RunOptions
 from core.errors import StageError
+from core.runner import run_stage
 from core.stage import STAMP_DIR
-from forcekit.runner import run_stage
 from tests.conftest import REPO
 from tests.forcekit.counting_stage import CountingConfig, CountingStage, executions
 
@@ -26,10 +27,10 @@ def cfg(tmp_path):
 
 
 def test_runs_then_skips_up_to_date_work(cfg):
-    first = run_stage(CountingStage(), cfg, progress=False)
+    first = run_stage(CountingStage(), cfg)
     assert sorted(first.ran) == [f"take{i}" for i in range(5)] and not first.skipped
     assert (cfg.out / "take3.out").read_text() == "TAKE 3"
-    second = run_stage(CountingStage(), cfg, progress=False)
+    second = run_stage(CountingStage(), cfg)
     assert second.ran == [] and len(second.skipped) == 5
     assert len(executions(cfg)) == 5
     stamp = cfg.out / STAMP_DIR / "counting" / "take0.json"
@@ -42,32 +43,32 @@ def test_runs_then_skips_up_to_date_work(cfg):
 
 
 def test_reruns_what_changed(cfg):
-    run_stage(CountingStage(), cfg, progress=False)
+    run_stage(CountingStage(), cfg)
     (cfg.src / "take1.txt").write_text("changed")          # input changed
     (cfg.out / "take2.out").write_text("tampered")         # output changed
     (cfg.out / "take3.out").unlink()                       # output gone
-    report = run_stage(CountingStage(), cfg, progress=False)
+    report = run_stage(CountingStage(), cfg)
     assert sorted(report.ran) == ["take1", "take2", "take3"]
     assert (cfg.out / "take1.out").read_text() == "CHANGED"
     cfg.sleep = 0.01  # does not affect outputs: nothing reruns
-    assert run_stage(CountingStage(), cfg, progress=False).ran == []
+    assert run_stage(CountingStage(), cfg).ran == []
     cfg.suffix = "!"  # affects outputs: everything reruns
-    assert len(run_stage(CountingStage(), cfg, progress=False).ran) == 5
-    assert len(run_stage(CountingStage(), cfg, progress=False, force=True).ran) == 5
+    assert len(run_stage(CountingStage(), cfg).ran) == 5
+    assert len(run_stage(CountingStage(), cfg, run=RunOptions(progress=False, rerun=True)).ran) == 5
 
 
 def test_a_failing_item_does_not_stop_the_others(cfg):
     cfg.fail = "take2"
     with pytest.raises(StageError, match="take2: ValueError: cannot process take2") as info:
-        run_stage(CountingStage(), cfg, progress=False)
+        run_stage(CountingStage(), cfg)
     assert len(info.value.report.ran) == 4
     assert not (cfg.out / "take2.out").exists()
     cfg.fail = ""
-    assert run_stage(CountingStage(), cfg, progress=False).ran == ["take2"]
+    assert run_stage(CountingStage(), cfg).ran == ["take2"]
 
 
 def test_process_pool_gives_the_same_outputs(cfg, tmp_path):
-    report = run_stage(CountingStage(), cfg, workers=2, progress=False)
+    report = run_stage(CountingStage(), cfg, run=RunOptions(workers=2, progress=False))
     assert len(report.ran) == 5
     pids = {line.split()[1] for line in (cfg.out.parent / "executions.log").read_text()
             .splitlines()}
@@ -92,7 +93,7 @@ def test_resumes_after_a_kill(cfg):
     for out in cfg.out.glob("*.out"):
         assert out.read_text() == (cfg.src / f"{out.stem}.txt").read_text().upper()
     before = executions(cfg)
-    report = run_stage(CountingStage(), cfg, progress=False)
+    report = run_stage(CountingStage(), cfg)
     assert sorted(report.skipped) == done
     assert sorted(report.ran) == sorted(set(f"take{i}" for i in range(5)) - set(done))
     assert len(executions(cfg)) == len(before) + len(report.ran)
@@ -106,4 +107,4 @@ def test_missing_inputs_fail_clearly(cfg):
             return items
 
     with pytest.raises(StageError, match=r"missing input\(s\).*gone.txt"):
-        run_stage(Missing(), cfg, progress=False)
+        run_stage(Missing(), cfg)

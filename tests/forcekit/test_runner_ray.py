@@ -7,8 +7,9 @@ import dataclasses
 
 import pytest
 
+from core.config import RunOptions
 from core.errors import ConfigError, StageError
-from forcekit.runner import run_stage
+from core.runner import run_stage
 from processing.motion_joints import BodyPoseConfig, BodyPoseStage
 from tests.processing.release_builder import synthetic_sequence, write_release
 
@@ -27,27 +28,27 @@ def test_ray_outputs_equal_the_local_executor_byte_for_byte(tmp_path):
     release = write_release(tmp_path / "release", seqs,
                             [(n, 1, "B", "F", 1, 0) for n in seqs])
     local = BodyPoseConfig(motion=release / "force_npz", out=tmp_path / "local",
-                           model="standin", progress=False)
-    on_ray = dataclasses.replace(local, out=tmp_path / "ray", executor="ray", workers=2)
-    a = run_stage(BodyPoseStage(), local, progress=False)
-    b = run_stage(BodyPoseStage(), on_ray, progress=False)
+                           model="standin", run=RunOptions(progress=False))
+    on_ray = dataclasses.replace(local, out=tmp_path / "ray",
+                                 run=RunOptions(executor="ray", workers=2, progress=False))
+    a = run_stage(BodyPoseStage(), local)
+    b = run_stage(BodyPoseStage(), on_ray)
     assert len(a.ran) == len(b.ran) == 3
     fa, fb = _files(local.out), _files(on_ray.out)
     assert sorted(fa) == sorted(fb) and len(fa) >= 3
     for name in fa:
         assert fa[name] == fb[name], name
     # the stamps written by the Ray run make a local rerun skip every item
-    again = run_stage(BodyPoseStage(), dataclasses.replace(on_ray, executor="local"),
-                      progress=False)
+    again = run_stage(BodyPoseStage(), dataclasses.replace(on_ray,
+                                                           run=RunOptions(progress=False)))
     assert len(again.skipped) == 3 and not again.ran
     # a failing item is reported, naming it, as with the local executor
     (release / "force_npz" / "s1.npz").write_bytes(b"not an npz")
     with pytest.raises(StageError, match="s1"):
-        run_stage(BodyPoseStage(), dataclasses.replace(on_ray, out=tmp_path / "ray2"),
-                  progress=False)
+        run_stage(BodyPoseStage(), dataclasses.replace(on_ray, out=tmp_path / "ray2"))
 
 
 def test_an_unknown_executor_is_refused(tmp_path):
-    cfg = BodyPoseConfig(motion=tmp_path, out=tmp_path / "o", executor="dask")
+    cfg = BodyPoseConfig(motion=tmp_path, out=tmp_path / "o", run=RunOptions(executor="dask"))
     with pytest.raises(ConfigError, match="executor 'dask'"):
-        run_stage(BodyPoseStage(), cfg, progress=False)
+        run_stage(BodyPoseStage(), cfg)

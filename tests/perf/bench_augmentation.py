@@ -12,20 +12,20 @@ from pathlib import Path
 
 import numpy as np
 
+from core.config import RunOptions
 from tests.conftest import FORCE_SAMPLE
 
 SOURCE, FRAMES, VARIANTS = "0630_59-3", 1000, 10
 
 
 def _dataset(tmp: Path) -> Path | None:
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
 
     if not (FORCE_SAMPLE / "force_npz").is_dir():
         return None
     full = tmp / "full"
     import_force(ImportForceConfig(release=FORCE_SAMPLE, out=full, model="standin",
-                                   only=[SOURCE], progress=False))
+                                   only=[SOURCE], run=RunOptions(progress=False)))
     out = tmp / "data"
     (out / "sequences").mkdir(parents=True)
     shutil.copytree(full / "objects", out / "objects")
@@ -38,7 +38,7 @@ def _dataset(tmp: Path) -> Path | None:
 
 def run() -> list[dict]:
     from augmentation.stage import AugmentConfig, AugmentStage, finalize
-    from forcekit.runner import run_stage
+    from core.runner import run_stage
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -47,12 +47,12 @@ def run() -> list[dict]:
             return [{"name": "augmentation: skipped (no FORCE sample)", "value": None,
                      "unit": "s"}]
         cfg = AugmentConfig(input=data, out=tmp / "aug", variants=VARIANTS, per_category=2,
-                            progress=False, include_source=False)
+                            include_source=False, run=RunOptions(progress=False))
         t = time.perf_counter()
         items = AugmentStage().plan(cfg)  # builds the library
         build = time.perf_counter() - t
         t = time.perf_counter()
-        report = run_stage(AugmentStage(), cfg, progress=False)
+        report = run_stage(AugmentStage(), cfg)
         seconds = time.perf_counter() - t - 0.0
         assert not report.failed, report.failed
         res = finalize(cfg)

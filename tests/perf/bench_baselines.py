@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.config import RunOptions
 from tests.perf.timing import best_of
 
 
 def _dataset(root: Path):
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from processing.splits import SplitsConfig, run_splits
     from tests.processing.release_builder import synthetic_sequence, write_release
 
@@ -25,7 +25,7 @@ def _dataset(root: Path):
     ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
     release = write_release(root / "release", seqs, ann)
     import_force(ImportForceConfig(release=release, out=root / "data", model="standin",
-                                   progress=False))
+                                   run=RunOptions(progress=False)))
     run_splits(SplitsConfig(data=root / "data", test_fraction=0.4, val_fraction=0.2))
     return root / "data"
 

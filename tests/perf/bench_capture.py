@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from core.config import RunOptions
+
 
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
@@ -25,7 +27,7 @@ def run():
     t = time.perf_counter()
     run_calibration(CalibrateConfig(session=session, plot=False))
     calib_s = time.perf_counter() - t
-    from forcekit.commands.track import run_track_objects
+    from processing.tracking.pipeline import run_track_objects
     from processing.tracking.segment import fused_clouds, load_rig
     from processing.tracking.stage import TrackObjectsConfig
 
@@ -33,7 +35,7 @@ def run():
     n = sum(1 for _ in fused_clouds(session / "takes" / "take_000", load_rig(session),
                                     session / "background"))
     seg_fps = n / (time.perf_counter() - t)
-    track = run_track_objects(TrackObjectsConfig(session=session, progress=False)
+    track = run_track_objects(TrackObjectsConfig(session=session, run=RunOptions(progress=False))
                               )["summary"]["take_000"]
     errors = evaluate_capture(session)
     mkv = sorted((session / "takes" / "take_000" / "kinect").glob("*.mkv"))[0]

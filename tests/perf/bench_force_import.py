@@ -8,6 +8,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from core.config import RunOptions
 from tests.conftest import FORCE_SAMPLE
 
 SEQUENCES = ["0630_19-1", "0630_76-2", "260923_10_1_1", "040723_10_3_1"]
@@ -26,9 +27,8 @@ def _release(tmp: Path) -> tuple[Path, list[str]]:
 
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
-    from forcekit.commands.import_force import import_force
     from processing.export_usd import export_usd
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from processing.render import RenderConfig, Renderer
     from processing.sequence import load_sequence
 
@@ -38,7 +38,7 @@ def run():
 
     load_standin()  # build the cache outside the timing
     cfg = ImportForceConfig(release=release, out=tmp / "out", model="standin", only=names,
-                            progress=False)
+                            run=RunOptions(progress=False))
     t = time.perf_counter()
     res = import_force(cfg)
     import_s = time.perf_counter() - t

@@ -3,7 +3,8 @@
 import tempfile
 from pathlib import Path
 
-from forcekit.runner import run_stage
+from core.config import RunOptions
+from core.runner import run_stage
 from tests.forcekit.counting_stage import CountingConfig, CountingStage
 from tests.perf.timing import best_of
 
@@ -16,8 +17,9 @@ def run():
     for i in range(ITEMS):
         (tmp / "src" / f"t{i:04d}.txt").write_text("x" * 1000)
     cfg = CountingConfig(src=tmp / "src", out=tmp / "out")
-    first = best_of(lambda: run_stage(CountingStage(), cfg, progress=False, force=True), 1)
-    skip = best_of(lambda: run_stage(CountingStage(), cfg, progress=False), 3)
+    first = best_of(lambda: run_stage(CountingStage(), cfg,
+                                      run=RunOptions(progress=False, rerun=True)), 1)
+    skip = best_of(lambda: run_stage(CountingStage(), cfg), 3)
     return [
         {"figure": f"runner, {ITEMS} trivial items executed (stamps written)",
          "value": round(1000 * first / ITEMS, 3), "unit": "ms/item"},

@@ -12,6 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from core.config import RunOptions
+
 STAGES = ("track-objects", "fit-bodies", "fuse-imu", "label")
 POINTS = [("frames", dict(seconds=s, takes=1, cameras=2)) for s in (5.0, 10.0)] + \
          [("takes", dict(seconds=5.0, takes=n, cameras=2)) for n in (1, 2)] + \
@@ -22,7 +24,7 @@ def _timed_session(tmp: Path, seconds: float, takes: int, cameras: int) -> dict:
     from capture.calibration.stage import CalibrateConfig, run_calibration
     from capture.sim.session import SimConfig, simulate
     from capture.sync import SyncConfig, run_sync
-    from forcekit.commands.track import TrackConfig, run_track
+    from processing.tracking.pipeline import TrackConfig, run_track
 
     name = f"s{seconds:g}-t{takes}-c{cameras}"
     session = simulate(SimConfig(out=tmp / name, takes=takes, seconds=seconds, scale=0.25,
@@ -30,7 +32,7 @@ def _timed_session(tmp: Path, seconds: float, takes: int, cameras: int) -> dict:
     run_calibration(CalibrateConfig(session=session, plot=False))
     run_sync(SyncConfig(session=session))
     t = time.perf_counter()
-    res = run_track(TrackConfig(session=session, progress=False))
+    res = run_track(TrackConfig(session=session, run=RunOptions(progress=False)))
     return {"total": time.perf_counter() - t, **res["seconds"]}
 
 

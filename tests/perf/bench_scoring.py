@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.config import RunOptions
 from tests.conftest import FORCE_SAMPLE
 
 SEQS, FRAMES, NAIVE_FRAMES = 30, 1000, 3
@@ -21,8 +22,7 @@ SOURCES = ["0630_76-2", "0630_37-3", "260923_10_1_1", "040723_9_1", "0630_31-2",
 
 
 def _source_dataset(tmp: Path) -> Path:
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
 
     if (FORCE_SAMPLE / "force_npz").is_dir():
         release, only = FORCE_SAMPLE, None
@@ -34,7 +34,7 @@ def _source_dataset(tmp: Path) -> Path:
         only = list(seqs)
     out = tmp / "source"
     import_force(ImportForceConfig(release=release, out=out, model="standin", only=only,
-                                   progress=False, workers=2))
+                                   run=RunOptions(progress=False, workers=2)))
     return out
 
 

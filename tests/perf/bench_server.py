@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from core.config import RunOptions
+
 ROOT = Path(__file__).resolve().parents[2]
 CLIENTS = (1, 10, 50)
 ROUNDS = 5
@@ -27,8 +29,7 @@ SECONDS = 5.0
 
 
 def _dataset(tmp: Path) -> Path:
-    from forcekit.commands.import_force import import_force
-    from processing.import_force import ImportForceConfig
+    from processing.import_force import ImportForceConfig, import_force
     from processing.splits import SplitsConfig, run_splits
     from tests.processing.release_builder import synthetic_sequence, write_release
 
@@ -36,7 +37,7 @@ def _dataset(tmp: Path) -> Path:
     ann = [(n, 1 if i % 2 else 2, "B", "F", 1, 5 * i) for i, n in enumerate(seqs)]
     out = tmp / "data"
     import_force(ImportForceConfig(release=write_release(tmp / "release", seqs, ann), out=out,
-                                   model="standin", progress=False))
+                                   model="standin", run=RunOptions(progress=False)))
     run_splits(SplitsConfig(data=out, test_fraction=0.4, val_fraction=0.2))
     return out
 

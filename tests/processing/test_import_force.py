@@ -5,15 +5,16 @@ import json
 import numpy as np
 import pytest
 
+from core.config import RunOptions
 from core.errors import SchemaError
-from forcekit.commands.import_force import import_force
-from processing.import_force import ImportForceConfig
+from processing.import_force import ImportForceConfig, import_force
 from processing.sequence import load_sequence
 from tests.processing.release_builder import synthetic_sequence, write_release
 
 
 def _cfg(release, out, **kw):
-    return ImportForceConfig(release=release, out=out, model="standin", progress=False, **kw)
+    return ImportForceConfig(release=release, out=out, model="standin", **kw,
+                             run=RunOptions(progress=False))
 
 
 @pytest.fixture
@@ -133,8 +134,8 @@ def test_real_smplh_path_uses_release_betas(release, tmp_path, monkeypatch):
     models.mkdir()
     np.savez(models / "SMPLH_MALE.npz", **tiny_model_arrays(52, num_betas=16, seed=5))
     monkeypatch.setenv("FORCEKIT_BODY_MODELS", str(models))
-    cfg = ImportForceConfig(release=release, out=tmp_path / "out", model="auto",
-                            progress=False, only=["s_carry"])
+    cfg = ImportForceConfig(release=release, out=tmp_path / "out", model="auto", only=["s_carry"],
+                            run=RunOptions(progress=False))
     assert import_force(cfg)["failures"] == {}
     seq = load_sequence(tmp_path / "out" / "sequences" / "s_carry.npz")
     np.testing.assert_allclose(seq["betas"], np.linspace(-0.5, 0.5, 10), atol=1e-6)

@@ -236,7 +236,7 @@ def test_splits_are_stratified_deterministic_and_archived(imported_sample):
 
 
 def test_rerun_skips_everything(imported_sample):
-    from forcekit.commands.import_force import import_force
+    from processing.import_force import import_force
 
     res = import_force(imported_sample["config"])
     assert res["analyse"].ran == [] and res["assemble"].ran == []

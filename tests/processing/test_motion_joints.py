@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from core.config import RunOptions
 from core.errors import SchemaError
-from forcekit.runner import run_stage
+from core.runner import run_stage
 from processing.motion_joints import BodyPoseConfig, BodyPoseStage, read_motion
 
 
@@ -27,7 +28,7 @@ def test_stage_output_matches_the_body_model(tmp_path, standin):
     src.mkdir()
     pose, trans = _motion(src / "a.npz")
     _motion(src / "b.npz", layout="amass", seed=1)
-    cfg = BodyPoseConfig(motion=src, out=tmp_path / "out", progress=False)
+    cfg = BodyPoseConfig(motion=src, out=tmp_path / "out", run=RunOptions(progress=False))
     report = run_stage(BodyPoseStage(), cfg)
     assert sorted(report.ran) == ["a", "b"]
     with np.load(tmp_path / "out" / "a.body.npz", allow_pickle=False) as z:
@@ -59,7 +60,7 @@ def test_bad_motion_files_name_the_key_and_frame(tmp_path):
 
 def test_force_release_sequences(tmp_path, force_sample, standin):
     src = force_sample / "force_npz" / "0630_19-1.npz"
-    cfg = BodyPoseConfig(motion=src, out=tmp_path, progress=False)
+    cfg = BodyPoseConfig(motion=src, out=tmp_path, run=RunOptions(progress=False))
     run_stage(BodyPoseStage(), cfg)
     with np.load(tmp_path / "0630_19-1.body.npz") as z, np.load(src) as m:
         assert z["joints"].shape == (m["smpl_pose"].shape[0], 52, 3)

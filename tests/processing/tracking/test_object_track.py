@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from capture.evaluate import evaluate_capture
-from forcekit.commands.track import run_track_objects
+from core.config import RunOptions
+from processing.tracking.pipeline import run_track_objects
 from processing.tracking.stage import TrackObjectsConfig
 
 
@@ -31,7 +32,8 @@ def test_rerun_skips_and_forced_rerun_is_identical(tracked, tmp_path):
     again = run_track_objects(TrackObjectsConfig(session=session))
     assert all(t == {"skipped": "up to date"} for t in again["summary"].values())
     first = np.load(session / "tracked" / "take_002" / "object_track.npz")
-    redo = run_track_objects(TrackObjectsConfig(session=session, out=tmp_path / "t", force=True))
+    redo = run_track_objects(TrackObjectsConfig(session=session, out=tmp_path / "t",
+                                                run=RunOptions(rerun=True)))
     assert redo["summary"]["take_002"]["valid"] == int(first["valid"].sum())
     second = np.load(tmp_path / "t" / "take_002" / "object_track.npz")
     # open3d's parallel reductions sum in any order: equal to rounding, not bit for bit

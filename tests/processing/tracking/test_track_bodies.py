@@ -14,14 +14,14 @@ import pytest
 
 from capture.evaluate import evaluate_capture
 from capture.sync import SyncConfig, run_sync
-from forcekit.commands.track import (
+from processing.tracking.body_stage import FitBodiesConfig, FuseConfig, LabelConfig
+from processing.tracking.pipeline import (
     TrackConfig,
     run_fit_bodies,
     run_fuse,
     run_label,
     run_track,
 )
-from processing.tracking.body_stage import FitBodiesConfig, FuseConfig, LabelConfig
 from schemas.processed import ProcessedSequence
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from core.atomic_io import atomic_write_json
-from core.config import to_dict
+from core.config import RunOptions, to_dict
 from core.errors import ConfigError, ForcekitError, StageError
 from core.hashing import sha256_file, sha256_json
 from core.provenance import code_version
@@ -142,20 +142,21 @@ def config_hash_of(config: Any) -> str:
 EXECUTORS = ("local", "ray")
 
 
-def run_stage(stage: Stage, config: Any, *, workers: int = 1, force: bool = False,
-              progress: bool = True,
+def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
               on_item: Callable[[str, str], None] | None = None,
-              executor: str | None = None, retries: int = 2) -> RunReport:
+              retries: int = 2) -> RunReport:
     """Run ``stage`` over its planned items; see the module docstring.
 
-    workers : processes in the local pool (1: run in this process); with Ray, the CPUs
-        of the local instance it starts (ignored when joining a cluster)
-    force : rerun items even when up to date
+    run : how to run (default: the config's ``run`` field, else :class:`RunOptions`'s
+        defaults): ``workers`` processes in the local pool (1: in this process; with Ray,
+        the CPUs of the local instance it starts, ignored when joining a cluster),
+        ``executor`` ``local`` or ``ray``, ``rerun`` items even when up to date,
+        ``progress`` bar
     on_item : called with (item id, "ran" | "skipped" | "failed") as items finish
-    executor : ``local`` or ``ray`` (default: the config's ``executor`` field, else local)
     retries : Ray only: times a task is retried after its worker died or it raised OSError
     """
-    executor = executor or getattr(config, "executor", "local")
+    run = run or getattr(config, "run", None) or RunOptions()
+    workers, force, progress, executor = run.workers, run.rerun, run.progress, run.executor
     if executor not in EXECUTORS:
         raise ConfigError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
     from tqdm import tqdm
