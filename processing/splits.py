@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.config import option
+from core.config import RunOptions, option, run_options
 from core.errors import ConfigError, SchemaError
+from core.stage import WorkItem
 
 STRATA = ("obj_id", "outcome", "hand_mode", "added_mass_kg")
 FULL_RELEASE_TEST_FRACTION = 30 / 398
@@ -36,6 +37,7 @@ class SplitsConfig:
                              "paper's test split holds 30")
     val_count: int = option(0, "sequences for val (0: by --val-fraction)")
     archives: bool = option(True, "write one .tar.gz per split under archives/")
+    run: RunOptions = run_options(progress=False)
 
 
 def sequence_strata(paths: list[Path]) -> dict[str, tuple]:
@@ -125,8 +127,39 @@ def write_archive(path: Path, root: Path, members: list[str]) -> Path:
     return path
 
 
-def run_splits(cfg: SplitsConfig) -> dict:
-    """Write ``splits.json``, the per-split archives and a fresh manifest."""
+SPLIT_NAMES = ("train", "val", "test")
+
+
+class SplitsStage:
+    """``splits`` as a stage: one work item, the dataset folder, whose inputs are every
+    sequence and object file and whose outputs are ``splits.json``, the per-split
+    archives and the manifest. The runner skips it while those are up to date (a
+    second ``forcekit splits`` costs the hashing only) and stamps its provenance."""
+
+    name = "splits"
+    version = "1"
+
+    def plan(self, cfg: SplitsConfig) -> list[WorkItem]:
+        from processing import dataset
+
+        root = Path(cfg.data)
+        inputs = dataset.sequence_paths(root)
+        if not inputs:
+            raise ConfigError(f"{root}: no processed sequences in {root / dataset.SEQUENCES}")
+        inputs += sorted(p for p in (root / dataset.OBJECTS).glob("*") if p.is_file())
+        outputs = [root / dataset.SPLITS_FILE]
+        if cfg.archives:
+            outputs += [root / dataset.ARCHIVES / f"{s}.tar.gz" for s in SPLIT_NAMES]
+        outputs.append(root / dataset.MANIFEST_FILE)
+        return [WorkItem("dataset", inputs, outputs)]
+
+    def process(self, item: WorkItem, cfg: SplitsConfig) -> None:
+        write_splits(cfg)
+
+
+def write_splits(cfg: SplitsConfig) -> dict:
+    """Write ``splits.json``, the per-split archives and a fresh manifest (what the
+    stage's one item does)."""
     from core.atomic_io import atomic_write_json
     from processing import dataset
 
@@ -149,3 +182,20 @@ def run_splits(cfg: SplitsConfig) -> dict:
                                             members)
     manifest = dataset.write_manifest(root, splits=splits)
     return {"splits": splits, "document": doc, "archives": archives, "manifest": manifest}
+
+
+def run_splits(cfg: SplitsConfig) -> dict:
+    """Run the splits stage (skipped while its outputs are up to date); the split
+    lists, ``splits.json``'s document, the archives, the manifest and the run report."""
+    import json
+
+    from core.runner import run_stage
+    from processing import dataset
+
+    report = run_stage(SplitsStage(), cfg)
+    root = Path(cfg.data)
+    doc = json.loads((root / dataset.SPLITS_FILE).read_text())
+    archives = {s: root / dataset.ARCHIVES / f"{s}.tar.gz" for s in SPLIT_NAMES} \
+        if cfg.archives else {}
+    return {"splits": {s: doc[s] for s in SPLIT_NAMES}, "document": doc,
+            "archives": archives, "manifest": root / dataset.MANIFEST_FILE, "report": report}

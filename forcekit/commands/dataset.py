@@ -8,6 +8,7 @@ from processing.splits import SplitsConfig, run_splits
 
 def run(cfg: SplitsConfig) -> int:
     res = run_splits(cfg)
+    print(res["report"].summary() + ("" if res["report"].ran else " (--rerun to redo)"))
     sizes = {k: len(v) for k, v in res["splits"].items()}
     print(f"splits (seed {cfg.seed}): train {sizes['train']}, val {sizes['val']}, "
           f"test {sizes['test']} -> {cfg.data / 'splits.json'}")

@@ -22,6 +22,7 @@ STAGES = {
     "processing.tracking.body_stage": ("FitBodiesStage", "FitBodiesConfig"),
     "augmentation.stage": ("AugmentStage", "AugmentConfig"),
     "baselines.stage": ("BaselinesStage", "BaselinesConfig"),
+    "processing.splits": ("SplitsStage", "SplitsConfig"),
 }
 """Each stage and the config it runs with (add a new stage here)."""
 
