@@ -81,8 +81,9 @@ MAX_FREE_BYTES = 1 << 20
 their content free, not their size)."""
 
 
-def _small_string(path: Path, key: str, header: ArrayHeader | None) -> str | None:
-    """A scalar string member (at most 100 characters), read alone."""
+def read_small_string(path: str | Path, key: str, header: ArrayHeader | None) -> str | None:
+    """A scalar string member (at most 100 characters) such as ``meta/protocol``, read
+    alone; ``None`` when ``header`` says it is something else."""
     import zipfile
 
     if header is None or header.shape != () or header.dtype.kind != "U" or \
@@ -116,7 +117,7 @@ def check_file(path: str | Path, expected_of=None, protocol: str | None = None,
     if errors:
         return {}, errors
     try:
-        said = _small_string(path, PROTOCOL_KEY, headers.get(PROTOCOL_KEY))
+        said = read_small_string(path, PROTOCOL_KEY, headers.get(PROTOCOL_KEY))
     except Exception as exc:  # noqa: BLE001 - any failure to read it is the file's
         return {}, [SchemaError(path, PROTOCOL_KEY, "a readable string", f"{exc}"[:200])]
     expected = expected_of

@@ -16,7 +16,7 @@ import numpy as np
 
 from benchmark import bootstrap, metrics, registry
 from benchmark.apd import canonical_motion, pair_distances
-from benchmark.checker import check_against, check_file, load_submission
+from benchmark.checker import check_file
 from benchmark.data import Dataset, TestSequence
 from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
@@ -26,6 +26,7 @@ from core.errors import ConfigError
 from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
 from core.stage import STAMP_DIR
+from schemas import submission
 
 CONTACT_THRESHOLD_M = 0.10
 """a wrist this close to the object's surface is in contact (hand-object contact F1)"""
@@ -299,14 +300,11 @@ def score_table(path: str | Path, data_root: str | Path, split: str = "test",
                            num_betas=betas)
     if errors:
         raise errors[0]
-    data, errors = load_submission(path)
+    data, errors = submission.CONTRACT.load(path)  # checked above: read only
     if errors:
         raise errors[0]
     protocol = str(data["meta/protocol"])
-    targets, expected = protocol_targets(dataset, protocol, split)
-    errors = check_against(data, path, expected, protocol, betas)
-    if errors:
-        raise errors[0]
+    targets, _ = protocol_targets(dataset, protocol, split)
     if protocol == "offline":
         table = offline_table(data, dataset, targets, tolerance_m)
         res = summarise(table, protocol)

@@ -51,13 +51,13 @@ def numbers_only(res: dict) -> dict:
 def _preflight(data: str, sub: str, split: str) -> None:
     """Load what the server provides (the split's ground truth, the online trials, the
     object table) before touching the submission: a failure here is the server's."""
-    from benchmark.checker import PROTOCOL_KEY, _small_string
+    from benchmark.checker import PROTOCOL_KEY, read_small_string
     from benchmark.data import Dataset
     from benchmark.scoring import protocol_targets
     from schemas.npz_contract import read_headers
 
     headers, _ = read_headers(sub, 2**40)
-    protocol = _small_string(sub, PROTOCOL_KEY, headers.get(PROTOCOL_KEY)) or "offline"
+    protocol = read_small_string(sub, PROTOCOL_KEY, headers.get(PROTOCOL_KEY)) or "offline"
     dataset = Dataset(data)
     targets, _ = protocol_targets(dataset, protocol if protocol in ("offline", "online")
                                   else "offline", split)

@@ -17,27 +17,21 @@ import pytest
 from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
 from benchmark.data import Dataset
 from core.atomic_io import atomic_save_npz
+from tests.conftest import PG_URL, _have_postgres, need
 
-PG_SERVER = os.environ.get("FORCEKIT_TEST_POSTGRES", "postgresql://127.0.0.1:5432/test")
+PG_SERVER = PG_URL
 LICENSE = "FORCE sample license: research use only.\n"
+"""The local PostgreSQL the database cases use ($FORCEKIT_TEST_POSTGRES)."""
 
 
 def _pg_available() -> bool:
-    try:
-        import psycopg
-
-        with psycopg.connect(PG_SERVER, connect_timeout=3):
-            return True
-    except Exception:
-        return False
+    return _have_postgres() is None
 
 
 @contextmanager
 def postgres_database():
     """A new, empty PostgreSQL database on the local server (skips when it is down)."""
-    from tests.conftest import need
-
-    need("postgres", None if _pg_available() else f"PostgreSQL is not reachable at {PG_SERVER}")
+    need("postgres")
     import psycopg
 
     name = f"fk_test_{uuid.uuid4().hex[:12]}"
@@ -213,7 +207,6 @@ class LiveServer:
         return p
 
     def kill(self, proc=None) -> None:
-        import os
         import signal
 
         proc = proc or self.proc
