@@ -162,7 +162,7 @@ inspect: setup
 
 calibrate: setup
 	@test -n "$(SESSION)" || { echo "usage: make calibrate SESSION=dir [INTRINSICS=auto|charuco|factory]" >&2; exit 2; }
-	$(FK) calibrate --session $(SESSION) --intrinsics $(or $(INTRINSICS),auto) $(if $(OUTDIR),--out $(OUTDIR),)
+	$(FK) calibrate --session $(SESSION) --intrinsics $(or $(INTRINSICS),auto) $(if $(OUTDIR),--out $(OUTDIR),) $(if $(RERUN),--rerun,)
 
 calibrate-intrinsics: setup
 	@test -n "$(IMAGES)" -a -n "$(BOARD)" || { echo "usage: make calibrate-intrinsics IMAGES=dir BOARD=charuco:7x5:0.12:0.09:DICT_5X5_100 [YAML=intri.yml] [NAME=cam]" >&2; exit 2; }
@@ -170,7 +170,7 @@ calibrate-intrinsics: setup
 
 sync: setup
 	@test -n "$(SESSION)" || { echo "usage: make sync SESSION=dir (calibrated first) [EVENTS='take_000:30:1850']" >&2; exit 2; }
-	$(FK) sync --session $(SESSION) $(if $(EVENTS),--events $(EVENTS),)
+	$(FK) sync --session $(SESSION) $(if $(EVENTS),--events $(EVENTS),) $(if $(RERUN),--rerun,)
 
 record-oak: setup
 	@test -n "$(SESSION)" || { echo "usage: make record-oak SESSION=dir [SECONDS=10]" >&2; exit 2; }

@@ -17,22 +17,32 @@ correlation and per-window lag residuals. A take whose correlation stays weak
 (or that overlaps too little) can be given a manual sync event instead (a clap
 or a jump: ``TAKE:KINECT_FRAME:MVNX_INDEX``). The suit's streams are then
 resampled onto every camera frame time.
+
+It is a stage (:class:`SyncStage`): one work item, the session (the clock fit spans
+its takes), whose inputs are the calibrated rig, each take's depth frames, timestamps
+and MVNX and the empty-room depth; a second ``forcekit sync`` skips while they and its
+outputs are unchanged, with the stamp in ``<out>/.forcekit/sync/``.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from capture.readers import registry
 from capture.readers.image_sequence import take_streams
-from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
+from capture.readers.mvnx import WORLD_FROM_MVN
 from core.atomic_io import atomic_save_npz, atomic_write_json
-from core.config import option
+from core.config import RunOptions, option, run_options
 from core.errors import CaptureError, ConfigError
+from core.stage import WorkItem
+
+log = logging.getLogger(__name__)
 
 GRID_HZ = 240.0
 CHANNEL_WEIGHTS = np.array([1.0, 2.0])
@@ -55,6 +65,7 @@ class SyncConfig:
     window_s: float = option(2.0, "window of the per-window lag residuals (s)")
     events: list[str] = option(default_factory=list, help="manual sync events "
                                "TAKE:KINECT_FRAME:MVNX_INDEX (the same instant in both)")
+    run: RunOptions = run_options(progress=False)
 
 
 def head_track(take_dir: Path, rig: dict, background: Path, foreground_m: float = 0.06,
@@ -184,9 +195,82 @@ def _resample(rec, s: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+def _sync_takes(session: Path) -> list[tuple[str, Path, dict]]:
+    """(take id, take folder, take.json) of every take that has a suit stream (a
+    reader of role ``suit``: MVNX)."""
+    doc = _read_json(session / "session.json")
+    takes = []
+    for take in doc.get("takes", []):
+        tdir = session / take["path"]
+        tdoc = _read_json(tdir / "take.json")
+        if registry.streams_with_role(tdoc, "suit", tdir / "take.json"):
+            takes.append((take["take_id"], tdir, tdoc))
+    return takes
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read ({exc})") from exc
+
+
+def sync_paths(cfg: SyncConfig) -> tuple[list[Path], list[Path]]:
+    """(inputs, outputs) of ``forcekit sync``: inputs are ``session.json``, the calibrated
+    rig, the empty-room depth and, per take with an MVNX, its ``take.json``, MVNX,
+    timestamps and depth frames; outputs ``sync.json`` and each such take's
+    ``<take>/suit_on_kinect.npz``."""
+    session = Path(cfg.session)
+    doc = _read_json(session / "session.json")
+    rig = Path(cfg.rig) if cfg.rig else session / "calibrated" / "rig.json"
+    out = Path(cfg.out) if cfg.out else session / "synced"
+    background = session / doc.get("background", "background")
+    inputs = [session / "session.json", rig]
+    if background.is_dir():
+        inputs += sorted(p for p in background.rglob("*.png") if p.parent.name == "depth")
+    outputs = [out / "sync.json"]
+    for tid, tdir, tdoc in _sync_takes(session):
+        inputs.append(tdir / "take.json")
+        inputs += registry.stream_files(tdir, tdoc, ("suit", "camera"))
+        outputs.append(out / tid / "suit_on_kinect.npz")
+    return list(dict.fromkeys(inputs)), outputs
+
+
+class SyncStage:
+    """``sync`` as a stage: one item (the session) from its depth, timestamps and MVNX
+    to ``sync.json`` and the suit's streams on each take's camera frame times."""
+
+    name = "sync"
+    version = "1"
+
+    def plan(self, cfg: SyncConfig) -> list[WorkItem]:
+        rig = Path(cfg.rig) if cfg.rig else Path(cfg.session) / "calibrated" / "rig.json"
+        if not rig.is_file():
+            raise ConfigError(f"{rig}: no calibrated rig; run forcekit calibrate --session "
+                              f"{cfg.session} first")
+        inputs, outputs = sync_paths(cfg)
+        if len(outputs) == 1:
+            raise CaptureError("sync", "no take has both camera streams and an MVNX",
+                               file=cfg.session)
+        return [WorkItem("session", inputs, outputs)]
+
+    def process(self, item: WorkItem, cfg: SyncConfig) -> None:
+        synchronise(cfg)
+
+
 def run_sync(cfg: SyncConfig) -> dict:
+    """Run the sync stage (skipped while up to date); returns {"report": sync.json,
+    "summary": its content, "run": the runner's report}."""
+    from core.runner import run_single
+
+    report = run_single(SyncStage(), cfg)
+    path = sync_paths(cfg)[1][0]
+    return {"report": path, "summary": json.loads(path.read_text()), "run": report}
+
+
+def synchronise(cfg: SyncConfig) -> dict:
     """Estimate the suit's clock against the cameras'; write the report and each take's
-    suit streams on the camera frame times."""
+    suit streams on the camera frame times (what the stage's one item does)."""
     t0 = time.perf_counter()
     session = Path(cfg.session)
     doc = json.loads((session / "session.json").read_text())
@@ -199,14 +283,10 @@ def run_sync(cfg: SyncConfig) -> dict:
     events = _parse_events(cfg.events)
     background = session / doc.get("background", "background")
     loaded = []
-    for take in doc["takes"]:
-        tid, tdir = take["take_id"], session / take["path"]
-        tdoc = json.loads((tdir / "take.json").read_text())
-        mvnx = [s for s in tdoc["streams"] if s["kind"] == "mvnx"]
-        if not mvnx:
-            continue
-        path = tdir / mvnx[0]["path"]
-        rec = read_mvnx(path)
+    for tid, tdir, tdoc in _sync_takes(session):
+        stream, reader = registry.streams_with_role(tdoc, "suit", tdir / "take.json")[0]
+        path = reader.stream_path(tdir, stream)
+        rec = reader.open_stream(tdir, stream)
         if len(rec) < 10 or "position" not in rec.fields:
             raise CaptureError("sync", "the MVNX has no segment positions to synchronise on",
                                file=path)
@@ -258,6 +338,10 @@ def run_sync(cfg: SyncConfig) -> dict:
         data[tid] = (tk, rec)
     good = [t for t in takes if t.method == "event" or t.correlation >= cfg.min_correlation]
     weak = [t for t in takes if t not in good]
+    for t in weak:
+        log.warning("sync: take %s correlates weakly (%.2f < %.2f): not used in the clock fit; "
+                    "give a manual event with --events if it matters", t.take_id,
+                    t.correlation, cfg.min_correlation)
     if not good:
         best = max(t.correlation for t in takes)
         raise CaptureError("sync", f"no take correlates (best {best:.2f}"

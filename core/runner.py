@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import logging
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -36,6 +37,8 @@ from core.hashing import sha256_file, sha256_json
 from core.provenance import code_version
 from core.stage import Stage, WorkItem
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class RunReport:
@@ -47,6 +50,8 @@ class RunReport:
     failed: dict[str, str] = field(default_factory=dict)
     outputs: list[Path] = field(default_factory=list)
     seconds: float = 0.0
+    errors: dict[str, BaseException] = field(default_factory=dict, repr=False)
+    """The exception each failed item raised (where the executor returned it)."""
 
     def summary(self) -> str:
         return (f"{self.stage}: {len(self.ran)} ran, {len(self.skipped)} up to date, "
@@ -178,10 +183,19 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
             report.outputs += it.outputs
         else:
             todo.append(it)
+    log.info("%s: %d item(s), %d up to date, %d to run (%s, %d worker(s))", stage.name,
+             len(items), len(report.skipped), len(todo), executor, workers)
     bar = tqdm(total=len(items), desc=stage.name, unit="item", disable=not progress,
                initial=len(report.skipped) + len(report.failed))
 
-    def finish(it: WorkItem, seconds: float | None, error: str | None) -> None:
+    def finish(it: WorkItem, seconds: float | None, error: str | None,
+               exc: BaseException | None = None) -> None:
+        if exc is not None:
+            report.errors[it.id] = exc
+        if error is None:
+            log.debug("%s: %s done in %.2f s", stage.name, it.id, seconds or 0.0)
+        else:
+            log.warning("%s: %s failed: %s", stage.name, it.id, error.splitlines()[0])
         if error is None:
             _write_stamp(stage, it, config, chash, seconds or 0.0)
             report.ran.append(it.id)
@@ -204,7 +218,7 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
             try:
                 finish(it, _execute(stage, it, config), None)
             except Exception as exc:  # one item's failure must not stop the others
-                finish(it, None, reason(exc))
+                finish(it, None, reason(exc), exc)
     else:
         with cf.ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(_execute, stage, it, config): it for it in todo}
@@ -213,9 +227,10 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
                 try:
                     finish(it, fut.result(), None)
                 except Exception as exc:
-                    finish(it, None, reason(exc))
+                    finish(it, None, reason(exc), exc)
     bar.close()
     report.seconds = time.perf_counter() - start
+    log.info("%s", report.summary())
     if report.failed:
         detail = "; ".join(f"{k}: {v.splitlines()[0]}" for k, v in sorted(report.failed.items()))
         err = StageError(stage.name, ",".join(sorted(report.failed)),
@@ -223,6 +238,20 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
         err.report = report
         raise err
     return report
+
+
+def run_single(stage: Stage, config: Any, *, run: RunOptions | None = None) -> RunReport:
+    """Run a stage whose plan is one item (a session, a dataset) and raise that item's
+    own error when it fails (a :class:`~core.errors.ConfigError` or
+    :class:`~core.errors.CaptureError` naming the file, rather than a
+    :class:`~core.errors.StageError` that only quotes it)."""
+    try:
+        return run_stage(stage, config, run=run)
+    except StageError as err:
+        causes = list(getattr(err, "report", RunReport(stage.name)).errors.values())
+        if len(causes) == 1 and isinstance(causes[0], ForcekitError):
+            raise causes[0] from None
+        raise
 
 
 def _run_ray(stage: Stage, todo: list[WorkItem], config: Any, workers: int, retries: int,

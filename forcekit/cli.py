@@ -21,12 +21,25 @@ from forcekit.config import add_arguments, from_namespace
 @dataclass(frozen=True)
 class Command:
     """A sub-command: words (``("body", "info")``), its config dataclass, the
-    function that runs it (returns an exit code or ``None`` for 0), one-line help."""
+    function that runs it (returns an exit code or ``None`` for 0), one-line help, and
+    optionally ``epilog``: a function giving text for the end of ``--help``, called only
+    when the help is shown (e.g. the registered readers or methods)."""
 
     words: tuple[str, ...]
     config: type
     run: Callable[[Any], int | None]
     help: str
+    epilog: Callable[[], str] | None = None
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose epilog may be a function, evaluated when the help is
+    formatted (so that listing plug-ins costs nothing on a normal run)."""
+
+    def format_help(self) -> str:
+        if callable(self.epilog):
+            self.epilog = self.epilog()
+        return super().format_help()
 
 
 def all_commands() -> list[Command]:
@@ -57,7 +70,7 @@ def all_commands() -> list[Command]:
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:
     commands = list(commands or all_commands())
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="forcekit",
         description="Toolkit and benchmark for physics-aware human-object interaction data.",
     )
@@ -81,7 +94,10 @@ def build_parser(commands: Sequence[Command] | None = None) -> argparse.Argument
                 groups[key] = grp.add_subparsers(dest=f"_{'_'.join(key)}", metavar="COMMAND")
                 groups[key].required = True
             parent = key
-        p = groups[parent].add_parser(cmd.words[-1], help=cmd.help, description=cmd.help)
+        p = groups[parent].add_parser(cmd.words[-1], help=cmd.help, description=cmd.help,
+                                      epilog=cmd.epilog, formatter_class=(
+                                          argparse.RawDescriptionHelpFormatter if cmd.epilog
+                                          else argparse.HelpFormatter))
         add_arguments(p, cmd.config)
         p.set_defaults(_run=cmd)
     return parser

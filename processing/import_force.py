@@ -21,6 +21,7 @@ sequence and frame.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -52,6 +53,8 @@ from processing.labels import label_interaction
 from processing.objects import ObjectMesh, ObjectTable, load_object_table
 from processing.world_frame import align_to_floor, detect_up_axis, still_frames
 from schemas import processed
+
+log = logging.getLogger(__name__)
 
 ANALYSIS_SUFFIX = ".analysis.npz"
 CHUNK = 256
@@ -360,6 +363,11 @@ def write_report(plan: ImportPlan, cfg: ImportForceConfig, class_max: dict[str, 
         "class_max_force_N": {k: round(v, 2) for k, v in class_max.items()},
         "sequences": seqs,
     }
+    for w in plan.index.warnings:
+        log.warning("import-force: %s", w)
+    for name, row in seqs.items():
+        for w in row["warnings"]:
+            log.warning("import-force: %s: %s", name, w)
     return atomic_write_json(out / dataset.REPORTS / "import.json", doc)
 
 

@@ -189,10 +189,10 @@ def run_splits(cfg: SplitsConfig) -> dict:
     lists, ``splits.json``'s document, the archives, the manifest and the run report."""
     import json
 
-    from core.runner import run_stage
+    from core.runner import run_single
     from processing import dataset
 
-    report = run_stage(SplitsStage(), cfg)
+    report = run_single(SplitsStage(), cfg)
     root = Path(cfg.data)
     doc = json.loads((root / dataset.SPLITS_FILE).read_text())
     archives = {s: root / dataset.ARCHIVES / f"{s}.tar.gz" for s in SPLIT_NAMES} \

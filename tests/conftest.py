@@ -67,6 +67,20 @@ def required() -> set[str]:
     return set(REQUIREMENTS) | {"all"} if "all" in names else names
 
 
+def kill_when_writing(monkeypatch, module, name: str) -> None:
+    """Make ``module``'s ``atomic_write_json`` raise KeyboardInterrupt (a kill, which the
+    runner does not catch) when it is about to write a file called ``name``; what was
+    written before stays. ``monkeypatch.undo()`` ends it."""
+    real = module.atomic_write_json
+
+    def killed(path, doc, *args, **kwargs):
+        if Path(path).name == name:
+            raise KeyboardInterrupt
+        return real(path, doc, *args, **kwargs)
+
+    monkeypatch.setattr(module, "atomic_write_json", killed)
+
+
 def need(name: str, reason: str | None = None) -> None:
     """Skip the test when requirement ``name`` is missing, or fail it when
     ``$FORCEKIT_REQUIRE`` names it: CI cannot pass by skipping."""

@@ -14,11 +14,17 @@ rig with calibrated intrinsics and ``world_from_camera``, ``calibrated: true``),
 and rejected with reasons, RMS reprojection before and after bundle
 adjustment, per-view residuals, accelerometer-vs-floor angle; the floor fit),
 ``rig.png`` (camera frusta over the floor) and OpenCV ``intri.yml`` / ``extri.yml``.
+
+It is a stage (:class:`CalibrateStage`): one work item, the session, whose inputs are
+every file the calibration reads; a second ``forcekit calibrate`` skips while they and
+the outputs are unchanged, and the stamp in ``<out>/.forcekit/calibrate/`` records
+their hashes, the settings and the code version.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +37,12 @@ from capture.calibration.board import Board
 from capture.calibration.intrinsics import calibrate, detect_views, image_files
 from capture.camera_model import Intrinsics, pose_from_json, pose_to_json
 from core.atomic_io import atomic_write_json
-from core.config import option
+from core.config import RunOptions, option, run_options
 from core.errors import CaptureError, ConfigError
 from core.optional import require
+from core.stage import WorkItem
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -49,6 +58,7 @@ class CalibrateConfig:
                                     "exceeds this (px)")
     floor_threshold_m: float = option(0.01, "RANSAC inlier distance of the floor plane (m)")
     plot: bool = option(True, "write rig.png")
+    run: RunOptions = run_options(progress=False)
 
 
 def _load(path: Path) -> dict:
@@ -58,25 +68,93 @@ def _load(path: Path) -> dict:
         raise ConfigError(f"{path}: cannot read ({exc})") from exc
 
 
-def _mkv_files(session: Path, doc: dict) -> dict:
-    """serial -> the opened Azure Kinect MKV of that device in the first take that has
-    them (for its factory calibration and accelerometer)."""
+def _recordings(session: Path, doc: dict) -> dict:
+    """serial -> the opened device recording (a stream whose reader has the
+    ``camera_recording`` role: Azure Kinect MKV) of that device in the first take that
+    has them, for its factory calibration and accelerometer."""
+    from capture.readers import registry
+
     for take in doc.get("takes", []):
         tdoc = session / take["path"] / "take.json"
         if not tdoc.is_file():
             continue
-        files = {s["serial"]: session / take["path"] / s["path"]
-                 for s in _load(tdoc).get("streams", []) if s["kind"] == "mkv" and "serial" in s}
-        if files:
-            from capture.readers.azure_mkv import AzureKinectMkv
-
-            return {serial: AzureKinectMkv(path) for serial, path in files.items()}
+        found = {s["serial"]: (s, r) for s, r in registry.streams_with_role(
+            _load(tdoc), "camera_recording", tdoc) if "serial" in s}
+        if found:
+            return {serial: r.open_stream(session / take["path"], s)
+                    for serial, (s, r) in found.items()}
     return {}
 
 
+def _files(folder: Path | None, pattern: str = "*") -> list[Path]:
+    if folder is None or not folder.is_dir():
+        return []
+    return sorted(p for p in folder.rglob(pattern) if p.is_file()
+                  and ".forcekit" not in p.relative_to(folder).parts)
+
+
+def calibration_inputs(session: Path) -> list[Path]:
+    """Every file ``forcekit calibrate`` reads: ``session.json``, the rig, the board
+    captures (shared and close-up), the empty-room depth and the takes' MKV files."""
+    from capture.readers import registry
+
+    session = Path(session)
+    doc = _load(session / "session.json")
+    paths = [session / "session.json", session / doc.get("rig", "rig.json")]
+    cal = doc.get("calibration") or {}
+    for key in ("path", "intrinsics"):
+        if cal.get(key):
+            paths += _files(session / cal[key])
+    if doc.get("background"):
+        paths += _files(session / doc["background"], "*.png")
+    for take in doc.get("takes", []):
+        tdoc = session / take["path"] / "take.json"
+        if tdoc.is_file():
+            paths.append(tdoc)
+            paths += registry.stream_files(session / take["path"], _load(tdoc),
+                                           ("camera_recording",))
+    return list(dict.fromkeys(paths))
+
+
+def calibration_outputs(cfg: CalibrateConfig) -> list[Path]:
+    """The files ``forcekit calibrate`` writes (in this order)."""
+    out = Path(cfg.out) if cfg.out else Path(cfg.session) / "calibrated"
+    return [out / "rig.json", out / "calibration_report.json", out / "intri.yml",
+            out / "extri.yml"] + ([out / "rig.png"] if cfg.plot else [])
+
+
+class CalibrateStage:
+    """``calibrate`` as a stage: one item (the session) from its calibration inputs to
+    the calibrated rig, report, OpenCV YAML and picture."""
+
+    name = "calibrate"
+    version = "1"
+
+    def plan(self, cfg: CalibrateConfig) -> list[WorkItem]:
+        session = Path(cfg.session)
+        if not (session / "session.json").is_file():
+            raise ConfigError(f"{session}: not a raw session (no session.json)")
+        return [WorkItem("session", calibration_inputs(session), calibration_outputs(cfg))]
+
+    def process(self, item: WorkItem, cfg: CalibrateConfig) -> None:
+        calibrate_session(cfg)
+
+
 def run_calibration(cfg: CalibrateConfig) -> dict:
-    """Calibrate; returns {"rig": path, "report": path, "plot": path | None, "yaml": [...],
-    "summary": report dict}."""
+    """Run the calibrate stage (skipped while up to date); returns {"rig": path,
+    "report": path, "plot": path | None, "yaml": [intri, extri], "summary": report dict,
+    "run": the runner's report}."""
+    from core.runner import run_single
+
+    report = run_single(CalibrateStage(), cfg)
+    rig, rep, intri, extri, *plot = calibration_outputs(cfg)
+    return {"rig": rig, "report": rep, "plot": plot[0] if plot else None,
+            "yaml": [intri, extri], "summary": json.loads(rep.read_text()), "run": report}
+
+
+def calibrate_session(cfg: CalibrateConfig) -> dict:
+    """Calibrate (what the stage's one item does); returns {"rig": path, "report": path,
+    "plot": path | None, "yaml": [...], "summary": report dict}."""
     t0 = time.perf_counter()
     session = Path(cfg.session)
     if cfg.intrinsics not in ("auto", "charuco", "factory"):
@@ -91,7 +169,7 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
     shared_dir = session / cal["path"]
     closeup_dir = session / cal["intrinsics"] if cal.get("intrinsics") else None
     out = Path(cfg.out) if cfg.out else session / "calibrated"
-    mkvs = _mkv_files(session, doc)
+    mkvs = _recordings(session, doc)
     cameras = {c["serial"]: c for c in rig["cameras"]}
     report: dict = {"session": str(session), "board": cal["board"], "cameras": {}}
     views, intr_shared = {}, {}
@@ -135,6 +213,9 @@ def run_calibration(cfg: CalibrateConfig) -> dict:
     res = ext.calibrate_extrinsics(views, intr_shared, cfg.max_view_rms_px,
                                    {s: str(shared_dir / s) for s in cameras})
     report["reference_camera"] = res.reference
+    for r in res.rejected:
+        log.info("calibrate: camera %s view %s rejected: %s", r["camera"], r["view"],
+                 r["reason"])
     report["bundle_adjustment_evaluations"] = res.iterations
     for r in res.rejected:
         report["cameras"][r["camera"]]["rejected"].append({"view": r["view"],

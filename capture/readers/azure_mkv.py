@@ -25,6 +25,7 @@ import numpy as np
 from capture import azure_kinect as k4a
 from capture.camera_model import Intrinsics
 from capture.frames import RgbdFrame
+from capture.readers.registry import Reader, register
 from core.errors import SchemaError
 from core.optional import require
 
@@ -279,3 +280,18 @@ def _rate(t: np.ndarray) -> float | None:
 
 def _span(t: np.ndarray) -> list[float] | None:
     return [round(float(t[0]), 6), round(float(t[-1]), 6)] if t.size else None
+
+
+class AzureMkvReader(Reader):
+    name = "azure_kinect_mkv"
+    description = ("Azure Kinect recording (Matroska: colour, depth, IR, IMU, factory "
+                   "calibration)")
+    suffixes = (".mkv",)
+    stream_kind = "mkv"
+    role = "camera_recording"
+
+    def open(self, path: Path) -> AzureKinectMkv:
+        return AzureKinectMkv(path)
+
+
+register(AzureMkvReader())

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.readers.registry import Reader, register
 from core.errors import ConfigError, SchemaError
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
@@ -189,3 +190,16 @@ def read_bvh(path: str | Path, units: str = "auto") -> BvhMotion:
     inferred = units == "auto"
     return BvhMotion(path, names, parents, offsets, channels, motion, frame_time,
                      infer_units(offsets, parents) if inferred else units, inferred)
+
+
+class BvhReader(Reader):
+    name = "bvh"
+    description = "Biovision hierarchy motion (skeleton offsets and channels per frame)"
+    suffixes = (".bvh",)
+    stream_kind = "bvh"
+
+    def open(self, path: Path) -> BvhMotion:
+        return read_bvh(path)
+
+
+register(BvhReader())

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from capture.frames import RgbdFrame
-from core.errors import SchemaError
+from capture.readers.registry import Reader, register
+from core.errors import ConfigError, SchemaError
 from core.optional import require
 
 SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -103,8 +104,53 @@ class ImageSequence:
 
 
 def take_streams(take_dir: Path) -> list[ImageSequence]:
-    """Every RGB-D image-sequence stream of a take (from its take.json)."""
+    """Every RGB-D stream of a take (from its take.json): the streams whose reader has
+    the ``camera`` role, opened (an :class:`ImageSequence` or an object with its
+    interface: ``serial``, ``timestamps``, ``len``, ``color(k)``, ``depth(k)``,
+    ``frame(k)``)."""
     import json
 
-    doc = json.loads((Path(take_dir) / "take.json").read_text())
-    return [ImageSequence(take_dir, s) for s in doc["streams"] if s["kind"] == "rgbd"]
+    from capture.readers import registry
+
+    path = Path(take_dir) / "take.json"
+    doc = json.loads(path.read_text())
+    return [r.open_stream(take_dir, s) for s, r in registry.streams_with_role(doc, "camera",
+                                                                               path)]
+
+
+class ImageSequenceReader(Reader):
+    """The raw session's own RGB-D streams: colour and depth frame folders and a
+    timestamps CSV (``kind: rgbd`` in take.json)."""
+
+    name = "image_sequence"
+    description = "RGB-D image sequence of a take (colour + 16-bit depth PNG, timestamps)"
+    stream_kind = "rgbd"
+    role = "camera"
+
+    def open(self, path: Path) -> ImageSequence:
+        raise ConfigError(f"{path}: an image sequence is opened through its take "
+                          "(forcekit inspect TAKE_FOLDER)")
+
+    def stream_path(self, take_dir: Path, stream: dict) -> Path:
+        return Path(take_dir) / stream["depth"]
+
+    def open_stream(self, take_dir: Path, stream: dict) -> ImageSequence:
+        return ImageSequence(take_dir, stream)
+
+    def inspect_stream(self, take_dir: Path, stream: dict) -> dict:
+        seq = ImageSequence(take_dir, stream)
+        t = seq.timestamps / 1e6
+        return {"kind": stream["kind"], "serial": seq.serial, "frames": len(seq),
+                "rate_hz": round(float((t.size - 1) / (t[-1] - t[0])), 3) if t.size > 1
+                else None, "span_s": [float(t[0]), float(t[-1])] if t.size else None}
+
+    def stream_files(self, take_dir: Path, stream: dict) -> list[Path]:
+        take_dir = Path(take_dir)
+        files = [take_dir / stream["timestamps"]]
+        for sub in ("depth", "color"):
+            folder = take_dir / stream[sub]
+            files += ImageSequence._files(folder) if folder.is_dir() else [folder]
+        return files
+
+
+register(ImageSequenceReader())

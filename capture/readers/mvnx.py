@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.readers.registry import Reader, register
 from core.errors import SchemaError
 
 NS = "{http://www.xsens.com/mvn/mvnx}"
@@ -205,3 +206,17 @@ def _parse(path, key, text, frame, items, kind) -> np.ndarray:
         raise SchemaError(path, f"{kind}/{key}", f"{items * width} values", f"{vals.size}",
                           frame=frame)
     return vals.reshape(-1, width)
+
+
+class MvnxReader(Reader):
+    name = "mvnx"
+    description = "Xsens MVN export (MVNX 4 XML): segments, sensors, joints per frame"
+    suffixes = (".mvnx",)
+    stream_kind = "mvnx"
+    role = "suit"
+
+    def open(self, path: Path) -> MvnxRecording:
+        return read_mvnx(path)
+
+
+register(MvnxReader())

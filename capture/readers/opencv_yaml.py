@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.readers.registry import Reader, register
 from core.atomic_io import atomic_path
 from core.errors import SchemaError
 from core.optional import require
@@ -106,3 +107,42 @@ def write_cameras(cameras: dict[str, CameraYaml], intri: str | Path,
             fs.release()
         written.append(Path(extri))
     return written
+
+
+class OpenCvYamlReader(Reader):
+    """OpenCV camera YAML: intrinsics (``K_<name>``, ``dist_<name>``) or extrinsics
+    (``Rot_<name>`` / ``R_<name>``, ``T_<name>``), as EasyMocap and others write them."""
+
+    name = "opencv_yaml"
+    description = "OpenCV camera YAML (intri.yml / extri.yml)"
+    suffixes = (".yml", ".yaml")
+
+    def open(self, path: Path) -> dict[str, CameraYaml]:
+        return read_cameras(path)
+
+    def inspect(self, path: Path) -> dict:
+        try:
+            cams = read_cameras(path)
+            return {"format": "opencv_intrinsics", "path": str(path), "cameras": {
+                n: {"K": c.K.tolist(), "dist": c.dist.ravel().tolist()}
+                for n, c in cams.items()}}
+        except SchemaError as exc:
+            if exc.key is None or not str(exc.key).startswith("K_"):
+                raise
+        cv2 = _cv2()
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        try:
+            out = {}
+            for n in _names(fs, Path(path)):
+                t = fs.getNode(f"T_{n}").mat()
+                if t is None:
+                    raise SchemaError(path, f"T_{n}", "a 3 x 1 translation", "missing")
+                out[n] = {"T": t.ravel().tolist(), "has_rotation":
+                          fs.getNode(f"Rot_{n}").mat() is not None or
+                          fs.getNode(f"R_{n}").mat() is not None}
+        finally:
+            fs.release()
+        return {"format": "opencv_extrinsics", "path": str(path), "cameras": out}
+
+
+register(OpenCvYamlReader())

@@ -21,6 +21,8 @@ from forcekit.cli import Command
 def run_calibrate(cfg: CalibrateConfig) -> int:
     res = run_calibration(cfg)
     rep = res["summary"]
+    if res["run"].skipped:
+        print(f"calibration up to date ({res['report']}; --rerun to redo it)")
     print(f"calibrated {len(rep['cameras'])} cameras in {rep['seconds']:.1f} s "
           f"(reference {rep['reference_camera']}):")
     for serial, c in rep["cameras"].items():
@@ -68,6 +70,8 @@ def run_intrinsics(cfg: IntrinsicsConfig) -> int:
 def run_sync_command(cfg: SyncConfig) -> int:
     res = run_sync(cfg)
     rep = res["summary"]
+    if res["run"].skipped:
+        print(f"sync up to date ({res['report']}; --rerun to redo it)")
     drift = f"{rep['drift_ppm']:.2f} ppm" if rep["drift_measured"] else \
         "not measurable (takes less than a minute apart)"
     print(f"suit clock: offset {rep['offset_s']:.6f} s, drift {drift} ({rep['seconds']:.1f} s)")

@@ -102,39 +102,39 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
         print(f"      {take['take_id']}: {take['motion']}, {take['outcome']}")
     steps += [("simulated raw session", str(session)),
               ("its ground truth", str(session / "ground_truth"))]
-    from capture.calibration.stage import CalibrateConfig, run_calibration
     from capture.evaluate import evaluate_capture
+    from processing.session_pipeline import process_session
 
-    cal = run_calibration(CalibrateConfig(session=session))
-    ev = evaluate_capture(session)
-    print(f"      calibration in {cal['summary']['seconds']:.1f} s: worst focal error "
-          f"{ev['focal_error_pct']:.3f} %, reprojection {ev['reprojection_rms_px']:.2f} px, "
-          f"camera position {ev['camera_position_error_mm']:.1f} mm, rotation "
-          f"{ev['camera_rotation_error_deg']:.3f} deg, up axis {ev['up_axis_error_deg']:.3f} deg "
-          "(against the ground truth)")
-    steps += [("calibrated rig + report + picture", str(cal["rig"].parent))]
-    from capture.sync import SyncConfig, run_sync
+    def report(step: str, res: dict) -> None:
+        ev = evaluate_capture(session)
+        if step == "calibrate":
+            print(f"      calibration in {res['summary']['seconds']:.1f} s: worst focal error "
+                  f"{ev['focal_error_pct']:.3f} %, reprojection {ev['reprojection_rms_px']:.2f}"
+                  f" px, camera position {ev['camera_position_error_mm']:.1f} mm, rotation "
+                  f"{ev['camera_rotation_error_deg']:.3f} deg, up axis "
+                  f"{ev['up_axis_error_deg']:.3f} deg (against the ground truth)")
+            steps.append(("calibrated rig + report + picture", str(res["rig"].parent)))
+        elif step == "sync":
+            drift = (f"{ev['sync_drift_error_ppm']:.1f} ppm"
+                     if ev["sync_drift_error_ppm"] is not None else "not measurable")
+            print(f"      sync: suit clock offset and drift found in "
+                  f"{res['summary']['seconds']:.1f} s; worst offset error "
+                  f"{ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
+            steps.append(("sync report + suit on the camera frames", str(res["report"].parent)))
+        else:
+            print(f"      tracked in {sum(res['seconds'].values()):.0f} s "
+                  f"({', '.join(f'{k} {v:.0f} s' for k, v in res['seconds'].items())}): object "
+                  f"{ev['object_translation_error_cm']:.2f} cm / "
+                  f"{ev['object_rotation_error_deg']:.2f} deg, body MPJPE "
+                  f"{ev['body_mpjpe_cm']:.2f} cm after IMU fusion "
+                  f"({ev['body_mpjpe_fit_only_cm']:.2f} cm fitted alone), contact F1 "
+                  f"{ev['contact_f1']:.3f}, force error {ev['force_error_pct']:.1f} % "
+                  "(worst take, against the ground truth)")
+            steps.extend([("object tracks, body fits, fused bodies", str(session / "tracked")),
+                          ("tracking report + quality plot",
+                           str(res["label"]["tracking_report"].parent))])
 
-    sync = run_sync(SyncConfig(session=session))
-    ev = evaluate_capture(session)
-    drift = (f"{ev['sync_drift_error_ppm']:.1f} ppm" if ev["sync_drift_error_ppm"] is not None
-             else "not measurable")
-    print(f"      sync: suit clock offset and drift found in {sync['summary']['seconds']:.1f} s; "
-          f"worst offset error {ev['sync_offset_error_ms']:.2f} ms, drift error {drift}")
-    steps += [("sync report + suit on the camera frames", str(sync["report"].parent))]
-    from processing.tracking.pipeline import TrackConfig, run_track
-
-    tr = run_track(TrackConfig(session=session, run=RunOptions(progress=False)))
-    ev = evaluate_capture(session)
-    print(f"      tracked in {sum(tr['seconds'].values()):.0f} s "
-          f"({', '.join(f'{k} {v:.0f} s' for k, v in tr['seconds'].items())}): object "
-          f"{ev['object_translation_error_cm']:.2f} cm / {ev['object_rotation_error_deg']:.2f} "
-          f"deg, body MPJPE {ev['body_mpjpe_cm']:.2f} cm after IMU fusion "
-          f"({ev['body_mpjpe_fit_only_cm']:.2f} cm fitted alone), contact F1 "
-          f"{ev['contact_f1']:.3f}, force error {ev['force_error_pct']:.1f} % "
-          "(worst take, against the ground truth)")
-    steps += [("object tracks, body fits, fused bodies", str(session / "tracked")),
-              ("tracking report + quality plot", str(tr["label"]["tracking_report"].parent))]
+    process_session(session, run=RunOptions(progress=False), on_step=report)
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():
@@ -233,30 +233,17 @@ def _server(data: Path, out: Path, steps: list[tuple[str, str]]) -> None:
 def _dataset_steps(data: Path, render_dir: Path, steps: list[tuple[str, str]],
                    label: str) -> None:
     """Split, export, plot, render and benchmark a processed dataset."""
-    from processing.export_stage import ExportConfig, ExportStage
-    from processing.plots import com_table, plot_com_vs_resistance, plot_timeline
-    from processing.render import RenderConfig, render_sequence
-    from processing.sequence import load_sequence
-    from processing.splits import SplitsConfig, run_splits
+    from processing.publish import publish_dataset
 
-    sp = run_splits(SplitsConfig(data=data, test_fraction=0.25, val_fraction=0.25))
+    res = publish_dataset(data, render_dir)
+    sp = res["splits"]
     print("      splits: " + ", ".join(f"{k} {len(v)}" for k, v in sp["splits"].items()))
     steps += [(f"{label}: splits + archives", str(data / "splits.json")),
-              (f"{label}: manifest", str(sp["manifest"]))]
-    seqs = sorted((data / "sequences").glob("*.npz"))
-    first = seqs[0]
-    for fmt in ("amass", "usd", "bvh"):
-        run_stage(ExportStage(), ExportConfig(format=fmt, data=first,
-                                              run=RunOptions(progress=False)))
-    steps.append((f"{label}: exports (AMASS, USD, BVH)", str(data / "exports")))
-    plots = data / "reports" / "plots"
-    plot_timeline(load_sequence(first), plots / f"{first.stem}_timeline.png")
-    plot_com_vs_resistance(com_table(seqs), plots / "com_vs_resistance.png")
-    steps.append((f"{label}: plots", str(plots)))
-    video, sheet = render_sequence(load_sequence(first), RenderConfig(
-        sequence=first, out=render_dir / f"{first.stem}.mp4", stride=4, width=320,
-        height=240))
-    steps += [(f"{label}: video", str(video)), (f"{label}: contact sheet", str(sheet))]
+              (f"{label}: manifest", str(sp["manifest"])),
+              (f"{label}: exports (AMASS, USD, BVH)", str(res["exports"])),
+              (f"{label}: plots", str(res["plots"])),
+              (f"{label}: video", str(res["video"])),
+              (f"{label}: contact sheet", str(res["contact_sheet"]))]
     print("      exports, plots and a rendered video written")
     _benchmark(data, data.parent / f"{label}_benchmark", steps, label)
 

@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from capture.inspect import describe, inspect_path
+from capture.inspect import describe, formats, inspect_path
 from core.config import option
 from forcekit.cli import Command
 
@@ -15,8 +15,8 @@ from forcekit.cli import Command
 class InspectConfig:
     """Configuration of ``forcekit inspect``."""
 
-    path: Path = option(help="an Azure Kinect .mkv, Xsens .mvnx, .bvh, OpenCV intri/extri "
-                        ".yml, or a take folder", positional=True)
+    path: Path = option(help="a file of a format below (Azure Kinect .mkv, Xsens .mvnx, "
+                        ".bvh, OpenCV .yml, ...) or a take folder", positional=True)
     json: bool = option(False, "print one JSON object")
 
 
@@ -28,4 +28,6 @@ def run(cfg: InspectConfig) -> int:
 
 COMMANDS = [Command(("inspect",), InspectConfig, run,
                     "what the readers see in a recording: format, streams, frame counts, "
-                    "rates, time spans, modes, intrinsics")]
+                    "rates, time spans, modes, intrinsics",
+                    epilog=lambda: "formats (capture/readers/registry.py):\n  "
+                    + formats().replace("\n", "\n  "))]

@@ -28,10 +28,14 @@ class Take:
     out: Path
 
     def mvnx(self) -> Path:
-        s = [s for s in self.doc["streams"] if s["kind"] == "mvnx"]
+        """The take's suit recording (the stream whose reader has the ``suit`` role)."""
+        from capture.readers import registry
+
+        s = registry.streams_with_role(self.doc, "suit", self.dir / "take.json")
         if not s:
-            raise CaptureError("tracking", "the take has no MVNX stream", file=self.dir)
-        return self.dir / s[0]["path"]
+            raise CaptureError("tracking", "the take has no suit (MVNX) stream", file=self.dir)
+        stream, reader = s[0]
+        return reader.stream_path(self.dir, stream)
 
 
 def session_doc(session: Path) -> dict:
@@ -76,13 +80,18 @@ def object_mesh(session: Path, object_id: str) -> ObjectMesh:
 
 def summaries(outputs: dict[str, Path], skipped: list[str], key: str = SUMMARY_KEY
               ) -> dict[str, dict]:
-    """Per take: ``{"skipped": "up to date"}`` or the summary stored under ``key`` in its
-    output npz."""
+    """Per take: the summary stored under ``key`` in its output npz, with
+    ``"skipped": "up to date"`` added for a take the runner skipped (so that a rerun's
+    report keeps every take's figures)."""
     out = {}
     for tid, path in outputs.items():
-        if tid in skipped:
-            out[tid] = {"skipped": "up to date"}
-        elif path.is_file():
+        if path.is_file():
             with np.load(path, allow_pickle=False) as z:
-                out[tid] = json.loads(str(z[key]))
+                out[tid] = json.loads(str(z[key])) if key in z.files else {}
+        elif tid in skipped:
+            out[tid] = {}
+        else:
+            continue
+        if tid in skipped:
+            out[tid]["skipped"] = "up to date"
     return out

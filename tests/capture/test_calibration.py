@@ -12,6 +12,7 @@ from capture.calibration.stage import CalibrateConfig, run_calibration
 from capture.evaluate import evaluate_capture
 from capture.readers.opencv_yaml import read_cameras
 from core.errors import CaptureError, ConfigError
+from tests.conftest import kill_when_writing
 
 
 def test_calibration_meets_its_targets(calibrated_session):
@@ -155,3 +156,36 @@ def test_chessboard_intrinsics_from_synthetic_photos(tmp_path):
     assert res.intrinsics.fx == pytest.approx(800.0, rel=0.01)
     assert res.intrinsics.cx == pytest.approx(639.5, abs=5)
     assert res.rms_px < 0.5
+
+
+def test_calibrate_is_a_stage_that_skips_and_resumes(calibrated_session, tmp_path,
+                                                     monkeypatch):
+    import capture.calibration.stage as stage
+
+    done = calibrated_session / "calibrated"
+    again = run_calibration(CalibrateConfig(session=calibrated_session))
+    assert again["run"].skipped == ["session"] and not again["run"].ran
+    stamp = json.loads((done / ".forcekit" / "calibrate" / "session.json").read_text())
+    inputs = list(stamp["inputs"])
+    assert any("/calibration/" in p for p in inputs)              # the board captures
+    assert any("/background/" in p and "/depth/" in p for p in inputs)
+    assert stamp["code_version"] and set(stamp["outputs"]) == {
+        str(done / n) for n in ("rig.json", "calibration_report.json", "intri.yml",
+                                "extri.yml", "rig.png")}
+
+    # killed after the rig and the YAML are written, before the report
+    kill_when_writing(monkeypatch, stage, "calibration_report.json")
+    cfg = CalibrateConfig(session=calibrated_session, out=tmp_path / "c")
+    with pytest.raises(KeyboardInterrupt):
+        run_calibration(cfg)
+    assert (tmp_path / "c" / "rig.json").is_file()
+    assert not (tmp_path / "c" / ".forcekit").exists()          # nothing stamped
+    monkeypatch.undo()
+    res = run_calibration(cfg)
+    assert res["run"].ran == ["session"]
+    for name in ("rig.json", "intri.yml", "extri.yml"):
+        assert (tmp_path / "c" / name).read_bytes() == (done / name).read_bytes(), name
+    rep = json.loads((tmp_path / "c" / "calibration_report.json").read_text())
+    ref = json.loads((done / "calibration_report.json").read_text())
+    assert {**rep, "seconds": 0} == {**ref, "seconds": 0}
+    assert run_calibration(cfg)["run"].skipped == ["session"]

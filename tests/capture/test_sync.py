@@ -12,6 +12,7 @@ from capture.evaluate import evaluate_capture
 from capture.readers.mvnx import WORLD_FROM_MVN
 from capture.sync import SyncConfig, run_sync
 from core.errors import CaptureError, ConfigError
+from tests.conftest import kill_when_writing
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +87,32 @@ def test_manual_event_and_errors(synced, tmp_path):
         run_sync(SyncConfig(session=bad, out=tmp_path / "bad_out"))
     assert "take_000" in str(err.value.file) and "take.mvnx" in str(err.value.file)
     assert not (tmp_path / "bad_out").exists()                 # nothing half-written
+
+
+def test_sync_is_a_stage_that_skips_and_resumes(synced, tmp_path, monkeypatch):
+    import capture.sync as sync
+
+    again = run_sync(SyncConfig(session=synced))
+    assert again["run"].skipped == ["session"] and not again["run"].ran
+    stamp = json.loads((synced / "synced" / ".forcekit" / "sync" / "session.json").read_text())
+    assert any(p.endswith("take.mvnx") for p in stamp["inputs"])
+    assert any("/depth/" in p for p in stamp["inputs"])
+    assert str(synced / "calibrated" / "rig.json") in stamp["inputs"]
+
+    kill_when_writing(monkeypatch, sync, "sync.json")  # after every take's suit streams
+    cfg = SyncConfig(session=synced, out=tmp_path / "s")
+    with pytest.raises(KeyboardInterrupt):
+        run_sync(cfg)
+    assert not (tmp_path / "s" / "sync.json").exists()
+    monkeypatch.undo()
+    res = run_sync(cfg)
+    assert res["run"].ran == ["session"]
+    ref = json.loads((synced / "synced" / "sync.json").read_text())
+    assert {**res["summary"], "seconds": 0} == {**ref, "seconds": 0}
+    for t in ref["takes"]:
+        with np.load(tmp_path / "s" / t["take_id"] / "suit_on_kinect.npz") as a, \
+                np.load(synced / "synced" / t["take_id"] / "suit_on_kinect.npz") as b:
+            assert set(a.files) == set(b.files)
+            for k in a.files:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert run_sync(cfg)["run"].skipped == ["session"]

@@ -23,6 +23,8 @@ STAGES = {
     "augmentation.stage": ("AugmentStage", "AugmentConfig"),
     "baselines.stage": ("BaselinesStage", "BaselinesConfig"),
     "processing.splits": ("SplitsStage", "SplitsConfig"),
+    "capture.calibration.stage": ("CalibrateStage", "CalibrateConfig"),
+    "capture.sync": ("SyncStage", "SyncConfig"),
 }
 """Each stage and the config it runs with (add a new stage here)."""
 

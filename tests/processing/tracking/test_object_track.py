@@ -30,7 +30,7 @@ def test_objects_are_tracked_within_tolerance(tracked):
 def test_rerun_skips_and_forced_rerun_is_identical(tracked, tmp_path):
     session, _ = tracked
     again = run_track_objects(TrackObjectsConfig(session=session))
-    assert all(t == {"skipped": "up to date"} for t in again["summary"].values())
+    assert all(t["skipped"] == "up to date" and len(t) > 1 for t in again["summary"].values())
     first = np.load(session / "tracked" / "take_002" / "object_track.npz")
     redo = run_track_objects(TrackObjectsConfig(session=session, out=tmp_path / "t",
                                                 run=RunOptions(rerun=True)))

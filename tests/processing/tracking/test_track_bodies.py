@@ -13,23 +13,35 @@ import numpy as np
 import pytest
 
 from capture.evaluate import evaluate_capture
-from capture.sync import SyncConfig, run_sync
+from core.config import RunOptions
+from processing.session_pipeline import process_session
 from processing.tracking.body_stage import FitBodiesConfig, FuseConfig, LabelConfig
 from processing.tracking.pipeline import (
-    TrackConfig,
     run_fit_bodies,
     run_fuse,
     run_label,
-    run_track,
 )
 from schemas.processed import ProcessedSequence
 
 
 @pytest.fixture(scope="module")
 def tracked(calibrated_session):
-    run_sync(SyncConfig(session=calibrated_session))
-    res = run_track(TrackConfig(session=calibrated_session))
-    return calibrated_session, res
+    res = process_session(calibrated_session)      # calibrated already: that step skips
+    assert res["calibrate"]["run"].skipped == ["session"]
+    assert res["sync"]["run"].ran == ["session"]
+    return calibrated_session, res["track"]
+
+
+def test_a_second_process_session_skips_every_step(tracked):
+    session, _ = tracked
+    again = process_session(session, run=RunOptions(progress=False))
+    assert again["calibrate"]["run"].skipped == again["sync"]["run"].skipped == ["session"]
+    for step in ("track-objects", "fit-bodies", "fuse-imu", "label"):
+        report = again["track"][step]["report"]
+        assert not report.ran and len(report.skipped) == 3, step
+    # the rewritten tracking report keeps every take's figures
+    rep = json.loads((session / "processed" / "reports" / "tracking.json").read_text())
+    assert all(rep["takes"][t]["frames"] > 0 for t in ("take_000", "take_001", "take_002"))
 
 
 def test_tracking_meets_its_targets(tracked):
@@ -93,7 +105,7 @@ def test_fit_bodies_resumes_after_sigkill(tracked, tmp_path):
     for p in out.glob("*/body_fit.npz"):  # what was written is whole (atomic writes)
         assert len(np.load(p)["frames"]) > 100
     res = run_fit_bodies(FitBodiesConfig(session=session, out=out))
-    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    assert res["summary"]["take_000"]["skipped"] == "up to date"
     for tid in ("take_000", "take_001", "take_002"):
         a = np.load(session / "tracked" / tid / "body_fit.npz")
         b = np.load(out / tid / "body_fit.npz")
@@ -109,7 +121,7 @@ def test_fuse_and_label_resume_where_they_stopped(tracked, tmp_path):
     shutil.copy(fused, kept / "fused.npz")
     fused.unlink()  # as if killed while fusing take_001
     res = run_fuse(FuseConfig(session=session))
-    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    assert res["summary"]["take_000"]["skipped"] == "up to date"
     assert "frames" in res["summary"]["take_001"]
     a, b = np.load(kept / "fused.npz"), np.load(fused)
     np.testing.assert_allclose(a["poses"], b["poses"], atol=1e-9)
@@ -117,7 +129,7 @@ def test_fuse_and_label_resume_where_they_stopped(tracked, tmp_path):
     shutil.copy(seq, kept / "take_002.npz")
     seq.unlink()
     res = run_label(LabelConfig(session=session))
-    assert res["summary"]["take_000"] == {"skipped": "up to date"}
+    assert res["summary"]["take_000"]["skipped"] == "up to date"
     a, b = np.load(kept / "take_002.npz"), np.load(seq)
     for key in ("joints", "contacts", "human_force", "obj_trans"):
         np.testing.assert_allclose(a[key], b[key], atol=1e-5)
