@@ -44,6 +44,9 @@ class MethodSpec:
     scheduled_max: float = 0.5
     description: str = ""
     paper: str = ""
+    """the citation the leaderboard shows"""
+    url: str = ""
+    """the paper's link (the server's seeded baseline entries carry it)"""
 
     @property
     def force_gated(self) -> bool:
@@ -52,34 +55,75 @@ class MethodSpec:
 
 
 FORCE_PAPER = "FORCE: Physics-aware Human-object Interaction (3DV 2025)"
+FORCE_URL = "https://arxiv.org/abs/2403.11237"
+NSM_PAPER, NSM_URL = "Starke et al., SIGGRAPH Asia 2019", "https://doi.org/10.1145/3355089.3356505"
+SAMP_PAPER, SAMP_URL = "Hassan et al., ICCV 2021", "https://samp.is.tue.mpg.de/"
+INTERDIFF_PAPER, INTERDIFF_URL = "Xu et al., ICCV 2023", "https://arxiv.org/abs/2308.16905"
 METHODS = {m.name: m for m in [
     MethodSpec("force", "moe", "full", True, description="FORCE: MNet with the "
-               "intuitive-physics encoding, CNet contacts and arm IK", paper=FORCE_PAPER),
+               "intuitive-physics encoding, CNet contacts and arm IK", paper=FORCE_PAPER,
+               url=FORCE_URL),
     MethodSpec("force-no-physics", "moe", "none", True,
-               description="FORCE without the physics encoding", paper=FORCE_PAPER),
+               description="FORCE without the physics encoding", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-contact", "moe", "full", False,
-               description="FORCE without contact prediction", paper=FORCE_PAPER),
+               description="FORCE without contact prediction", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-resistance", "moe", "no-resistance", True,
-               description="FORCE without the resistance input", paper=FORCE_PAPER),
+               description="FORCE without the resistance input", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("nsm", "moe", "none", False, experts=10, description="Neural State Machine: "
-               "phase-gated mixture of 10 experts", paper="Starke et al., SIGGRAPH Asia 2019"),
+               "phase-gated mixture of 10 experts", paper=NSM_PAPER, url=NSM_URL),
     MethodSpec("nsm+", "moe", "resistance-contacts", False, experts=10,
                description="NSM with resistance and binary contacts (FORCE paper's variant)",
-               paper="Starke et al., SIGGRAPH Asia 2019"),
+               paper=NSM_PAPER, url=NSM_URL),
     MethodSpec("samp", "cvae", "none", False, experts=6, description="SAMP: conditional VAE "
                "over a mixture of experts, scheduled sampling",
-               paper="Hassan et al., ICCV 2021"),
+               paper=SAMP_PAPER, url=SAMP_URL),
     MethodSpec("samp+", "cvae", "resistance-contacts", False, experts=6,
                description="SAMP with resistance and binary contacts (FORCE paper's variant)",
-               paper="Hassan et al., ICCV 2021"),
+               paper=SAMP_PAPER, url=SAMP_URL),
     MethodSpec("interdiff", "diffusion", "none", False, description="InterDiff: diffusion "
                "over short future windows with interaction correction",
-               paper="Xu et al., ICCV 2023"),
+               paper=INTERDIFF_PAPER, url=INTERDIFF_URL),
 ]}
 
 
+"""Every method by name: the shipped ones, then any added with :func:`register_method`."""
+
+
+def register_method(spec: MethodSpec) -> MethodSpec:
+    """Add a method (a plug-in's, a test's): it is then trained by ``forcekit train NAME``
+    and listed in ``forcekit train --help``. Its family must be registered
+    (:mod:`baselines.families`) by the time it is trained."""
+    if not spec.name or any(c.isspace() for c in spec.name):
+        raise ConfigError(f"method name {spec.name!r}: a non-empty word")
+    METHODS[spec.name] = spec
+    return spec
+
+
 def method(name: str) -> MethodSpec:
+    """The method ``name`` (its family checked to be registered)."""
+    from baselines.families import family
+
     try:
-        return METHODS[name]
+        spec = METHODS[name]
     except KeyError:
         raise ConfigError(f"unknown method {name!r}: one of {', '.join(METHODS)}") from None
+    family(spec.family)
+    return spec
+
+
+def about(name: str) -> dict:
+    """What the leaderboard says of a method: description, paper, url, family."""
+    spec = METHODS[name]
+    return {"description": spec.description, "paper": spec.paper, "url": spec.url,
+            "family": spec.family}
+
+
+def methods_help() -> str:
+    """One line per method (name, family, description): ``--help``'s list."""
+    from baselines.families import family
+
+    lines = []
+    for spec in METHODS.values():
+        fam = family(spec.family)
+        lines.append(f"{spec.name} ({fam.name}): {spec.description or fam.description}")
+    return "methods (baselines/methods.py, register_method):\n  " + "\n  ".join(lines)

@@ -33,11 +33,14 @@ def _keys(protocol: str, wanted: tuple[str, ...]) -> list[str]:
 
 
 def results_doc(scores: dict[str, dict]) -> dict:
-    """method -> {offline, online: {key: value, key_ci95: [lo, hi], dataset: the data's
+    """method -> {about: description, paper, url, family (what the server's seeded
+    entries show), offline, online: {key: value, key_ci95: [lo, hi], dataset: the data's
     own figures}, training}."""
+    from baselines.methods import METHODS, about
+
     out = {}
     for name, s in scores.items():
-        entry = {}
+        entry = {"about": about(name)} if name in METHODS else {}
         for proto in ("offline", "online"):
             sc = s[proto]
             entry[proto] = {}

@@ -17,10 +17,10 @@ import numpy as np
 import torch
 
 from baselines.common.features import input_layout, output_layout
-from baselines.common.moe import MixtureOfExperts
 from baselines.common.phase import PeriodicAutoencoder
+from baselines.families import family
 from baselines.methods import MethodSpec
-from baselines.networks import ContactVAE, MotionCVAE, WindowDiffusion
+from baselines.networks import ContactVAE
 from core.atomic_io import atomic_path
 from core.errors import SchemaError
 
@@ -73,19 +73,27 @@ class Stats:
         return v * self.std + self.mean
 
 
+class OutputsToInputs:
+    """Turns normalised outputs' slices into normalised inputs' (SAMP's scheduled
+    sampling feeds its own predictions back)."""
+
+    def __init__(self, xs: Stats, ys: Stats):
+        self.xs, self.ys = xs, ys
+
+    def convert(self, pred: torch.Tensor, sl_in: slice, sl_out: slice) -> torch.Tensor:
+        dev = pred.device
+        raw = pred[:, sl_out] * torch.from_numpy(self.ys.std[sl_out]).to(dev) + \
+            torch.from_numpy(self.ys.mean[sl_out]).to(dev)
+        return (raw - torch.from_numpy(self.xs.mean[sl_in]).to(dev)) / torch.from_numpy(
+            self.xs.divisor[sl_in]).to(dev)
+
+
 def build_motion_net(spec: MethodSpec) -> torch.nn.Module:
+    """The method's motion network, built by its family for the feature layout of its
+    physics inputs."""
     lin, lout = input_layout(spec.physics), output_layout(spec.physics)
     gate = list(range(lin["phase"].start, lin["phase"].stop))
-    if spec.family == "moe":
-        return MixtureOfExperts(lin.size, lout.size, gate, spec.experts, spec.hidden,
-                                spec.gate_hidden)
-    if spec.family == "cvae":
-        return MotionCVAE(lin.size, lout.size, gate, spec.experts, spec.hidden, spec.latent)
-    if spec.family == "diffusion":
-        return WindowDiffusion(lin.size, lout.size, spec.window, spec.diffusion_steps,
-                               spec.hidden)
-    raise SchemaError(None, "family", "moe, cvae or diffusion",
-                      repr(spec.family))
+    return family(spec.family).build(spec, lin.size, lout.size, gate)
 
 
 @dataclass

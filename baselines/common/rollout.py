@@ -62,6 +62,7 @@ from baselines.common.features import (
 from baselines.common.frames import from_root, orient_yaw, yaw_matrix
 from baselines.common.ik import ARMS, reach
 from baselines.common.phase import windows_for
+from baselines.families import family
 from benchmark.controller import Episode, Step
 from benchmark.data import Dataset
 from benchmark.physics import GATE, can_move_now, driving_force
@@ -145,6 +146,7 @@ class Rollout:
             bundle.net.to(self.device)
         self.b = bundle
         self.spec = bundle.spec
+        self.family = family(bundle.spec.family)
         self.ds = dataset
         self.seed = seed
         self.ik = ik and bundle.cnet is not None
@@ -171,18 +173,7 @@ class Rollout:
         # its edge, so that one odd frame cannot run the rollout away
         xn = torch.from_numpy(np.clip(self.b.x_stats.norm(x), -INPUT_CLIP, INPUT_CLIP
                                       ).astype(np.float32)).to(self.device)
-        net = self.b.net
-        if self.spec.family == "moe":
-            yn = net(xn)
-        elif self.spec.family == "cvae":
-            z = np.stack([e.rng.standard_normal(net.latent) for e in eps]).astype(np.float32)
-            yn = net.decode(xn, torch.from_numpy(z).to(self.device))
-        else:  # the whole denoised window: (B, window, n_out)
-            d = net.window * net.n_out
-            noise = np.stack([e.rng.standard_normal(d) for e in eps]).astype(np.float32)
-            yn = net.sample(xn, torch.from_numpy(noise).to(self.device),
-                            self.spec.sample_steps).reshape(
-                len(x), net.window, net.n_out)
+        yn = self.family.predict(self.spec, self.b.net, xn, [e.rng for e in eps])
         return self.b.y_stats.denorm(yn.cpu().numpy()).astype(np.float64)
 
     def _step_outputs(self, x: np.ndarray, act: np.ndarray, eps: list[_Episode], t: int,
@@ -190,7 +181,7 @@ class Rollout:
         """The network's outputs for step t of the episodes ``act`` (N, Dout). InterDiff
         denoises a window of future outputs every ``window_stride`` steps and plays it
         out in between (its interaction correction still runs every step)."""
-        if self.spec.family != "diffusion":
+        if not self.family.windowed:
             return self.predict(x, [eps[i] for i in act])
         stride = max(1, self.spec.window // 2)
         k = t % stride
@@ -467,7 +458,7 @@ class Rollout:
                         for h in (0, 1):
                             if w[h] > 0:
                                 j = reach(j[None], h, targets[h][None], w[h:h + 1])[0]
-                if self.spec.family == "diffusion":
+                if self.family.corrects_interaction:
                     j = self._correct(tr, i, e, t1, j)
                 tr.joints[i, t1] = j
                 self._move_object(tr, sub_trans, sub_rot, i, e, t, online[i], obj_pred[n],

@@ -15,6 +15,7 @@ objective, so the learning curve shows whether a method has converged.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 from baselines.common import checkpoint
-from baselines.common.checkpoint import Bundle, Stats, build_motion_net
+from baselines.common.checkpoint import Bundle, OutputsToInputs, Stats, build_motion_net
 from baselines.common.data import (
     MODEL_FPS,
     data_hash,
@@ -43,6 +44,7 @@ from baselines.common.features import (
 )
 from baselines.common.frames import to_root
 from baselines.common.phase import PeriodicAutoencoder, windows_for
+from baselines.families import family
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE, kl_normal
 from benchmark.data import Dataset
@@ -51,6 +53,8 @@ from core.config import option
 from core.errors import ConfigError
 from core.provenance import code_version
 from core.rotations import matrix_to_rot6d, rot6d_to_matrix
+
+log = logging.getLogger(__name__)
 
 CNET_KL = 0.1
 PAE_VERSION = 1
@@ -179,10 +183,9 @@ def _epoch_samples(n: int, cfg: TrainConfig) -> int:
 
 
 def clip_length(spec: MethodSpec) -> int:
-    """Consecutive frames one training sample spans: SAMP's scheduled-sampling clip,
-    InterDiff's window, 1 otherwise."""
-    return spec.scheduled_clip if spec.family == "cvae" else (
-        spec.window if spec.family == "diffusion" else 1)
+    """Consecutive frames one training sample spans (the method's family decides: SAMP's
+    scheduled-sampling clip, InterDiff's window, 1 otherwise)."""
+    return family(spec.family).clip_length(spec)
 
 
 def clip_starts(ep: np.ndarray, t: np.ndarray, clip: int) -> np.ndarray:
@@ -196,22 +199,12 @@ def clip_starts(ep: np.ndarray, t: np.ndarray, clip: int) -> np.ndarray:
 
 def motion_loss(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
                 idx: torch.Tensor, gen: torch.Generator, p: float = 0.0,
-                convert: _ScheduledStats | None = None) -> torch.Tensor:
-    """The training objective on the samples ``idx`` (starts of clips): MSE for the
-    mixtures of experts, SAMP's scheduled-sampling VAE loss (own predictions fed back
-    with probability ``p``), InterDiff's denoising loss over its window."""
-    clip = clip_length(spec)
-    if spec.family == "moe":
-        return ((net(x[idx]) - y[idx]) ** 2).mean()
-    if spec.family == "cvae":
-        lin, lout = input_layout(spec.physics), output_layout(spec.physics)
-        return _scheduled_cvae(net, x, y, idx, clip, p, convert, lin["pose"], lout["pose"],
-                               lin["rotations"], lout["rotations"], lin["phase"],
-                               lout["phase"], gen)
-    win = torch.cat([y[idx + k] for k in range(clip)], dim=1)
-    tt = torch.randint(0, net.steps, (len(idx),), generator=gen).to(x.device)
-    noise = torch.randn(win.shape, generator=gen).to(x.device)
-    return net.loss(x[idx], win, tt, noise)
+                convert: OutputsToInputs | None = None) -> torch.Tensor:
+    """The training objective of the method's family on the samples ``idx`` (starts of
+    clips): MSE for the mixtures of experts, SAMP's scheduled-sampling VAE loss (own
+    predictions fed back with probability ``p``), InterDiff's denoising loss over its
+    window (:mod:`baselines.families`)."""
+    return family(spec.family).loss(spec, net, x, y, idx, gen, p, convert)
 
 
 def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
@@ -230,11 +223,12 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
         raise ConfigError(f"{len(starts)} training samples: too few for batch size "
                           f"{cfg.batch_size}")
     # a pass covers each frame once: SAMP's clips of ``clip`` frames count as ``clip``
-    per_epoch = len(starts) // clip if spec.family == "cvae" else len(starts)
+    per_sample = family(spec.family).frames_per_sample(spec)
+    per_epoch = len(starts) // per_sample
     if cfg.samples_per_epoch:
         per_epoch = min(per_epoch, cfg.samples_per_epoch)
     steps_per_epoch = max(1, per_epoch // cfg.batch_size)
-    frames_per_step = cfg.batch_size * (clip if spec.family == "cvae" else 1)
+    frames_per_step = cfg.batch_size * per_sample
     total = max(1, cfg.budget_frames // frames_per_step) if cfg.budget_frames else \
         cfg.epochs * steps_per_epoch
     n_epochs = -(-total // steps_per_epoch)
@@ -248,7 +242,7 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
             val_idx = torch.from_numpy(np.sort(pick))
     bar = _Progress(total, spec.name, progress)
     curve: dict[str, list] = {"step": [], "frames": [], "train": [], "val": []}
-    convert = _ScheduledStats(*stats)
+    convert = OutputsToInputs(*stats)
     step, recent = 0, []
     for _ in range(n_epochs):
         net.train()
@@ -283,43 +277,6 @@ def _val_loss(spec, net, vx, vy, idx, seed, p, convert) -> float:
     losses = [motion_loss(spec, net, vx, vy, idx[s:s + 512].to(vx.device), gen, p, convert
                           ).item() for s in range(0, len(idx), 512)]
     return float(np.mean(losses))
-
-
-def _scheduled_cvae(net, x, y, idx, clip, p, stats, pose_in, pose_out, rot_in, rot_out,
-                    ph_in, ph_out, gen):
-    """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's pose,
-    rotations and phase are the network's own prediction instead of the ground truth.
-    Inputs and outputs share their definitions, so the prediction drops in; the
-    normalisation statistics convert (see ``_ScheduledStats``)."""
-    cur = x[idx]
-    loss = 0.0
-    for k in range(clip):
-        noise = torch.randn((len(idx), net.latent), generator=gen).to(x.device)
-        pred, mu, logvar = net(cur, y[idx + k], noise)
-        loss = loss + ((pred - y[idx + k]) ** 2).mean() + 0.1 * kl_normal(mu, logvar)
-        if k == clip - 1:
-            break
-        nxt = x[idx + k + 1].clone()
-        use = (torch.rand((len(idx), 1), generator=gen) < p).float().to(x.device)
-        for sl_in, sl_out in ((pose_in, pose_out), (rot_in, rot_out), (ph_in, ph_out)):
-            own = stats.convert(pred, sl_in, sl_out)
-            nxt[:, sl_in] = use * own + (1 - use) * nxt[:, sl_in]
-        cur = nxt
-    return loss / clip
-
-
-class _ScheduledStats:
-    """Converts normalised outputs' pose / phase into normalised inputs."""
-
-    def __init__(self, xs: Stats, ys: Stats):
-        self.xs, self.ys = xs, ys
-
-    def convert(self, pred, sl_in, sl_out):
-        dev = pred.device
-        raw = pred[:, sl_out] * torch.from_numpy(self.ys.std[sl_out]).to(dev) + \
-            torch.from_numpy(self.ys.mean[sl_out]).to(dev)
-        return (raw - torch.from_numpy(self.xs.mean[sl_in]).to(dev)) / torch.from_numpy(
-            self.xs.divisor[sl_in]).to(dev)
 
 
 def cnet_samples(tracks: Tracks, arrays: list[dict], ep: np.ndarray, t: np.ndarray
@@ -472,6 +429,10 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
             "frames_per_s": round(curve["frames"][-1] / max(motion_s, 1e-9), 1)
             if curve["frames"] else 0.0, "device": str(device),
             "seconds": round(time.perf_counter() - start, 1)}
+    log.info("trained %s on %d sequences (%d samples) in %.1f s; loss %.4f -> %.4f",
+             spec.name, len(seqs), len(ep), info["seconds"],
+             curve["train"][0] if curve["train"] else float("nan"),
+             curve["train"][-1] if curve["train"] else float("nan"))
     return Bundle(spec, net, pae, xs, ys, first, capacity_from(dataset, split),
                   rest_rotations(tracks), cnet, cstats, info).eval()
 

@@ -23,13 +23,6 @@ from benchmark.server.settings import ServerSettings
 from core.errors import ConfigError, SchemaError
 
 BASELINE_TEAM = "forcekit-baselines"
-BASELINE_LINKS = {
-    "force": ("https://arxiv.org/abs/2403.11237", "FORCE (3DV 2025)"),
-    "nsm": ("https://doi.org/10.1145/3355089.3356505", "NSM (SIGGRAPH Asia 2019)"),
-    "samp": ("https://samp.is.tue.mpg.de/", "SAMP (ICCV 2021)"),
-    "interdiff": ("https://arxiv.org/abs/2308.16905", "InterDiff (ICCV 2023)"),
-}
-"""Paper links of the shipped methods, by the method family (the name before '-' / '+')."""
 
 
 def create_user(db: Database, name: str, team: str, admin: bool = False,
@@ -146,8 +139,10 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                                                      Submission.phase_id == p.id,
                                                      Submission.sha256 == digest)):
                     continue
-                family = method.split("-")[0].rstrip("+")
-                url = BASELINE_LINKS.get(family, ("", ""))[0]
+                about = entry.get("about") if isinstance(entry.get("about"), dict) else {}
+                url = str(about.get("url", ""))  # declared once, in baselines.methods
+                if url and not url.startswith(("https://", "http://")):
+                    raise SchemaError(results, f"{method}.about.url", "an http(s) link", url)
                 sub = Submission(team_id=team.id, user_id=user.id, phase_id=p.id,
                                  sha256=digest, method=method, protocol=protocol,
                                  paper_url=url, baseline=True, state="scored")

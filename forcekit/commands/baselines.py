@@ -8,13 +8,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common.trainer import TrainConfig
-from baselines.methods import METHODS
 from baselines.stage import BaselinesConfig
 from core.atomic_io import atomic_save_npz
 from core.config import option
 from forcekit.cli import Command
 
-METHOD_HELP = "method: " + " | ".join(METHODS)
+METHOD_HELP = "method (the list below; forcekit train --help)"
+
+
+def _methods_help() -> str:
+    from baselines.methods import methods_help
+
+    return methods_help()
 
 
 @dataclass
@@ -179,11 +184,14 @@ def _code_version() -> str:
 
 COMMANDS = [
     Command(("train",), TrainCommandConfig, run_train,
-            "train a shipped method (FORCE, its ablations, NSM, SAMP, InterDiff) on a split"),
+            "train a shipped method (FORCE, its ablations, NSM, SAMP, InterDiff) on a split",
+            _methods_help),
     Command(("predict",), PredictConfig, run_predict,
-            "roll a trained method out on a split (offline protocol) into a submission"),
+            "roll a trained method out on a split (offline protocol) into a submission",
+            _methods_help),
     Command(("online",), OnlineConfig, run_online,
-            "roll a trained method out on the online trials into a submission"),
+            "roll a trained method out on the online trials into a submission",
+            _methods_help),
     Command(("baselines",), BaselinesConfig, run_baselines,
             "train, predict and score every shipped method; results.json + RESULTS.md"),
 ]

@@ -450,3 +450,41 @@ def test_the_phase_autoencoder_is_trained_once_per_split_and_settings(ds, tmp_pa
         torch.testing.assert_close(v, b.state_dict()[k], rtol=0, atol=0)
     shared_pae(ds, "train", dataclasses.replace(cfg, pae_lr=2e-3), tmp_path)
     assert len(list(tmp_path.glob("pae-*.pt"))) == 2  # other settings: another one
+
+
+@pytest.fixture
+def toy_method():
+    """The toy baseline registered for one test (and taken out again, so that later
+    tests see the shipped methods only)."""
+    import sys
+
+    from tests.baselines import toy_baseline  # registers on import
+
+    yield toy_baseline.TOY
+    METHODS.pop("toy", None)
+    sys.modules.pop("tests.baselines.toy_baseline", None)
+
+
+def test_a_toy_baseline_trains_rolls_out_and_is_listed(ds, toy_method, tmp_path, capsys):
+    from baselines.families import families
+    from baselines.report import results_doc
+
+    assert {"moe", "cvae", "diffusion", "toy-linear"} <= {f.name for f in families()}
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    assert "toy (toy-linear): toy: a linear next-frame regressor" in capsys.readouterr().out
+    bundle = train(method("toy"), ds, cfg=TINY)
+    assert isinstance(bundle.net, torch.nn.Linear)
+    back = checkpoint.load(checkpoint.save(bundle, tmp_path / "toy.pt"), "toy")
+    eps = [offline_episode(s) for s in ds.sequences("test")]
+    sub = atomic_save_npz(tmp_path / "toy.npz", rollout_arrays(back, ds, eps, "offline"))
+    s = score(sub, ds.root)
+    assert s["method"] == "toy" and np.isfinite(s["mpjpe_cm"])
+    doc = results_doc({"toy": {"offline": s, "online": s, "training": {
+        **{k: bundle.info.get(k) for k in ("seconds", "motion_frames_per_s", "samples",
+                                           "sequences", "final_loss", "data_hash",
+                                           "code_version", "device")},
+        "curve": {"frames": [1], "val": [None]}}}})
+    assert doc["toy"]["about"]["url"] == "https://example.org/toy"
+    with pytest.raises(Exception, match="unknown method family 'nope'"):
+        checkpoint.build_motion_net(dataclasses.replace(method("toy"), family="nope"))
