@@ -13,6 +13,7 @@ OFF); the category is the first folder name that is a category (``chairs/``,
 from __future__ import annotations
 
 import json
+import logging
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,6 +25,8 @@ from augmentation.shapes import CATEGORIES, build_shape
 from core.atomic_io import atomic_path, atomic_write_json
 from core.errors import SchemaError
 from core.hashing import sha256_file
+
+log = logging.getLogger(__name__)
 
 CATALOGUE = "catalogue.json"
 CATALOGUE_VERSION = "forcekit.shapes/1"
@@ -175,6 +178,7 @@ def _user_entry(out: Path, entry_id: str, path: Path, rel: Path, max_faces: int)
         v, f = read_mesh(path)
         c = clean(v, f, max_faces)
     except MeshRejected as exc:
+        log.warning("shape library: %s skipped: %s", path, exc)
         return Entry(entry_id, category, str(path), status="skipped", reason=str(exc))
     centre = 0.5 * (c.vertices.min(axis=0) + c.vertices.max(axis=0))
     sha = _write_ply(out / f"{entry_id}.ply", c.vertices - centre, c.faces)

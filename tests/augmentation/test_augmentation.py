@@ -1,5 +1,7 @@
 """Shape library, mesh cleaning and augmentation (contact transfer + full-body IK),
-checked on a carry sequence of the FORCE sample (skips without it)."""
+checked on two carries: a synthetic two-handed box carry imported from the synthetic
+FORCE-layout release (``tests/processing/release_builder.py``, always there) and a
+two-handed suitcase carry of the FORCE sample (needs ``../shared``)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from core.config import RunOptions
 from core.errors import ConfigError, SchemaError
 from core.runner import run_stage
 
-SEQ = "040723_11_1_3"  # a two-handed suitcase carry of the sample (977 frames)
+SOURCES = {"synthetic": "s0",        # bench_data: the stand-in carries a box (200 frames)
+           "sample": "040723_11_1_3"}  # a two-handed suitcase carry of the sample (977 frames)
 LEGS_AND_PELVIS = [0, 1, 2, 4, 5, 7, 8, 10, 11]
 
 
@@ -70,20 +73,24 @@ def test_user_meshes_shapenet_tree_and_bad_meshes_are_catalogued(tmp_path):
     assert set(row) >= {"category", "source", "size_m", "watertight", "faces", "reason"}
 
 
-@pytest.fixture(scope="module")
-def augmented(imported_sample, tmp_path_factory):
-    root = imported_sample["root"]
-    if not (root / "sequences" / f"{SEQ}.npz").is_file():
+@pytest.fixture(scope="module", params=sorted(SOURCES))
+def augmented(request, tmp_path_factory):
+    """(config, finalize's result, the source dataset root, the source sequence's name)."""
+    seq = SOURCES[request.param]
+    root = request.getfixturevalue("bench_data" if request.param == "synthetic"
+                                   else "imported_sample")
+    root = root if request.param == "synthetic" else root["root"]
+    if not (root / "sequences" / f"{seq}.npz").is_file():
         from tests.conftest import need
 
-        need("data", f"{SEQ} is not in the FORCE sample here")
+        need("data", f"{seq} is not in the FORCE sample here")
     out = tmp_path_factory.mktemp("aug") / "out"
-    cfg = AugmentConfig(input=root, out=out, variants=3, seed=0, only=[SEQ], per_category=1,
+    cfg = AugmentConfig(input=root, out=out, variants=3, seed=0, only=[seq], per_category=1,
                         categories=["table", "bag", "shelf", "chair", "basket"],
                         run=RunOptions(progress=False))
     report = run_stage(AugmentStage(), cfg)
     assert not report.failed, report.failed
-    return cfg, finalize(cfg)
+    return cfg, finalize(cfg), root, seq
 
 
 def _hand_gaps(seq, mesh_path):
@@ -105,11 +112,11 @@ def _hand_gaps(seq, mesh_path):
     return gaps, out
 
 
-def test_augmented_hands_meet_the_new_surface_and_legs_stay(augmented, imported_sample):
+def test_augmented_hands_meet_the_new_surface_and_legs_stay(augmented):
     from schemas.processed import ProcessedSequence
 
-    cfg, res = augmented
-    src = ProcessedSequence.load(imported_sample["root"] / "sequences" / f"{SEQ}.npz")
+    cfg, res, root, seq = augmented
+    src = ProcessedSequence.load(root / "sequences" / f"{seq}.npz")
     assert len(res["variants"]) == 3
     for v in res["variants"]:
         aug = ProcessedSequence.load(cfg.out / "sequences" / f"{v['variant_id']}.npz")
@@ -127,14 +134,14 @@ def test_augmented_hands_meet_the_new_surface_and_legs_stay(augmented, imported_
         assert json.loads(str(aug["provenance"]))["augmentation"]["shape_id"] == v["shape_id"]
 
 
-def test_penetration_does_not_grow(augmented, imported_sample):
+def test_penetration_does_not_grow(augmented):
     from benchmark.data import Dataset
     from benchmark.metrics import CollisionTester
     from schemas.processed import ProcessedSequence
 
-    cfg, res = augmented
-    src_ds, aug_ds = Dataset(imported_sample["root"]), Dataset(cfg.out)
-    src = ProcessedSequence.load(imported_sample["root"] / "sequences" / f"{SEQ}.npz")
+    cfg, res, root, seq = augmented
+    src_ds, aug_ds = Dataset(root), Dataset(cfg.out)
+    src = ProcessedSequence.load(root / "sequences" / f"{seq}.npz")
     model = src_ds.body_model(str(src["body_model"]), str(src["gender"]))
 
     def pen(ds, seq, obj):
@@ -154,8 +161,8 @@ def test_penetration_does_not_grow(augmented, imported_sample):
         assert p.non_collision_pct >= base.non_collision_pct - 0.5, (v["variant_id"], p, base)
 
 
-def test_replaying_the_records_reproduces_every_variant(augmented, imported_sample, tmp_path):
-    cfg, res = augmented
+def test_replaying_the_records_reproduces_every_variant(augmented, tmp_path):
+    cfg, res, _, _ = augmented
     again = AugmentConfig(input=cfg.input, out=tmp_path / "replay", replay=cfg.out /
                           "augmentation.json", include_source=False,
                           per_category=1, categories=cfg.categories, run=RunOptions(progress=False))
@@ -172,7 +179,7 @@ def test_augmented_dataset_validates_and_exports(augmented, tmp_path):
     from processing.export_stage import ExportConfig, ExportStage
     from schemas import validate_path
 
-    cfg, res = augmented
+    cfg, res, _, _ = augmented
     for v in res["variants"]:
         assert validate_path(cfg.out / "sequences" / f"{v['variant_id']}.npz")[1] == []
     assert validate_path(cfg.out / "manifest.json", verify_files=True)[1] == []
@@ -187,7 +194,7 @@ def test_augmented_dataset_validates_and_exports(augmented, tmp_path):
 
 
 def test_bad_requests_are_refused(augmented, tmp_path):
-    cfg, res = augmented
+    cfg, res, _, _ = augmented
     with pytest.raises(ConfigError, match="must differ"):
         AugmentStage().plan(AugmentConfig(input=cfg.input, out=cfg.input,
                                           run=RunOptions(progress=False)))
