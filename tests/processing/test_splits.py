@@ -44,3 +44,42 @@ def test_splits_skip_when_up_to_date_and_rerun_on_a_change(bench_data, tmp_path)
     arrays["joints"] = arrays["joints"] + np.float32(0.001)
     atomic_save_npz(victim, arrays)
     assert run_splits(cfg)["report"].ran == ["dataset"]
+
+
+def test_a_killed_splits_run_resumes_to_identical_outputs(bench_data, tmp_path, monkeypatch):
+    """Killed after splits.json and the archives, before the manifest: nothing is
+    stamped, and the next run writes what an uninterrupted run writes."""
+    import processing.dataset as dataset
+    from tests.conftest import kill_when_writing
+
+    runs = {}
+    for name in ("whole", "killed"):
+        data = tmp_path / name
+        shutil.copytree(bench_data, data, ignore=shutil.ignore_patterns(
+            ".forcekit", "splits.json", "archives", "manifest.json"))
+        runs[name] = data
+    cfg = SplitsConfig(data=runs["whole"], test_fraction=0.4, val_fraction=0.2)
+    run_splits(cfg)
+    killed = SplitsConfig(data=runs["killed"], test_fraction=0.4, val_fraction=0.2)
+    kill_when_writing(monkeypatch, dataset, "manifest.json")
+    try:
+        run_splits(killed)
+    except KeyboardInterrupt:
+        pass
+    else:
+        raise AssertionError("the run was not interrupted")
+    assert (runs["killed"] / "splits.json").is_file()
+    assert not (runs["killed"] / "manifest.json").exists()
+    assert not (runs["killed"] / ".forcekit" / "splits").exists()
+    monkeypatch.undo()
+    assert run_splits(killed)["report"].ran == ["dataset"]
+    a, b = runs["whole"], runs["killed"]
+    assert _without_root(a / "splits.json", a) == _without_root(b / "splits.json", b)
+    for split in ("train", "val", "test"):
+        assert (a / "archives" / f"{split}.tar.gz").read_bytes() == (
+            b / "archives" / f"{split}.tar.gz").read_bytes(), split
+    assert run_splits(killed)["report"].skipped == ["dataset"]
+
+
+def _without_root(path, root) -> dict:
+    return json.loads(path.read_text().replace(str(root), "<data>"))
