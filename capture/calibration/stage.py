@@ -52,8 +52,11 @@ class CalibrateConfig:
     session: Path = option(help="raw session folder")
     out: Path | None = option(None, "output folder (default: <session>/calibrated)")
     intrinsics: str = option("auto", "colour intrinsics from 'charuco' close-ups, the "
-                             "'factory' calibration (rig.json / MKV), or 'auto' (close-ups "
-                             "when the session has them)")
+                             "'factory' calibration (rig.json / MKV), 'auto' (close-ups "
+                             "when the session has them), or a FILE / FOLDER: an OpenCV YAML "
+                             "of the cameras (EasyMocap intri.yml named by serial) or a "
+                             "folder of <serial>.yml files in any layout forcekit reads "
+                             "(OpenCV, ROS, iai_kinect2, K/dist)")
     max_view_rms_px: float = option(2.0, "reject a board view whose PnP reprojection error "
                                     "exceeds this (px)")
     floor_threshold_m: float = option(0.01, "RANSAC inlier distance of the floor plane (m)")
@@ -93,9 +96,46 @@ def _files(folder: Path | None, pattern: str = "*") -> list[Path]:
                   and ".forcekit" not in p.relative_to(folder).parts)
 
 
-def calibration_inputs(session: Path) -> list[Path]:
+INTRINSICS_SOURCES = ("auto", "charuco", "factory")
+
+
+def intrinsics_from_files(path: Path, serials: list[str]) -> dict[str, tuple[Path, object]]:
+    """serial -> (file, :class:`~capture.readers.opencv_yaml.IntrinsicsFile`) from a
+    multi-camera YAML (cameras named by serial), a single-camera file (a one-camera rig)
+    or a folder of ``<serial>.yml`` / ``.yaml`` files."""
+    from capture.readers.opencv_yaml import read_intrinsics
+
+    path = Path(path)
+    if path.is_dir():
+        out = {}
+        for serial in serials:
+            files = [path / f"{serial}{ext}" for ext in (".yml", ".yaml")]
+            found = [f for f in files if f.is_file()]
+            if not found:
+                raise CaptureError("intrinsics", f"no {serial}.yml or {serial}.yaml in the "
+                                   "intrinsics folder", serial, path)
+            cams = read_intrinsics(found[0])
+            if serial not in cams and len(cams) != 1:
+                raise CaptureError("intrinsics", f"{found[0].name} holds cameras "
+                                   f"{', '.join(cams)}, not {serial}", serial, found[0])
+            out[serial] = (found[0], cams.get(serial) or next(iter(cams.values())))
+        return out
+    cams = read_intrinsics(path)
+    if len(cams) == 1 and len(serials) == 1:
+        return {serials[0]: (path, next(iter(cams.values())))}
+    missing = [s for s in serials if s not in cams]
+    if missing:
+        raise CaptureError("intrinsics", f"no intrinsics for camera(s) {', '.join(missing)} "
+                           f"(the file names {', '.join(cams)}); give a multi-camera file "
+                           "named by serial or a folder of <serial>.yml files",
+                           missing[0], path)
+    return {s: (path, cams[s]) for s in serials}
+
+
+def calibration_inputs(session: Path, intrinsics: str = "auto") -> list[Path]:
     """Every file ``forcekit calibrate`` reads: ``session.json``, the rig, the board
-    captures (shared and close-up), the empty-room depth and the takes' MKV files."""
+    captures (shared and close-up), the empty-room depth, the takes' MKV files and an
+    ``--intrinsics`` file or folder."""
     from capture.readers import registry
 
     session = Path(session)
@@ -113,6 +153,10 @@ def calibration_inputs(session: Path) -> list[Path]:
             paths.append(tdoc)
             paths += registry.stream_files(session / take["path"], _load(tdoc),
                                            ("camera_recording",))
+    if intrinsics not in INTRINSICS_SOURCES:
+        given = Path(intrinsics)
+        paths += sorted(p for p in given.iterdir() if p.suffix in (".yml", ".yaml")) \
+            if given.is_dir() else [given]
     return list(dict.fromkeys(paths))
 
 
@@ -134,7 +178,8 @@ class CalibrateStage:
         session = Path(cfg.session)
         if not (session / "session.json").is_file():
             raise ConfigError(f"{session}: not a raw session (no session.json)")
-        return [WorkItem("session", calibration_inputs(session), calibration_outputs(cfg))]
+        return [WorkItem("session", calibration_inputs(session, cfg.intrinsics),
+                         calibration_outputs(cfg))]
 
     def process(self, item: WorkItem, cfg: CalibrateConfig) -> None:
         calibrate_session(cfg)
@@ -157,8 +202,11 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
     "plot": path | None, "yaml": [...], "summary": report dict}."""
     t0 = time.perf_counter()
     session = Path(cfg.session)
-    if cfg.intrinsics not in ("auto", "charuco", "factory"):
-        raise ConfigError(f"--intrinsics must be auto, charuco or factory, got {cfg.intrinsics!r}")
+    from_file = {}
+    if cfg.intrinsics not in INTRINSICS_SOURCES:
+        if not Path(cfg.intrinsics).exists():
+            raise ConfigError(f"--intrinsics must be {', '.join(INTRINSICS_SOURCES)} or an "
+                              f"intrinsics file or folder; {cfg.intrinsics!r} is neither")
     doc = _load(session / "session.json")
     rig = _load(session / doc.get("rig", "rig.json"))
     cal = doc.get("calibration")
@@ -171,6 +219,8 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
     out = Path(cfg.out) if cfg.out else session / "calibrated"
     mkvs = _recordings(session, doc)
     cameras = {c["serial"]: c for c in rig["cameras"]}
+    if cfg.intrinsics not in INTRINSICS_SOURCES:
+        from_file = intrinsics_from_files(Path(cfg.intrinsics), list(cameras))
     report: dict = {"session": str(session), "board": cal["board"], "cameras": {}}
     views, intr_shared = {}, {}
     stream_color = {}
@@ -193,7 +243,16 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
         if source == "auto":
             source = "charuco" if cdir is not None and cdir.is_dir() and image_files(cdir) \
                 else "factory"
-        if source == "charuco":
+        if serial in from_file:
+            src_path, f = from_file[serial]
+            width, height = f.size or (factory.width, factory.height)
+            intr = Intrinsics.from_opencv(width, height, f.K, f.dist.ravel())
+            entry["intrinsics"] = {"source": "file", "file": str(src_path), "layout": f.layout,
+                                   "size_from": "file" if f.size else "the rig's colour "
+                                   "stream (the file has no image size)",
+                                   "intrinsics": intr.to_json()}
+            lens = intr.scaled(size[0] / intr.width)
+        elif source == "charuco":
             if cdir is None or not cdir.is_dir():
                 raise CaptureError("intrinsics", "no close-up captures for --intrinsics "
                                    "charuco", serial, cdir)

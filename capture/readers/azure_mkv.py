@@ -99,12 +99,14 @@ class AzureKinectMkv:
                         continue
                     title = s.metadata.get("title", "")
                     if title in TRACKS:
-                        ctx = s.codec_context if s.type == "video" else None
+                        # the recorder's IMU track (codec id S_K4A/IMU) has no decoder in
+                        # FFmpeg: no codec context; its blocks are read as raw packets
+                        ctx = s.codec_context
+                        video = ctx if s.type == "video" else None
                         self.tracks[title] = {
-                            "codec": s.codec_context.name if s.type in ("video", "subtitle")
-                            else s.type,
-                            "width": ctx.width if ctx else None,
-                            "height": ctx.height if ctx else None}
+                            "codec": ctx.name if ctx is not None else "raw packets",
+                            "width": video.width if video else None,
+                            "height": video.height if video else None}
                         track_tags.update({k: v for k, v in s.metadata.items()
                                            if k.startswith("K4A_")})
         except self._av.error.FFmpegError as exc:

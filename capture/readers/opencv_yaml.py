@@ -1,6 +1,24 @@
-"""OpenCV FileStorage camera files of multi-camera rigs: ``intri.yml``
-(``names``, ``K_<cam>``, ``dist_<cam>``) and ``extri.yml`` (``R_<cam>``
-Rodrigues, ``Rot_<cam>``, ``T_<cam>``), as EasyMocap and similar tools use.
+"""OpenCV FileStorage camera files.
+
+Multi-camera rigs: ``intri.yml`` (``names``, ``K_<cam>``, ``dist_<cam>``) and
+``extri.yml`` (``R_<cam>`` Rodrigues, ``Rot_<cam>``, ``T_<cam>``), as EasyMocap and
+similar tools use (:func:`read_cameras`, :func:`write_cameras`).
+
+One camera's intrinsics, in the layouts people have (:func:`read_intrinsics`,
+:data:`LAYOUTS`):
+
+- ``opencv``: OpenCV's calibration sample and tutorial (``camera_matrix``,
+  ``distortion_coefficients``, ``image_width``, ``image_height``);
+- ``ros``: ROS ``camera_calibration`` / ``camera_info`` YAML (``camera_matrix`` and
+  ``distortion_coefficients`` as maps with ``rows``, ``cols``, ``data``,
+  ``image_width``, ``image_height``, ``distortion_model``);
+- ``iai_kinect2``: the ROS iai_kinect2 bridge's ``calib_color.yaml`` /
+  ``calib_ir.yaml`` (``cameraMatrix``, ``distortionCoefficients``, no image size);
+- ``k_dist``: ``K`` and ``dist`` (the Azure Kinect SDK's OpenCV samples and similar;
+  no image size).
+
+A layout without an image size leaves ``size`` None: the user of the file (e.g.
+``forcekit calibrate --intrinsics FILE``) takes the camera's stream size and says so.
 
 Extrinsics map world points into the camera (``x_cam = R x_world + T``,
 metres). Files are written through a temporary file and renamed.
@@ -49,6 +67,87 @@ def _mat(fs, key: str, path: Path, shape: tuple[int, ...] | None = None) -> np.n
     if shape is not None and m.size != int(np.prod(shape)):
         raise SchemaError(path, key, f"a {'x'.join(map(str, shape))} matrix", str(m.shape))
     return m.reshape(shape) if shape is not None else m
+
+
+LAYOUTS = {
+    "opencv": ("camera_matrix", "distortion_coefficients"),
+    "ros": ("camera_matrix", "distortion_coefficients"),
+    "iai_kinect2": ("cameraMatrix", "distortionCoefficients"),
+    "k_dist": ("K", "dist"),
+}
+"""layout -> (camera matrix key, distortion key); ``ros`` stores them as maps of
+``rows`` / ``cols`` / ``data`` rather than ``!!opencv-matrix`` nodes."""
+
+
+@dataclass
+class IntrinsicsFile:
+    """One camera's intrinsics read from a file: K (3, 3), dist (1, N) OpenCV order,
+    size (width, height) in pixels or None when the layout has none, and the layout."""
+
+    K: np.ndarray
+    dist: np.ndarray
+    size: tuple[int, int] | None
+    layout: str
+
+
+def _matrix_node(fs, key: str, path: Path, shape: tuple[int, ...] | None) -> np.ndarray | None:
+    """A matrix stored as ``!!opencv-matrix`` or as a ROS map (rows, cols, data)."""
+    node = fs.getNode(key)
+    if node.empty():
+        return None
+    ros = node.isMap() and node.getNode("dt").empty()      # no !!opencv-matrix type
+    m = None if ros else node.mat()
+    if m is None and node.isMap():
+        data = node.getNode("data")
+        if not data.isSeq():
+            raise SchemaError(path, key, "a matrix (!!opencv-matrix or rows/cols/data)",
+                              "a map without data")
+        m = np.array([data.at(i).real() for i in range(data.size())], np.float64)
+    if m is None:
+        raise SchemaError(path, key, "a matrix (!!opencv-matrix or rows/cols/data)",
+                          "another node")
+    m = np.asarray(m, np.float64)
+    if shape is not None and m.size != int(np.prod(shape)):
+        raise SchemaError(path, key, f"a {'x'.join(map(str, shape))} matrix", str(m.shape))
+    return m.reshape(shape) if shape is not None else m.reshape(1, -1)
+
+
+def read_intrinsics(path: str | Path) -> dict[str, IntrinsicsFile]:
+    """Intrinsics by camera name from an OpenCV YAML file of any layout this module
+    reads: a multi-camera ``intri.yml`` (its names; no image size) or a single-camera
+    file of one of :data:`LAYOUTS` (named after the file's stem)."""
+    cv2 = _cv2()
+    path = Path(path)
+    if not path.is_file():
+        raise SchemaError(path, None, "an OpenCV camera YAML file", "no such file")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise SchemaError(path, None, "an OpenCV FileStorage YAML file",
+                          str(exc).strip().splitlines()[-1]) from exc
+    try:
+        if not fs.getNode("names").empty():
+            return {n: IntrinsicsFile(c.K, c.dist, None, "easymocap")
+                    for n, c in read_cameras(path).items()}
+        for layout, (kkey, dkey) in LAYOUTS.items():
+            K = _matrix_node(fs, kkey, path, (3, 3))
+            if K is None:
+                continue
+            dist = _matrix_node(fs, dkey, path, None)
+            if dist is None:
+                raise SchemaError(path, dkey, "the distortion coefficients beside "
+                                  f"{kkey}", "missing")
+            if layout in ("opencv", "ros"):
+                layout = "ros" if fs.getNode(kkey).getNode("dt").empty() else "opencv"
+            w, h = fs.getNode("image_width"), fs.getNode("image_height")
+            size = (int(w.real()), int(h.real())) if not w.empty() and not h.empty() \
+                else None
+            return {path.stem: IntrinsicsFile(K, dist, size, layout)}
+    finally:
+        fs.release()
+    keys = ", ".join(f"{k} + {d}" for k, d in dict.fromkeys(LAYOUTS.values()))
+    raise SchemaError(path, "names", f"a camera file: names + K_<cam> (EasyMocap) or one of "
+                      f"{keys}", "none of these keys")
 
 
 def read_cameras(intri: str | Path, extri: str | Path | None = None) -> dict[str, CameraYaml]:
@@ -122,10 +221,10 @@ class OpenCvYamlReader(Reader):
 
     def inspect(self, path: Path) -> dict:
         try:
-            cams = read_cameras(path)
+            cams = read_intrinsics(path)
             return {"format": "opencv_intrinsics", "path": str(path), "cameras": {
-                n: {"K": c.K.tolist(), "dist": c.dist.ravel().tolist()}
-                for n, c in cams.items()}}
+                n: {"layout": c.layout, "K": c.K.tolist(), "dist": c.dist.ravel().tolist(),
+                    "size": list(c.size) if c.size else None} for n, c in cams.items()}}
         except SchemaError as exc:
             if exc.key is None or not str(exc.key).startswith("K_"):
                 raise

@@ -8,9 +8,13 @@ One file per device and take, laid out as the Azure Kinect recorder does:
   (``V_MS/VFW/FOURCC``; ``K4A_DEPTH_MODE`` = ``NFOV_UNBINNED``);
 - track ``IR``: raw 16-bit active-IR amplitude, the same codec (``K4A_IR_MODE`` = ``ACTIVE``);
 - track ``IMU``: one block per frame of accelerometer + gyro samples, each
-  :data:`capture.azure_kinect.IMU_SAMPLE` (40 bytes, the Azure Kinect's layout). FFmpeg cannot mux
-  the recorder's ``S_K4A/IMU`` codec id, so the track is declared as a subtitle
-  (``S_TEXT/UTF8``) carrying these binary blocks; readers take the raw packets;
+  :data:`capture.azure_kinect.IMU_SAMPLE` (40 bytes, the Azure Kinect's layout), a
+  subtitle track with the recorder's codec id ``S_K4A/IMU`` (``K4A_IMU_MODE`` = ``ON``).
+  FFmpeg cannot mux that codec id, so the track is muxed as ``S_TEXT/UTF8`` and its
+  CodecID element is then rewritten in place (:func:`set_imu_codec_id`: the shorter id
+  plus a 2-byte EBML Void element, so no size or offset changes). As in a file from
+  Microsoft's recorder, FFmpeg knows no decoder for the track: readers take its raw
+  packets;
 - attachment ``calibration.json`` (:func:`calibration_json`);
 - container tags ``K4A_DEVICE_SERIAL_NUMBER``, ``K4A_WIRED_SYNC_MODE``,
   ``K4A_START_OFFSET_NS``, ``K4A_DEPTH_DELAY_NS``, ``K4A_SUBORDINATE_DELAY_NS``
@@ -45,6 +49,7 @@ from capture.azure_kinect import (
 )
 from capture.sim.cameras import SimCamera
 from core.atomic_io import atomic_path
+from core.errors import SchemaError
 from core.optional import require
 
 TIME_BASE = fractions.Fraction(1, 1_000_000)
@@ -122,14 +127,17 @@ class KinectMkvWriter:
         self._av = av
         self._atomic = atomic_path(self.path)
         tmp = self._atomic.__enter__()
+        self._tmp = tmp
         c = av.open(str(tmp), "w", format="matroska",
                     options={"allow_raw_vfw": "1", "strict": "unofficial",
-                             "fflags": "+bitexact"})
+                             "fflags": "+bitexact", "write_crc32": "0"})
         self.container = c
         c.metadata.update({"K4A_DEVICE_SERIAL_NUMBER": self.cam.serial,
                            "K4A_WIRED_SYNC_MODE": self.sync_mode,
                            "K4A_START_OFFSET_NS": str(self.start_us * 1000),
-                           "K4A_DEPTH_DELAY_NS": "0"})
+                           "K4A_DEPTH_DELAY_NS": "0",
+                           "K4A_IMU_MODE": "ON",
+                           "K4A_CALIBRATION_FILE": "calibration.json"})
         if self.sync_mode == "SUBORDINATE":
             c.metadata["K4A_SUBORDINATE_DELAY_NS"] = "0"
         if self.color_format == "MJPG":
@@ -204,4 +212,27 @@ class KinectMkvWriter:
                         self.container.mux(p)
         finally:
             self.container.close()
+        if exc_type is None:
+            set_imu_codec_id(self._tmp)
         return self._atomic.__exit__(exc_type, exc, tb)
+
+
+MUXED_IMU_CODEC = b"\x86\x8bS_TEXT/UTF8"
+"""The IMU track's CodecID element as FFmpeg muxes it (EBML id 0x86, size 11)."""
+RECORDER_IMU_CODEC = b"\x86\x89S_K4A/IMU" + b"\xec\x80"
+"""The recorder's CodecID (size 9) followed by an empty EBML Void element (id 0xEC,
+size 0): the same 13 bytes, so every parent size and offset stays valid."""
+
+
+def set_imu_codec_id(path: Path) -> None:
+    """Rewrite the IMU track's codec id of a freshly muxed file to ``S_K4A/IMU``, in
+    place (the file is still the writer's temp file)."""
+    data = Path(path).read_bytes()
+    at = data.find(MUXED_IMU_CODEC)
+    count = data.count(MUXED_IMU_CODEC)
+    if count != 1:
+        raise SchemaError(path, "IMU CodecID", "one S_TEXT/UTF8 element to rewrite",
+                          f"{count}")
+    with open(path, "r+b") as fh:
+        fh.seek(at)
+        fh.write(RECORDER_IMU_CODEC)

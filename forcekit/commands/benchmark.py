@@ -10,9 +10,6 @@ from typing import Literal
 from benchmark import registry
 from benchmark.controller import (
     ConstantVelocity,
-    GroundTruthReplay,
-    offline_episode,
-    online_episode,
     run_protocol,
 )
 from benchmark.data import Dataset
@@ -168,15 +165,10 @@ def run_reference(cfg: ReferenceConfig) -> int:
         return 0
     if cfg.data is None:
         raise ConfigError("give --data (a processed dataset) or --inputs (an inputs package)")
-    ds = Dataset(cfg.data)
-    ctl = GroundTruthReplay(ds) if cfg.method == "gt-replay" else ConstantVelocity()
-    if cfg.protocol == "offline":
-        episodes = [offline_episode(s) for s in ds.sequences(cfg.split)]
-    else:
-        episodes = [online_episode(t) for t in online_trials(ds).trials]
-    atomic_save_npz(cfg.out, run_protocol(ctl, episodes, cfg.protocol,
-                                          {"reference": "true", "split": cfg.split}))
-    print(f"wrote {cfg.out}: {ctl.name}, {cfg.protocol}, {len(episodes)} episodes")
+    from benchmark.references import write_reference
+
+    path, n = write_reference(cfg.method, Dataset(cfg.data), cfg.protocol, cfg.out, cfg.split)
+    print(f"wrote {path}: {cfg.method}, {cfg.protocol}, {n} episodes")
     return 0
 
 

@@ -289,14 +289,14 @@ def _force_pipeline(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) ->
     return not res["failures"] and not errors
 
 
-def _baselines(ds, bench: Path, trials, steps: list[tuple[str, str]]) -> list[dict]:
+def _baselines(ds, bench: Path, steps: list[tuple[str, str]]) -> list[dict]:
     """Train FORCE and NSM briefly on the train split, roll them out offline and online,
     score them (small settings: the point is the pipeline, not the numbers)."""
     from baselines.common.checkpoint import save
     from baselines.common.rollout import rollout_arrays
     from baselines.common.trainer import TrainConfig, train
     from baselines.methods import method
-    from benchmark.controller import offline_episode
+    from benchmark.references import episodes
     from benchmark.scoring import score
 
     scores = []
@@ -307,10 +307,9 @@ def _baselines(ds, bench: Path, trials, steps: list[tuple[str, str]]) -> list[di
         print(f"      trained {name} on {bundle.info['samples']} samples in "
               f"{time.perf_counter() - t:.0f} s (loss {bundle.info['loss'][0]:.3f} -> "
               f"{bundle.info['loss'][-1]:.3f})")
-        for protocol, eps in (("offline", [offline_episode(s) for s in ds.sequences("test")]),
-                              ("online", trials)):
+        for protocol in ("offline", "online"):
             sub = atomic_save_npz(bench / f"{name}_{protocol}.npz",
-                                  rollout_arrays(bundle, ds, eps, protocol))
+                                  rollout_arrays(bundle, ds, episodes(ds, protocol), protocol))
             scores.append(score(sub, ds.root))
         steps.append((f"sim: trained {name}", str(ckpt)))
     return scores
@@ -319,32 +318,16 @@ def _baselines(ds, bench: Path, trials, steps: list[tuple[str, str]]) -> list[di
 def _benchmark(data: Path, bench: Path, steps: list[tuple[str, str]], label: str) -> None:
     """Score the two reference methods on the test split and the online trials (and,
     on the simulated data, two briefly trained baselines)."""
-    from benchmark.controller import (
-        ConstantVelocity,
-        GroundTruthReplay,
-        offline_episode,
-        online_episode,
-        run_protocol,
-    )
     from benchmark.data import Dataset
+    from benchmark.references import score_references
     from benchmark.report import write_reports
-    from benchmark.scoring import online_trials, score
 
-    ds = Dataset(data)
     extra = " and two briefly trained baselines" if label == "sim" else ""
     print(f"      benchmark on the {label} test split: two reference methods{extra}, "
           "offline + online")
-    scores = []
-    trials = [online_episode(t) for t in online_trials(ds).trials]
-    for ctl in (GroundTruthReplay(ds), ConstantVelocity()):
-        for protocol, eps in (("offline", [offline_episode(s) for s in ds.sequences("test")]),
-                              ("online", trials)):
-            slug = ctl.name.replace(" ", "-")
-            sub = atomic_save_npz(bench / f"{slug}_{protocol}.npz",
-                                  run_protocol(ctl, eps, protocol))
-            scores.append(score(sub, data))
+    scores = score_references(data, bench)
     if label == "sim":
-        scores += _baselines(ds, bench, trials, steps)
+        scores += _baselines(Dataset(data), bench, steps)
     paths = write_reports(scores, bench)
     for s in scores:
         main = (f"MPJPE {s['mpjpe_cm']:.1f} cm" if s["protocol"] == "offline"

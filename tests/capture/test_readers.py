@@ -297,3 +297,35 @@ def test_mkv_raw_colour_mode_reads_back_exactly(tmp_path):
         np.testing.assert_array_equal(f.color, rgb[k])             # raw: lossless
         np.testing.assert_array_equal(f.depth, depth[k])
     assert mkv.imu().size == 150
+    np.testing.assert_array_equal(mkv.imu(), imu[:150])
+
+
+def test_mkv_imu_track_has_the_recorders_layout(tmp_path):
+    """As in a file from Microsoft's recorder: the IMU track's codec id is S_K4A/IMU,
+    FFmpeg has no decoder for it (no codec context), and the reader still takes every
+    sample from its raw blocks (issue: inspect crashed on real recordings)."""
+    import av
+
+    from capture.sim.cameras import lab_rig
+    from capture.sim.mkv import KinectMkvWriter, imu_samples
+
+    cam = lab_rig(1, scale=0.1, seed=4)[0]
+    rng = np.random.default_rng(1)
+    path = tmp_path / "real_layout.mkv"
+    depth = np.zeros((cam.depth.height, cam.depth.width), np.uint16)
+    imu = imu_samples(cam, 1_000_000, 1_100_000, rng)
+    with KinectMkvWriter(path, cam, 1_000_000, "MASTER", color_format="BGRA") as w:
+        for k in range(2):
+            w.add(1_000_000 + k * 33_333, np.zeros((cam.color.height, cam.color.width, 3),
+                                                    np.uint8), depth, depth,
+                  imu[k * 80:(k + 1) * 80])
+    data = path.read_bytes()
+    assert b"\x86\x89S_K4A/IMU" in data and b"S_TEXT/UTF8" not in data
+    with av.open(str(path)) as c:
+        (s,) = [s for s in c.streams if s.metadata.get("title") == "IMU"]
+        assert s.type == "subtitle" and s.codec_context is None
+    mkv = AzureKinectMkv(path)
+    np.testing.assert_array_equal(mkv.imu(), imu[:160])
+    summary = mkv.summary()
+    assert summary["streams"]["IMU"]["samples"] == 160
+    assert mkv.tags["K4A_IMU_MODE"] == "ON" and mkv.sync_mode == "MASTER"
