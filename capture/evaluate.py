@@ -241,6 +241,10 @@ def evaluate_bodies(session: Path, tracked: Path | None = None,
                 f_err[key][0] += float(np.abs(force - ft)[sel].sum())
                 f_err[key][1] += float(ft[sel].sum())
             row["contact_f1"] = round(float(2 * (c & gc).sum() / max(c.sum() + gc.sum(), 1)), 4)
+            moving = touching & (speed > MOVING_M_S)
+            if ft[moving].sum() > 0:
+                row["force_error_pct"] = round(100 * float(np.abs(force - ft)[moving].sum()
+                                                           / ft[moving].sum()), 3)
         per[tid] = row
     if not per:
         return {}
@@ -257,10 +261,62 @@ def evaluate_bodies(session: Path, tracked: Path | None = None,
     return out
 
 
+PER_TAKE = {"object_translation_error_cm": ("objects", "translation_cm_mean", "max"),
+            "object_rotation_error_deg": ("objects", "rotation_deg_mean", "max"),
+            "body_mpjpe_cm": ("bodies", "fused_mpjpe_cm", "max"),
+            "body_mpjpe_fit_only_cm": ("bodies", "fit_mpjpe_cm", "max"),
+            "body_jitter_m_s2": ("bodies", "fused_jitter_m_s2", "max"),
+            "contact_f1": ("bodies", "contact_f1", "min"),
+            "force_error_pct": ("bodies", "force_error_pct", "max"),
+            "sync_offset_error_ms": ("takes", "offset_error_ms", "max")}
+"""figure -> (section, per-take key, which end is worst) of the per-take figures."""
+
+
+def take_action(take: dict) -> str:
+    """The action class of a simulated take: ``carry (both hands)``, ``carry (one
+    hand)``, ``push`` or ``pull`` (from its scenario, else its motion text)."""
+    sc = take.get("scenario") or {}
+    action = sc.get("action") or next((a for a in ("carry", "push", "pull")
+                                       if a in str(take.get("motion", ""))), "other")
+    if action == "carry":
+        hands = sc.get("hands") or ("both" if "both" in str(take.get("motion")) else "one")
+        return "carry (both hands)" if hands == "both" else "carry (one hand)"
+    return action
+
+
+def breakdown(res: dict, takes: list[dict]) -> dict:
+    """Per take (its action and every per-take figure), per action (the worst take's
+    value of each figure) and the worst take of each figure, from the sections of
+    :func:`evaluate_capture`'s result."""
+    actions = {t["take_id"]: take_action(t) for t in takes}
+    per_take: dict[str, dict] = {tid: {"action": a} for tid, a in actions.items()}
+    for figure, (section, key, _) in PER_TAKE.items():
+        for tid, row in (res.get(section) or {}).items():
+            if tid in per_take and row.get(key) is not None:
+                per_take[tid][figure] = row[key]
+    per_action: dict[str, dict] = {}
+    worst_take: dict[str, dict] = {}
+    for figure, (_, _, end) in PER_TAKE.items():
+        rows = [(tid, r[figure]) for tid, r in per_take.items() if figure in r]
+        if not rows:
+            continue
+        pick = max if end == "max" else min
+        tid, value = pick(rows, key=lambda x: x[1])
+        worst_take[figure] = {"take": tid, "action": actions[tid], "value": value}
+        for action in sorted(set(actions.values())):
+            vals = [v for t, v in rows if actions[t] == action]
+            if vals:
+                per_action.setdefault(action, {"takes": sum(
+                    1 for a in actions.values() if a == action)})[figure] = pick(vals)
+    return {"per_take": per_take, "per_action": per_action, "worst_take": worst_take}
+
+
 def evaluate_capture(session: Path) -> dict:
     """Every evaluation that the session's outputs allow; keys without a result are
     null (sync: until ``forcekit sync`` has run; drift: with takes less than a minute
-    apart)."""
+    apart). Beside the overall figures: ``per_take``, ``per_action`` (the worst take of
+    each action class) and ``worst_take`` (which take, of which action, is worst for
+    each figure), see :func:`breakdown`."""
     out = {k: None for k in KEYS}
     out.update(evaluate_calibration(session))
     if (Path(session) / "synced" / "sync.json").is_file():
@@ -268,4 +324,6 @@ def evaluate_capture(session: Path) -> dict:
     if (Path(session) / "tracked").is_dir():
         out.update(evaluate_objects(session))
         out.update(evaluate_bodies(session))
+    truth = json.loads((Path(session) / "ground_truth" / "truth.json").read_text())
+    out.update(breakdown(out, truth["takes"]))
     return out

@@ -98,6 +98,11 @@ def run_evaluate(cfg: EvaluateCaptureConfig) -> int:
     for k, v in res.items():
         if not isinstance(v, dict):
             print(f"{k:<28} {'not evaluated' if v is None else v}")
+    for action, row in res.get("per_action", {}).items():
+        figures = ", ".join(f"{k} {v}" for k, v in row.items() if k != "takes")
+        print(f"{action} ({row['takes']} take(s), worst take): {figures}")
+    for figure, w in res.get("worst_take", {}).items():
+        print(f"worst {figure:<28} {w['value']} in {w['take']} ({w['action']})")
     return 0
 
 

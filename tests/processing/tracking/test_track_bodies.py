@@ -50,6 +50,14 @@ def test_tracking_meets_its_targets(tracked):
     assert ev["body_mpjpe_cm"] < 3.0
     assert ev["object_translation_error_cm"] < 1.5
     assert ev["object_rotation_error_deg"] < 3.0
+    # per action (the worst take of each) as well as overall
+    assert set(ev["per_action"]) == {"carry (both hands)", "carry (one hand)", "push"}
+    for action, row in ev["per_action"].items():
+        assert row["body_mpjpe_cm"] < 3.0 and row["contact_f1"] > 0.9, action
+        assert row["body_mpjpe_cm"] <= row["body_mpjpe_fit_only_cm"] + 0.5, action
+    worst = ev["worst_take"]["body_mpjpe_cm"]
+    assert worst["value"] == ev["body_mpjpe_cm"]
+    assert ev["per_take"][worst["take"]]["action"] == worst["action"]
     assert ev["contact_f1"] > 0.9
     assert ev["force_error_pct"] < 15.0
     for tid, b in ev["bodies"].items():  # fusion beats fitting alone, take by take
