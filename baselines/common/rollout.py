@@ -173,7 +173,8 @@ class Rollout:
         # its edge, so that one odd frame cannot run the rollout away
         xn = torch.from_numpy(np.clip(self.b.x_stats.norm(x), -INPUT_CLIP, INPUT_CLIP
                                       ).astype(np.float32)).to(self.device)
-        yn = self.family.predict(self.spec, self.b.net, xn, [e.rng for e in eps])
+        rngs = [getattr(e, "rng", None) for e in eps]  # sampling families draw from them
+        yn = self.family.predict(self.spec, self.b.net, xn, rngs)
         return self.b.y_stats.denorm(yn.cpu().numpy()).astype(np.float64)
 
     def _step_outputs(self, x: np.ndarray, act: np.ndarray, eps: list[_Episode], t: int,
