@@ -5,7 +5,10 @@ in millimetres as uint16, 0 for invalid pixels. Artefacts, all seeded:
 
 - noise: Gaussian with sigma = 1.0 mm + 1.5 mm x z^2 (z in metres);
 - invalid pixels at depth edges (a neighbour more than 5 cm nearer or farther)
-  and at grazing angles (incidence cosine below 0.15);
+  and at grazing angles (incidence cosine below 0.15); with ``flying_pixels`` > 0
+  that share of the edge pixels is kept instead, at a depth drawn between the pixel's
+  and its farthest-off neighbour's (the mixed returns a time-of-flight camera reports
+  at silhouettes);
 - random dropout of 0.5 % of pixels; beyond 5.46 m (NFOV range) invalid.
 """
 
@@ -33,6 +36,7 @@ class DepthNoise:
     edge_m: float = 0.05
     grazing_cos: float = 0.15
     dropout: float = 0.005
+    flying_pixels: float = 0.0
 
     def sigma_mm(self, z_m: np.ndarray) -> np.ndarray:
         return self.sigma0_mm + self.sigma2_mm_per_m2 * z_m ** 2
@@ -113,11 +117,18 @@ def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
     cv2 = require("cv2", "rendering depth", "opencv-contrib-python-headless")
     z32 = zz.astype(np.float32)
     kernel = np.ones((3, 3), np.uint8)
-    edge = ((cv2.dilate(z32, kernel, borderType=cv2.BORDER_REPLICATE) - z32 > noise.edge_m)
-            | (z32 - cv2.erode(z32, kernel, borderType=cv2.BORDER_REPLICATE) > noise.edge_m))
+    far = cv2.dilate(z32, kernel, borderType=cv2.BORDER_REPLICATE)
+    near = cv2.erode(z32, kernel, borderType=cv2.BORDER_REPLICATE)
+    edge = (far - z32 > noise.edge_m) | (z32 - near > noise.edge_m)
     valid &= ~edge
     valid &= rng.random(z.shape) >= noise.dropout
     noisy = zz + rng.normal(size=z.shape) * noise.sigma_mm(zz) / 1000.0
+    if noise.flying_pixels > 0:
+        fly = edge & np.isfinite(z) & (rng.random(z.shape) < noise.flying_pixels)
+        other = np.where(far - z32 > z32 - near, far, near).astype(np.float64)
+        mix = rng.random(z.shape)
+        noisy = np.where(fly, zz + mix * (other - zz), noisy)
+        valid |= fly & (other > 0)
     noisy[~valid] = np.nan
     return (_to_mm(noisy), clean) + ((amp,) if ir else ())
 

@@ -25,6 +25,7 @@ Everything is seeded: the same seed and inputs give byte-identical files
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +71,10 @@ class SimConfig:
     calibration_scale : resolution of the ChArUco captures relative to the Azure Kinect
         modes (default full resolution, as a rig records its calibration stills, whatever
         ``scale`` the takes use; the board's markers need it)
+    suit_drop_rate, flying_pixels, heading_drift_deg_per_min : sensor artefacts, each
+        switchable (0: off): dropped suit frames, the share of depth-edge pixels kept as
+        mixed "flying" returns, the suit's magnetic heading drift; every noise model's
+        settings are recorded in ``truth.json`` under ``sensors``
     """
 
     out: Path
@@ -85,6 +90,8 @@ class SimConfig:
     seed: int = 0
     mkv: bool = True
     suit_drop_rate: float = 0.0
+    flying_pixels: float = 0.0
+    heading_drift_deg_per_min: float = 1.0
     scenarios: list[procedural.Scenario] | None = field(default=None)
 
 
@@ -209,7 +216,7 @@ def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
     sample = motion.sample(t_take)
     betas = motion.betas if motion.betas.size else None
     kin = motion.model.kinematics(sample["poses"], betas, sample["trans"])
-    noise = xsens.SuitNoise(drop_rate=cfg.suit_drop_rate)
+    noise = suit_noise(cfg)
     data = xsens.suit_frames(kin.transforms[..., :3, 3], kin.transforms[..., :3, :3],
                              xsens.FPS, noise, rng)
     keep = rng.random(ticks) >= noise.drop_rate
@@ -218,6 +225,17 @@ def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
     return {"frames": ticks, "written_frames": int(keep.sum()),
             "dropped_frames": int((~keep).sum()), "first_time_s": float(t_suit[0]),
             "start_delay_s": delay}
+
+
+def depth_noise(cfg: SimConfig) -> DepthNoise:
+    """The Kinect depth noise of the session's takes."""
+    return DepthNoise(flying_pixels=cfg.flying_pixels)
+
+
+def suit_noise(cfg: SimConfig) -> xsens.SuitNoise:
+    """The suit's IMU and fusion errors."""
+    return xsens.SuitNoise(drop_rate=cfg.suit_drop_rate,
+                           heading_drift_deg_per_min=cfg.heading_drift_deg_per_min)
 
 
 def _friction(motion: Motion) -> dict:
@@ -280,7 +298,7 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                               (obj_v[k], motion.mesh.faces)])  # cast by every camera
             for c in cams:
                 depth, _, ir = render_depth(c.depth, c.world_from_depth, scene, rng,
-                                            DepthNoise(), ir=True)
+                                            depth_noise(cfg), ir=True)
                 base = take / "kinect" / c.serial
                 _png(base / "depth" / f"{k:06d}.png", depth)
                 jpeg = _jpeg(base / "color" / f"{k:06d}.jpg",
@@ -357,6 +375,8 @@ def simulate(cfg: SimConfig) -> Path:
         "board_poses": [p.tolist() for p in poses], "board": charuco.BoardSpec().to_json(),
         "intrinsics_board_poses": {k: [p.tolist() for p in v] for k, v in closeups.items()},
         "takes": truth, "seed": cfg.seed, "world_frame": processed.WORLD_FRAME,
+        "sensors": {"depth_noise": dataclasses.asdict(depth_noise(cfg)),
+                    "suit_noise": dataclasses.asdict(suit_noise(cfg))},
         "suit_clock": {"offset_s": clock.offset_s, "drift_ppm": clock.drift_ppm,
                        "epoch_ms": EPOCH_MS,
                        "model": "t_xsens = offset_s + (1 + drift_ppm 1e-6) t_kinect"}})

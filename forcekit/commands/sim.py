@@ -28,6 +28,10 @@ class SimCommandConfig:
     calibration_poses: int = option(20, "ChArUco board poses")
     mkv: bool = option(True, "also write each camera's take as an Azure-Kinect-style MKV")
     suit_drop_rate: float = option(0.0, "share of Xsens frames dropped (0-1)")
+    flying_pixels: float = option(0.0, "share of depth-edge pixels kept as mixed 'flying' "
+                                  "returns instead of invalid (0-1)")
+    heading_drift_deg_per_min: float = option(1.0, "the suit's magnetic heading drift "
+                                              "(deg/min; 0: none)")
     seed: int = option(0, "seed of everything random (same seed: identical files)")
 
 
@@ -35,7 +39,10 @@ def run(cfg: SimCommandConfig) -> int:
     root = simulate(SimConfig(out=cfg.out, motion=cfg.motion, takes=cfg.takes,
                               seconds=cfg.seconds, scale=cfg.scale, cameras=cfg.cameras,
                               calibration_poses=cfg.calibration_poses, mkv=cfg.mkv,
-                              suit_drop_rate=cfg.suit_drop_rate, seed=cfg.seed))
+                              suit_drop_rate=cfg.suit_drop_rate,
+                              flying_pixels=cfg.flying_pixels,
+                              heading_drift_deg_per_min=cfg.heading_drift_deg_per_min,
+                              seed=cfg.seed))
     kind, errors = schemas.validate_path(root)
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     for t in truth["takes"]:

@@ -77,3 +77,35 @@ def test_depth_pixels_are_the_distance_to_the_known_floor():
     again, _ = render_depth(cam.depth, cam.world_from_depth, [(floor_v, floor_f)],
                             np.random.default_rng(0), noise)
     np.testing.assert_array_equal(depth, again)  # seeded
+
+
+def test_flying_pixels_lie_between_the_silhouette_and_the_background():
+    """With flying pixels off, depth edges are invalid; on, that share of edge pixels
+    reports a depth between the box's front and the floor behind it."""
+    import trimesh
+
+    cam = lab_rig(1, scale=0.5, seed=2)[0]
+    floor_v = np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]])
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])
+    box = trimesh.creation.box(extents=(0.8, 0.8, 0.8))
+    scene = [(floor_v, floor_f), (box.vertices + [0, 0.4, 0], box.faces)]
+    off, clean = render_depth(cam.depth, cam.world_from_depth, scene,
+                              np.random.default_rng(0), DepthNoise())
+    on, _ = render_depth(cam.depth, cam.world_from_depth, scene, np.random.default_rng(0),
+                         DepthNoise(flying_pixels=0.5))
+    import cv2
+
+    z = np.where(np.isfinite(clean), clean, 0).astype(np.float32)
+    k = np.ones((3, 3), np.uint8)
+    far, near = cv2.dilate(z, k), cv2.erode(z, k)
+    edge = ((far - z > 0.05) | (z - near > 0.05)) & np.isfinite(clean) & (near > 0)
+    assert edge.sum() > 50                                   # the box's silhouette
+    assert not (off[edge] > 0).any()                          # off: edges are invalid
+    kept = edge & (on > 0)
+    assert 0.35 < kept.sum() / edge.sum() < 0.65             # about half kept
+    between = (on[kept] / 1000 >= near[kept] - 0.01) & (on[kept] / 1000 <= far[kept] + 0.01)
+    assert between.all()
+    mixed = (on[kept] / 1000 > near[kept] + 0.02) & (on[kept] / 1000 < far[kept] - 0.02)
+    assert mixed.mean() > 0.5                                 # not just one surface or other
+    anywhere = (far - z > 0.05) | (z - near > 0.05)
+    np.testing.assert_array_equal(on[~anywhere], off[~anywhere])  # the rest is untouched

@@ -73,6 +73,10 @@ def test_mvnx_parses_and_its_counts_match_its_header(processed, tmp_path):
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     clock = truth["suit_clock"]
     assert abs(clock["offset_s"]) <= 5 and abs(clock["drift_ppm"]) <= 50
+    sensors = truth["sensors"]                   # every noise model's settings, recorded
+    assert sensors["depth_noise"]["flying_pixels"] == 0.0
+    assert sensors["depth_noise"]["sigma2_mm_per_m2"] > 0
+    assert sensors["suit_noise"]["heading_drift_deg_per_min"] == 1.0
     assert times[0] == 0  # ms since the recording started
     delay = truth["takes"][0]["suit"]["start_delay_s"]          # the suit starts apart
     assert abs(delay) <= 1.5
