@@ -36,6 +36,7 @@ from capture.sim import charuco, mkv, procedural, xsens
 from capture.sim.cameras import SimCamera, lab_rig, rig_document
 from capture.sim.depth import DepthNoise, Scene, render_color, render_depth
 from capture.sim.motion import Motion, replay
+from capture.sim.person import Person, make_person
 from capture.sim.xsens import SuitClock
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json, atomic_write_text
 from core.body.loaders import load_body_model
@@ -75,6 +76,10 @@ class SimConfig:
         switchable (0: off): dropped suit frames, the share of depth-edge pixels kept as
         mixed "flying" returns, the suit's magnetic heading drift; every noise model's
         settings are recorded in ``truth.json`` under ``sensors``
+    body : ``model`` (render the stand-in the fitter fits) or ``mismatch`` (a person with
+        other proportions, clothing, shoes and closed hands: :mod:`capture.sim.person`;
+        replayed motion keeps its proportions, whose contacts were measured on it); what
+        was drawn is recorded per take in ``truth.json`` under ``body``
     """
 
     out: Path
@@ -92,6 +97,7 @@ class SimConfig:
     suit_drop_rate: float = 0.0
     flying_pixels: float = 0.0
     heading_drift_deg_per_min: float = 1.0
+    body: str = "model"
     scenarios: list[procedural.Scenario] | None = field(default=None)
 
 
@@ -166,13 +172,24 @@ def _ply(path: Path, mesh: ObjectMesh) -> None:
     atomic_write_bytes(path, data)
 
 
-def _motion(source, index: int, cfg: SimConfig, rng: np.random.Generator) -> Motion:
+BODIES = ("model", "mismatch")
+
+
+def _motion(source, index: int, cfg: SimConfig, rng: np.random.Generator
+            ) -> tuple[Motion, Person | None]:
+    """The take's motion and, with ``body: mismatch``, the person the cameras see."""
+    if cfg.body not in BODIES:
+        raise ConfigError(f"--body {cfg.body!r}: expected one of {', '.join(BODIES)}")
+    mismatch = cfg.body == "mismatch"
     if isinstance(source, procedural.Scenario):
-        m = procedural.generate(source, cfg.seconds, load_body_model("standin"), rng)
+        base = load_body_model("standin")
+        person = make_person(base, rng) if mismatch else None
+        m = procedural.generate(source, cfg.seconds, person.model if person else base, rng)
         m.meta["obj_id"] = f"{m.meta['obj_id']}_{index:03d}"
         m.mesh.name = m.meta["obj_id"]
-        return m
-    return replay(Path(source), cfg.seconds)
+        return m, person
+    m = replay(Path(source), cfg.seconds)
+    return m, (make_person(m.model, rng, proportion=0.0) if mismatch else None)
 
 
 def _object_row(motion: Motion, index: int) -> dict:
@@ -194,14 +211,18 @@ def _object_row(motion: Motion, index: int) -> dict:
     return row
 
 
-def _posed(motion: Motion, frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Body vertices (N, V, 3), body joints (N, 22, 3) and object vertices (N, O, 3),
-    metres, world, of sampled frames."""
+def _posed(motion: Motion, frames: dict, person: Person | None = None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body surface (N, V, 3) the cameras see, body joints (N, 22, 3) and object
+    vertices (N, O, 3), metres, world, of sampled frames; with a ``person``, its clothed
+    surface over the motion's skeleton."""
     betas = motion.betas if motion.betas.size else None
     out = motion.model.forward(frames["poses"], betas, frames["trans"])
+    surface = out.vertices if person is None else person.surface(frames["poses"], betas,
+                                                                 frames["trans"])
     rot = axis_angle_to_matrix(frames["obj_rot"])
     obj = np.einsum("nij,vj->nvi", rot, motion.mesh.vertices) + frames["obj_trans"][:, None]
-    return out.vertices, out.body_joints, obj
+    return surface, out.body_joints, obj
 
 
 def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
@@ -276,12 +297,12 @@ def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
 
 def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                cfg: SimConfig, rng: np.random.Generator, start_us: int,
-               clock: SuitClock) -> dict:
+               clock: SuitClock, person: Person | None = None) -> dict:
     frames = min(int(round(cfg.seconds * FPS)), int(np.floor(motion.duration_s * FPS)) + 1)
     t_take = np.arange(frames) / FPS
     stamps = start_us + np.rint(t_take * 1e6).astype(np.int64)
     sample = motion.sample(t_take)
-    body_v, joints, obj_v = _posed(motion, sample)
+    body_v, joints, obj_v = _posed(motion, sample, person)
     take = root / "takes" / take_id
     writers = {}
     imu = {}
@@ -338,6 +359,7 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
             "start_us": start_us, "outcome": str(motion.meta["outcome"]),
             "object_id": str(motion.meta["obj_id"]),
             "ground_truth": gt.relative_to(root).as_posix(), "suit": suit,
+            "body": person.settings if person else {"body": "model"},
             **{k: v for k, v in motion.extra.items()}}
 
 
@@ -355,14 +377,15 @@ def simulate(cfg: SimConfig) -> Path:
     takes, truth, objects = [], [], {}
     for i, src in enumerate(sources):
         tid = f"take_{i:03d}"
-        motion = _motion(src, i, cfg, rng)
+        motion, person = _motion(src, i, cfg, rng)
         obj_id = str(motion.meta["obj_id"])
         if obj_id not in objects:
             objects[obj_id] = _object_row(motion, len(objects))
             for folder in ("objects", "ground_truth/objects"):
                 _ply(root / folder / f"{obj_id}.ply", motion.mesh)
         truth.append(write_take(root, tid, cams, motion, cfg, rng,
-                                start_us=1_000_000 + i * TAKE_SPACING_US, clock=clock))
+                                start_us=1_000_000 + i * TAKE_SPACING_US, clock=clock,
+                                person=person))
         takes.append({"take_id": tid, "path": f"takes/{tid}"})
     table = {"schema_version": "forcekit.objects/1",
              "description": "Object templates of the simulated session: centred meshes "

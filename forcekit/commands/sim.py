@@ -32,6 +32,9 @@ class SimCommandConfig:
                                   "returns instead of invalid (0-1)")
     heading_drift_deg_per_min: float = option(1.0, "the suit's magnetic heading drift "
                                               "(deg/min; 0: none)")
+    body: str = option("model", "the person the cameras see: 'model' (the stand-in the "
+                       "fitter fits) or 'mismatch' (other proportions, clothing, shoes, closed "
+                       "hands: what tracking evaluation should use)")
     seed: int = option(0, "seed of everything random (same seed: identical files)")
 
 
@@ -42,7 +45,7 @@ def run(cfg: SimCommandConfig) -> int:
                               suit_drop_rate=cfg.suit_drop_rate,
                               flying_pixels=cfg.flying_pixels,
                               heading_drift_deg_per_min=cfg.heading_drift_deg_per_min,
-                              seed=cfg.seed))
+                              body=cfg.body, seed=cfg.seed))
     kind, errors = schemas.validate_path(root)
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     for t in truth["takes"]:
