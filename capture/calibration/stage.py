@@ -178,6 +178,9 @@ class CalibrateStage:
         session = Path(cfg.session)
         if not (session / "session.json").is_file():
             raise ConfigError(f"{session}: not a raw session (no session.json)")
+        if cfg.intrinsics not in INTRINSICS_SOURCES and not Path(cfg.intrinsics).exists():
+            raise ConfigError(f"--intrinsics must be {', '.join(INTRINSICS_SOURCES)} or an "
+                              f"intrinsics file or folder; {cfg.intrinsics!r} is neither")
         return [WorkItem("session", calibration_inputs(session, cfg.intrinsics),
                          calibration_outputs(cfg))]
 

@@ -28,7 +28,8 @@ from schemas.processed import ProcessedSequence
 def tracked(calibrated_session):
     res = process_session(calibrated_session)      # calibrated already: that step skips
     assert res["calibrate"]["run"].skipped == ["session"]
-    assert res["sync"]["run"].ran == ["session"]
+    sync = res["sync"]["run"]                      # synced already when test_sync ran first
+    assert sync.ran + sync.skipped == ["session"]
     return calibrated_session, res["track"]
 
 
