@@ -60,6 +60,11 @@ class CalibrateConfig:
     max_view_rms_px: float = option(2.0, "reject a board view whose PnP reprojection error "
                                     "exceeds this (px)")
     floor_threshold_m: float = option(0.01, "RANSAC inlier distance of the floor plane (m)")
+    depth_sigma0_mm: float = option(1.0, "depth noise at the camera (mm): the floor refit "
+                                    "weighs each point by 1 / sigma^2")
+    depth_sigma2_mm_per_m2: float = option(1.5, "depth noise growth with the squared "
+                                           "distance (mm / m^2; Kinect-style sensors: about "
+                                           "1.5, sigma 4 cm at 5 m)")
     plot: bool = option(True, "write rig.png")
     run: RunOptions = run_options(progress=False)
 
@@ -172,7 +177,8 @@ class CalibrateStage:
     the calibrated rig, report, OpenCV YAML and picture."""
 
     name = "calibrate"
-    version = "1"
+    version = "2"
+    """2: the floor (world frame) by a noise-weighted, re-selected refit"""
 
     def plan(self, cfg: CalibrateConfig) -> list[WorkItem]:
         session = Path(cfg.session)
@@ -295,7 +301,7 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
         if s in depth_to_color:
             depth_to_color[s] = mkv.depth_to_color()
     cv2 = require("cv2", "calibration", "opencv-contrib-python-headless")
-    pts = []
+    pts, sigmas = [], []
     bg_root = session / doc["background"] if doc.get("background") else None
     for s, cam in cameras.items():
         frames = sorted((bg_root / s / "depth").glob("*.png")) if bg_root else []
@@ -306,8 +312,10 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
         p = floor.depth_points(depth, Intrinsics.from_json(cam["depth"]))
         m = res.ref_from_cam[s] @ depth_to_color[s]
         pts.append(p @ m[:3, :3].T + m[:3, 3])
+        sigmas.append((cfg.depth_sigma0_mm + cfg.depth_sigma2_mm_per_m2 * p[:, 2] ** 2) / 1000)
     centres = np.stack([res.ref_from_cam[s][:3, 3] for s in cameras])
-    normal, d, inliers = floor.fit_floor(np.concatenate(pts), centres, cfg.floor_threshold_m)
+    normal, d, inliers = floor.fit_floor(np.concatenate(pts), centres, cfg.floor_threshold_m,
+                                         sigma_m=np.concatenate(sigmas))
     first = next(iter(cameras))
     world_from_ref = floor.world_from_reference(normal, d, centres, res.ref_from_cam[first][:3, 3])
     report["floor"] = {"normal_in_reference": normal.tolist(), "offset_m": d,
