@@ -37,7 +37,7 @@ import numpy as np
 from capture.readers import registry
 from capture.readers.image_sequence import take_streams
 from capture.readers.mvnx import WORLD_FROM_MVN
-from core.atomic_io import atomic_save_npz, atomic_write_json
+from core.atomic_io import atomic_save_npz, atomic_write_json, read_json
 from core.config import RunOptions, option, run_options
 from core.errors import CaptureError, ConfigError
 from core.stage import WorkItem
@@ -198,21 +198,14 @@ def _resample(rec, s: np.ndarray) -> dict[str, np.ndarray]:
 def _sync_takes(session: Path) -> list[tuple[str, Path, dict]]:
     """(take id, take folder, take.json) of every take that has a suit stream (a
     reader of role ``suit``: MVNX)."""
-    doc = _read_json(session / "session.json")
+    doc = read_json(session / "session.json")
     takes = []
     for take in doc.get("takes", []):
         tdir = session / take["path"]
-        tdoc = _read_json(tdir / "take.json")
+        tdoc = read_json(tdir / "take.json")
         if registry.streams_with_role(tdoc, "suit", tdir / "take.json"):
             takes.append((take["take_id"], tdir, tdoc))
     return takes
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read ({exc})") from exc
 
 
 def sync_paths(cfg: SyncConfig) -> tuple[list[Path], list[Path]]:
@@ -221,7 +214,7 @@ def sync_paths(cfg: SyncConfig) -> tuple[list[Path], list[Path]]:
     timestamps and depth frames; outputs ``sync.json`` and each such take's
     ``<take>/suit_on_kinect.npz``."""
     session = Path(cfg.session)
-    doc = _read_json(session / "session.json")
+    doc = read_json(session / "session.json")
     rig = Path(cfg.rig) if cfg.rig else session / "calibrated" / "rig.json"
     out = Path(cfg.out) if cfg.out else session / "synced"
     background = session / doc.get("background", "background")

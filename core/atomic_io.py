@@ -77,6 +77,16 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
+def read_json(path: str | Path) -> Any:
+    """A JSON document; an unreadable or malformed file is a ConfigError naming it."""
+    from core.errors import ConfigError
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read ({exc})") from exc
+
+
 def atomic_write_json(path: str | Path, obj: Any, indent: int = 2) -> Path:
     """Write ``obj`` as JSON (sorted keys, trailing newline) atomically."""
     return atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")

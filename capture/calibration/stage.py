@@ -36,7 +36,7 @@ from capture.calibration import floor
 from capture.calibration.board import Board
 from capture.calibration.intrinsics import calibrate, detect_views, image_files
 from capture.camera_model import Intrinsics, pose_from_json, pose_to_json
-from core.atomic_io import atomic_write_json
+from core.atomic_io import atomic_write_json, read_json
 from core.config import RunOptions, option, run_options
 from core.errors import CaptureError, ConfigError
 from core.optional import require
@@ -69,13 +69,6 @@ class CalibrateConfig:
     run: RunOptions = run_options(progress=False)
 
 
-def _load(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read ({exc})") from exc
-
-
 def _recordings(session: Path, doc: dict) -> dict:
     """serial -> the opened device recording (a stream whose reader has the
     ``camera_recording`` role: Azure Kinect MKV) of that device in the first take that
@@ -87,7 +80,7 @@ def _recordings(session: Path, doc: dict) -> dict:
         if not tdoc.is_file():
             continue
         found = {s["serial"]: (s, r) for s, r in registry.streams_with_role(
-            _load(tdoc), "camera_recording", tdoc) if "serial" in s}
+            read_json(tdoc), "camera_recording", tdoc) if "serial" in s}
         if found:
             return {serial: r.open_stream(session / take["path"], s)
                     for serial, (s, r) in found.items()}
@@ -102,6 +95,13 @@ def _files(folder: Path | None, pattern: str = "*") -> list[Path]:
 
 
 INTRINSICS_SOURCES = ("auto", "charuco", "factory")
+
+
+def check_intrinsics_source(value: str) -> None:
+    """``--intrinsics`` is one of :data:`INTRINSICS_SOURCES` or an existing path."""
+    if value not in INTRINSICS_SOURCES and not Path(value).exists():
+        raise ConfigError(f"--intrinsics must be {', '.join(INTRINSICS_SOURCES)} or an "
+                          f"intrinsics file or folder; {value!r} is neither")
 
 
 def intrinsics_from_files(path: Path, serials: list[str]) -> dict[str, tuple[Path, object]]:
@@ -144,7 +144,7 @@ def calibration_inputs(session: Path, intrinsics: str = "auto") -> list[Path]:
     from capture.readers import registry
 
     session = Path(session)
-    doc = _load(session / "session.json")
+    doc = read_json(session / "session.json")
     paths = [session / "session.json", session / doc.get("rig", "rig.json")]
     cal = doc.get("calibration") or {}
     for key in ("path", "intrinsics"):
@@ -156,7 +156,7 @@ def calibration_inputs(session: Path, intrinsics: str = "auto") -> list[Path]:
         tdoc = session / take["path"] / "take.json"
         if tdoc.is_file():
             paths.append(tdoc)
-            paths += registry.stream_files(session / take["path"], _load(tdoc),
+            paths += registry.stream_files(session / take["path"], read_json(tdoc),
                                            ("camera_recording",))
     if intrinsics not in INTRINSICS_SOURCES:
         given = Path(intrinsics)
@@ -184,9 +184,7 @@ class CalibrateStage:
         session = Path(cfg.session)
         if not (session / "session.json").is_file():
             raise ConfigError(f"{session}: not a raw session (no session.json)")
-        if cfg.intrinsics not in INTRINSICS_SOURCES and not Path(cfg.intrinsics).exists():
-            raise ConfigError(f"--intrinsics must be {', '.join(INTRINSICS_SOURCES)} or an "
-                              f"intrinsics file or folder; {cfg.intrinsics!r} is neither")
+        check_intrinsics_source(cfg.intrinsics)
         return [WorkItem("session", calibration_inputs(session, cfg.intrinsics),
                          calibration_outputs(cfg))]
 
@@ -212,12 +210,9 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
     t0 = time.perf_counter()
     session = Path(cfg.session)
     from_file = {}
-    if cfg.intrinsics not in INTRINSICS_SOURCES:
-        if not Path(cfg.intrinsics).exists():
-            raise ConfigError(f"--intrinsics must be {', '.join(INTRINSICS_SOURCES)} or an "
-                              f"intrinsics file or folder; {cfg.intrinsics!r} is neither")
-    doc = _load(session / "session.json")
-    rig = _load(session / doc.get("rig", "rig.json"))
+    check_intrinsics_source(cfg.intrinsics)
+    doc = read_json(session / "session.json")
+    rig = read_json(session / doc.get("rig", "rig.json"))
     cal = doc.get("calibration")
     if not cal or "board" not in cal:
         raise ConfigError(f"{session / 'session.json'}: no calibration captures (calibration."
