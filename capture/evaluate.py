@@ -124,59 +124,134 @@ def calibrated_to_truth(session: Path) -> np.ndarray:
     return align_yaw(centres(rig), centres(truth))
 
 
-def _symmetries(mesh_path: Path, tol_m: float = 0.003) -> list[np.ndarray]:
-    """Rotations by multiples of 90 degrees about the object axes that map the mesh
-    onto itself (its vertices land on its surface)."""
+NEAR_SYMMETRY_RMS_M = 0.01
+"""A turn of the object that maps its surface onto itself (after the best shift) within
+this RMS is one the depth cannot tell apart: Kinect depth noise at 3 m is about 1.5 cm
+(the simulator's 1 mm + 1.5 mm/m^2), so a suitcase turned end over end, whose wheels
+and handle differ by a few millimetres of surface, looks the same. Object errors are
+taken modulo these near-symmetries (as BOP's visible-surface discrepancy is), and the
+strict figures (exact symmetries only) are reported beside them."""
+
+
+def object_symmetries(mesh_path: Path, tol_m: float = NEAR_SYMMETRY_RMS_M,
+                      samples: int = 2000) -> list[dict]:
+    """The turns by multiples of 90 degrees, about the object axes and about the principal
+    axes of its surface, that map the mesh onto itself: per turn, ``transform`` (4, 4)
+    object_from_object (the rotation and the shift that best aligns the turned surface
+    with the original), ``rms_m`` (the surface distance left), ``exact`` (every surface
+    sample within 3 mm of the surface after the turn about the object frame's origin).
+    The identity comes first."""
+    import trimesh
+
     from core.mesh import ObjectMesh
     from core.rotations import axis_angle_to_matrix
 
     mesh = ObjectMesh.load(mesh_path)
-    out = []
-    for axis in np.eye(3):
-        for k in range(4):
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    pts = trimesh.sample.sample_surface(tm, samples, seed=0)[0]
+    centre = pts.mean(axis=0)
+    # the turns about the object axes and about the surface's principal axes (a scan
+    # need not be aligned with its own symmetry axes), through the surface's centre
+    axes = list(np.eye(3)) + list(np.linalg.eigh(np.cov((pts - centre).T))[1].T)
+    out: list[dict] = [{"transform": np.eye(4), "rms_m": 0.0, "exact": True,
+                        "turn": "identity"}]
+    for n, axis in enumerate(axes):
+        for k in (1, 2, 3):
             r = axis_angle_to_matrix(axis * k * np.pi / 2)
-            if mesh.closest(mesh.vertices @ r.T)[0].max() < tol_m and \
-                    not any(np.allclose(r, q) for q in out):
-                out.append(r)
+            if any(np.allclose(r, q["transform"][:3, :3], atol=0.1) for q in out):
+                continue
+            shift = np.zeros(3)  # about the object frame's origin (its box centre)
+            exact = bool(mesh.closest(pts @ r.T)[0].max() < 0.003)
+            if not exact:
+                shift = centre - r @ centre  # about the surface's centre  # ICP of the turned surface onto itself, staying near the turn
+                t0 = np.eye(4)
+                t0[:3, :3], t0[:3, 3] = r, shift
+                fix = trimesh.registration.icp(pts @ r.T + shift, tm, max_iterations=30,
+                                               reflection=False, scale=False)[0]
+                t1 = fix @ t0
+                if np.degrees(np.arccos(np.clip((np.trace(t1[:3, :3] @ r.T) - 1) / 2, -1,
+                                                1))) < 15:
+                    r, shift = t1[:3, :3], t1[:3, 3]
+            rms = float(np.sqrt(np.mean(mesh.closest(pts @ r.T + shift)[0] ** 2)))
+            if exact or rms < tol_m:
+                t = np.eye(4)
+                t[:3, :3] = r
+                t[:3, 3] = shift
+                name = f"{'xyz'[n]} axis" if n < 3 else \
+                    f"principal axis ({', '.join(f'{c:.2f}' for c in axis)})"
+                out.append({"transform": t, "rms_m": 0.0 if exact else rms, "exact": exact,
+                            "turn": f"{90 * k} deg about the {name}"})
     return out
+
+
+def _pose_errors(poses: np.ndarray, truth: np.ndarray, syms: list[dict]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame (translation cm, rotation deg) of ``poses`` against ``truth`` (T, 4, 4)
+    world_from_object, the smallest over ``syms`` (truth turned by each)."""
+    terr = np.full(len(poses), np.inf)
+    rerr = np.full(len(poses), np.inf)
+    for s in syms:
+        turned = truth @ s["transform"]
+        rel = np.einsum("tij,tkj->tik", poses[:, :3, :3], turned[:, :3, :3])
+        ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        dist = 100 * np.linalg.norm(poses[:, :3, 3] - turned[:, :3, 3], axis=1)
+        better = ang < rerr
+        rerr[better], terr[better] = ang[better], dist[better]
+    return terr, rerr
 
 
 def evaluate_objects(session: Path, tracked: Path | None = None) -> dict:
     """Object pose errors of ``tracked/<take>/object_track.npz`` against the ground
-    truth, over the valid frames: translation (cm) and rotation (degrees, the smallest
-    over the object's symmetries), mean and worst per take; the keys take the worst
-    take's mean."""
+    truth, over the valid frames: translation (cm) and rotation (degrees), each modulo
+    the object's near-symmetries (:data:`NEAR_SYMMETRY_RMS_M`), mean and worst per
+    take, with the strict figures (exact symmetries only) and the near-symmetries
+    used; the keys take the worst take's mean."""
     from core.rotations import axis_angle_to_matrix
 
     session = Path(session)
     tracked = Path(tracked) if tracked else session / "tracked"
     truth = json.loads((session / "ground_truth" / "truth.json").read_text())
     align = calibrated_to_truth(session)
-    per = {}
+    per, sym_cache = {}, {}
     for take in truth["takes"]:
         path = tracked / take["take_id"] / "object_track.npz"
         if not path.is_file():
             continue
         z = np.load(path)
         with np.load(session / take["ground_truth"]) as gt:
-            r_t = axis_angle_to_matrix(gt["obj_rot"].astype(np.float64))
-            t_t = gt["obj_trans"].astype(np.float64)
+            gt_pose = np.tile(np.eye(4), (len(gt["obj_trans"]), 1, 1))
+            gt_pose[:, :3, :3] = axis_angle_to_matrix(gt["obj_rot"].astype(np.float64))
+            gt_pose[:, :3, 3] = gt["obj_trans"].astype(np.float64)
         v = z["valid"]
         poses = np.einsum("ij,tjk->tik", align, z["world_from_object"][v])
-        sym = _symmetries(session / "ground_truth" / "objects" / f"{take['object_id']}.ply")
-        terr = 100 * np.linalg.norm(poses[:, :3, 3] - t_t[v], axis=1)
-        rerr = np.array([min(np.degrees(np.arccos(np.clip((np.trace(p[:3, :3] @ s @ r.T) - 1) / 2,
-                                                            -1, 1))) for s in sym)
-                         for p, r in zip(poses, r_t[v], strict=True)])
-        per[take["take_id"]] = {"valid_frames_pct": round(100 * float(v.mean()), 2),
-                                "translation_cm_mean": round(float(terr.mean()), 4),
-                                "translation_cm_max": round(float(terr.max()), 4),
-                                "rotation_deg_mean": round(float(rerr.mean()), 4),
-                                "rotation_deg_max": round(float(rerr.max()), 4)}
+        oid = take["object_id"]
+        if oid not in sym_cache:
+            sym_cache[oid] = object_symmetries(session / "ground_truth" / "objects" /
+                                               f"{oid}.ply")
+        syms = sym_cache[oid]
+        terr, rerr = _pose_errors(poses, gt_pose[v], syms)
+        st, sr = _pose_errors(poses, gt_pose[v], [s for s in syms if s["exact"]])
+        row = {"valid_frames_pct": round(100 * float(v.mean()), 2)}
+        for name, err in (("translation_cm", terr), ("rotation_deg", rerr),
+                          ("translation_cm_strict", st), ("rotation_deg_strict", sr)):
+            row[f"{name}_mean" if not name.endswith("strict") else
+                name.replace("_strict", "_mean_strict")] = round(float(err.mean()), 4) \
+                if len(err) else None
+            if not name.endswith("strict"):
+                row[f"{name}_max"] = round(float(err.max()), 4) if len(err) else None
+        row["near_symmetries"] = [
+            f"{s['turn']} (shift {100 * np.linalg.norm(s['transform'][:3, 3]):.1f} cm, "
+            f"surface RMS {1000 * s['rms_m']:.1f} mm)" for s in syms if not s["exact"]]
+        per[take["take_id"]] = row
     if not per:
         return {}
-    return {"object_translation_error_cm": max(p["translation_cm_mean"] for p in per.values()),
-            "object_rotation_error_deg": max(p["rotation_deg_mean"] for p in per.values()),
+    worst = [p for p in per.values() if p["translation_cm_mean"] is not None]
+    if not worst:
+        return {"objects": per}
+    return {"object_translation_error_cm": max(p["translation_cm_mean"] for p in worst),
+            "object_rotation_error_deg": max(p["rotation_deg_mean"] for p in worst),
+            "object_rotation_error_deg_strict": max(p["rotation_deg_mean_strict"]
+                                                    for p in worst),
             "objects": per}
 
 
@@ -274,12 +349,14 @@ PER_TAKE = {"object_translation_error_cm": ("objects", "translation_cm_mean", "m
 
 def take_action(take: dict) -> str:
     """The action class of a simulated take: ``carry (both hands)``, ``carry (one
-    hand)``, ``push`` or ``pull`` (from its scenario, else its motion text)."""
+    hand)``, ``push`` or ``pull`` (from its scenario, else the ``action`` / ``hands`` a
+    replayed sequence records, else its motion text)."""
     sc = take.get("scenario") or {}
-    action = sc.get("action") or next((a for a in ("carry", "push", "pull")
-                                       if a in str(take.get("motion", ""))), "other")
+    action = sc.get("action") or take.get("action") or next(
+        (a for a in ("carry", "push", "pull") if a in str(take.get("motion", ""))), "other")
     if action == "carry":
-        hands = sc.get("hands") or ("both" if "both" in str(take.get("motion")) else "one")
+        hands = sc.get("hands") or take.get("hands") or \
+            ("both" if "both" in str(take.get("motion")) else "one")
         return "carry (both hands)" if hands == "both" else "carry (one hand)"
     return action
 

@@ -20,6 +20,7 @@ from core.body.loaders import load_body_model_by_id
 from core.errors import SchemaError
 from core.mesh import ObjectMesh
 from core.rotations import axis_angle_to_quat, quat_to_axis_angle
+from schemas.processed import ACTION_NAMES
 
 LINEAR = ("trans", "joints", "obj_trans", "human_force", "resistance")
 ROTATIONS = ("poses", "obj_rot")
@@ -120,4 +121,17 @@ def replay(source: Path, seconds: float) -> Motion:
     meta = {k: seq[k].item() if seq[k].ndim == 0 else seq[k] for k in SCALARS}
     return Motion(fps, model, mesh, betas, arrays, meta, f"replay of {source.name}",
                   {"source_file": source.name, "world_shift_m": shift.tolist(),
-                   "source_frames": n})
+                   "source_frames": n, **_interaction(seq)})
+
+
+def _interaction(seq: dict) -> dict:
+    """What a replayed sequence shows, for per-action evaluation: ``action`` (the most
+    labelled of carry / push / pull over the whole sequence) and ``hands`` (``both`` or
+    ``one``, from its ``hand_mode``)."""
+    out = {}
+    actions = np.asarray(seq.get("actions", np.zeros((0, 5))))
+    if actions.ndim == 2 and actions.shape[1] == len(ACTION_NAMES) and len(actions):
+        out["action"] = ACTION_NAMES[2 + int(np.argmax(actions[:, 2:].sum(axis=0)))]
+    if "hand_mode" in seq:
+        out["hands"] = "both" if str(seq["hand_mode"]) == "both" else "one"
+    return out

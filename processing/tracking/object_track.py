@@ -4,21 +4,32 @@
   - from annotated keypoints when given (three or more template points and
     where they lie in the world in the first frame): their rigid fit (Kabsch),
     refined by ICP;
-  - for an object resting upright on the floor (how takes begin): the fused
-    foreground is clustered (DBSCAN); every cluster no taller and no wider than
-    the object gets twelve yaw hypotheses (its horizontal principal axis turned
-    in steps of 30 degrees) at the floor, each refined by ICP; the one with the
-    most scene points on the template wins;
+  - for an object at rest (how takes begin: on the floor, on a table, standing
+    or lying on any face): the fused foreground is clustered (DBSCAN); every
+    cluster no larger than the object gets hypotheses for each face it may rest
+    on (the object axes at least as long as the cluster is tall, both ways up)
+    times twelve yaws (the cluster's horizontal principal axis turned in steps of
+    30 degrees) at two heights (bottom on the cluster's lowest point or the
+    floor, top on its highest), scored as they are; the best few are refined by
+    ICP, and the one that explains most of the scene and the template wins;
   - when that finds nothing good (fitness under ``good_fitness``), global
     registration: FPFH features of the scene and the template matched by
     RANSAC (open3d), refined by ICP; the better of the two is kept.
 - **Tracking**: each frame's scene points near the predicted pose (constant
   velocity) are registered onto the template surface with point-to-plane ICP
   under a Tukey robust kernel (hands and arms on the object are outliers).
-- **Lost track**: a frame whose fitness (share of cropped scene points within
-  the ICP distance of the template) or inlier RMSE is poor, or whose pose jumps
-  away from the prediction, is marked invalid and the object is looked for
-  again with the initialisation around the prediction.
+- **Quality**: a pose's fitness is the share of the scene points inside the
+  object's bounding box at that pose (grown by the ICP distance) that lie within
+  the ICP distance of the template (depth noise at 3 m is about 1.5 cm); those
+  points are object surface and the hands on it, so a held object keeps a high
+  fitness however close the body is.
+- **Lost track**: a frame whose fitness or inlier RMSE is poor (or whose fitness
+  falls well under that of the last frames), or whose pose jumps away from the
+  prediction, is looked for again: first by wide ICP from the prediction and from
+  the last pose (the FORCE release's object moves 13 cm in a frame at times), then
+  by the initialisation around it. A failed search is
+  retried every ``retry_frames`` frames (the frames between are invalid), so a
+  long occlusion costs little.
 
 Poses are world_from_object (4, 4): the template in its object frame
 (bounding-box centre, the processed schema's convention) placed in the world.
@@ -38,21 +49,37 @@ from core.optional import require
 class ObjectTrackConfig:
     """icp_distance_m : correspondence distance; crop_margin_m : scene points kept
     beyond the template's bounding sphere; min_fitness / max_rmse_m : lost-track
-    thresholds; max_jump_m / max_jump_deg : largest pose change from the prediction;
-    samples : template points; good_fitness : below it the upright search is followed by
-    global registration (FPFH + RANSAC on ``feature_voxel_m`` voxels,
-    ``feature_tries`` seeded runs, the best after ICP)."""
+    thresholds; min_points : fewest scene points on the object for a pose to count;
+    min_coverage : least share of the template seen (:class:`Found`);
+    max_jump_m / max_jump_deg : largest pose change from the prediction;
+    samples : template points; search_points : scene points a search hypothesis is
+    refined on (the winner is refined again on all of them); search_hypotheses : how
+    many of the resting hypotheses (best scored first) are refined; good_fitness : below it
+    the resting search is followed by global registration (FPFH + RANSAC on
+    ``feature_voxel_m`` voxels,
+    ``feature_tries`` seeded runs, the best after ICP); retry_frames : after a failed
+    search, frames until the next; search_radius_m : how far from the prediction a
+    lost object is looked for; drop_ratio : a pose whose fitness falls under this share of
+    the median of the last ten tracked frames is rejected (forgotten after
+    ``retry_frames`` lost frames)."""
 
     icp_distance_m: float = 0.03
     crop_margin_m: float = 0.08
-    min_fitness: float = 0.3
-    max_rmse_m: float = 0.015
+    min_fitness: float = 0.5
+    max_rmse_m: float = 0.02
+    min_points: int = 50
+    min_coverage: float = 0.25
     max_jump_m: float = 0.15
     max_jump_deg: float = 30.0
     samples: int = 6000
-    good_fitness: float = 0.5
+    search_points: int = 2500
+    search_hypotheses: int = 16
+    good_fitness: float = 0.7
     feature_voxel_m: float = 0.015
     feature_tries: int = 8
+    retry_frames: int = 5
+    drop_ratio: float = 0.85
+    search_radius_m: float = 0.6
     seed: int = 0
 
 
@@ -66,6 +93,23 @@ class ObjectTrack:
     rmse_m: np.ndarray
     valid: np.ndarray
     reinitialised: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Found:
+    """A pose and its quality: fitness (share of the box-cropped scene points on the
+    template), rmse_m (their RMS distance), inliers (how many), coverage (share of the
+    template's points with a scene point within the ICP distance: a wall or a body
+    explains a box put against it, but covers one face of it at most)."""
+
+    pose: np.ndarray
+    fitness: float
+    rmse_m: float
+    inliers: int
+    coverage: float = 0.0
+
+    def key(self) -> tuple:
+        return (self.inliers * self.fitness * self.coverage, -self.rmse_m)
 
 
 def _o3d():
@@ -83,6 +127,15 @@ def template_cloud(mesh: ObjectMesh, samples: int, seed: int = 0):
     return tm.sample_points_uniformly(samples, use_triangle_normal=True)
 
 
+def box_mask(scene: np.ndarray, world_from_object: np.ndarray, half_extent: np.ndarray,
+             margin_m: float) -> np.ndarray:
+    """(N,) bool: which ``scene`` (N, 3) world points lie inside the object's bounding
+    box (``half_extent`` (3,) metres, object frame) placed at ``world_from_object``
+    (4, 4), grown by ``margin_m`` on every side."""
+    local = (scene - world_from_object[:3, 3]) @ world_from_object[:3, :3]
+    return (np.abs(local) <= np.asarray(half_extent) + margin_m).all(axis=1)
+
+
 def _icp(scene: np.ndarray, template, init_obj_from_world: np.ndarray, dist: float):
     o3d = _o3d()
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
@@ -94,8 +147,46 @@ def _icp(scene: np.ndarray, template, init_obj_from_world: np.ndarray, dist: flo
     t = np.asarray(res.transformation)
     if not np.isfinite(t).all() or abs(np.linalg.det(t[:3, :3]) - 1) > 1e-3 or \
             res.fitness == 0:
-        return np.asarray(init_obj_from_world), 0.0, float("inf")
-    return t, float(res.fitness), float(res.inlier_rmse)
+        return np.asarray(init_obj_from_world)
+    return t
+
+
+def score(scene: np.ndarray, template, world_from_object: np.ndarray,
+          half_extent: np.ndarray, cfg: ObjectTrackConfig) -> Found:
+    """The quality of a pose: the scene points in its box (grown by the ICP distance)
+    against the template."""
+    o3d = _o3d()
+    crop = scene[box_mask(scene, world_from_object, half_extent, cfg.icp_distance_m)]
+    if len(crop) < cfg.min_points:
+        return Found(world_from_object, 0.0, float("inf"), 0)
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(crop))
+    res = o3d.pipelines.registration.evaluate_registration(
+        src, template, cfg.icp_distance_m, np.linalg.inv(world_from_object))
+    n = len(np.asarray(res.correspondence_set))
+    from scipy.spatial import cKDTree
+
+    tpl = np.asarray(template.points) @ world_from_object[:3, :3].T + world_from_object[:3, 3]
+    near = cKDTree(crop).query(tpl, distance_upper_bound=cfg.icp_distance_m)[0]
+    return Found(world_from_object, float(res.fitness), float(res.inlier_rmse) if n else
+                 float("inf"), n, float(np.isfinite(near).mean()))
+
+
+def _refine(scene: np.ndarray, template, world_from_object: np.ndarray, half_extent,
+            cfg: ObjectTrackConfig, wide: bool = False) -> Found:
+    """ICP from a world_from_object guess (a wide first pass when ``wide``), scored."""
+    t = np.linalg.inv(world_from_object)
+    if wide:
+        t = _icp(scene, template, t, 3 * cfg.icp_distance_m)
+    t = _icp(scene, template, t, cfg.icp_distance_m)
+    t = _icp(scene, template, t, cfg.icp_distance_m / 2)
+    return score(scene, template, np.linalg.inv(t), half_extent, cfg)
+
+
+def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """At most ``n`` of ``points`` (N, 3), a seeded random choice."""
+    if len(points) <= n:
+        return points
+    return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
 def _yaw(theta: float) -> np.ndarray:
@@ -103,42 +194,83 @@ def _yaw(theta: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def upright_init(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackConfig,
-                 near: np.ndarray | None = None, radius_m: float = 1.0
-                 ) -> tuple[np.ndarray, float, float] | None:
-    """world_from_object, fitness, rmse of the best upright placement, or None."""
+def _resting(axis: int, sign: int) -> np.ndarray:
+    """world_from_object rotation that turns object ``axis`` (times ``sign``) to the
+    world's up (+y), a right-handed frame."""
+    r = np.zeros((3, 3))
+    others = [a for a in range(3) if a != axis]
+    r[1, axis] = sign
+    r[0, others[0]] = 1.0
+    r[2, others[1]] = 1.0
+    if np.linalg.det(r) < 0:
+        r[2, others[1]] = -1.0
+    return r
+
+
+def _best(a: Found | None, b: Found | None) -> Found | None:
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return b if b.key() > a.key() else a
+
+
+def resting_init(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackConfig,
+                 near: np.ndarray | None = None, radius_m: float = 1.0) -> Found | None:
+    """The best placement of the object at rest (``scene`` (N, 3) world points; ``near``
+    (3,): look only within ``radius_m`` of it, horizontally), or None.
+
+    Per cluster, hypotheses for each object axis at least as long as the cluster is
+    tall, both ways up, twelve yaws, and two heights: the object's bottom on the
+    cluster's lowest point (on the floor when that is within 10 cm of it: the
+    foreground drops the points just above the floor) and its top on the cluster's
+    highest (a chair whose legs the depth misses). All are scored without ICP; the
+    ``search_hypotheses`` best are refined."""
     o3d = _o3d()
-    if len(scene) < 30:
-        return None
-    ext = mesh.extent
+    ext = np.asarray(mesh.extent, float)
     pts = scene
     if near is not None:
         pts = pts[np.linalg.norm(pts[:, [0, 2]] - near[[0, 2]], axis=1) < radius_m]
-    if len(pts) < 30:
+    if len(pts) < cfg.min_points:
         return None
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     labels = np.asarray(cloud.cluster_dbscan(eps=0.05, min_points=20))
-    best = None
-    span = float(np.hypot(ext[0], ext[2]))
+    span = float(np.linalg.norm(ext))
+    radius = 0.5 * span + cfg.crop_margin_m
+    hypotheses = []  # (pre-score, pose, crop, subsample)
     for lab in set(labels.tolist()) - {-1}:
         c = pts[labels == lab]
-        if c[:, 1].max() > ext[1] + 0.08 or np.ptp(c[:, [0, 2]], axis=0).max() > span * 1.3:
+        height = float(np.ptp(c[:, 1]))
+        if len(c) < cfg.min_points or height > ext.max() + 0.08 or \
+                np.ptp(c[:, [0, 2]], axis=0).max() > span * 1.15:
             continue
         xz = c[:, [0, 2]]
         centre = 0.5 * (xz.min(axis=0) + xz.max(axis=0))
-        evals, evecs = np.linalg.eigh(np.cov((xz - xz.mean(axis=0)).T))
-        axis = evecs[:, -1]
-        base = np.arctan2(axis[0], axis[1])
-        crop = scene[np.linalg.norm(scene - np.array([centre[0], ext[1] / 2, centre[1]]),
-                                    axis=1) < 0.5 * np.linalg.norm(ext) + cfg.crop_margin_m]
-        for k in range(12):  # every 30 degrees: a square footprint has no main axis
-            w = np.eye(4)
-            w[:3, :3] = _yaw(base + k * np.pi / 6)
-            w[:3, 3] = [centre[0], ext[1] / 2, centre[1]]
-            pose, fit, rmse = _refine(crop, template, w, cfg)
-            if best is None or (fit, -rmse) > (best[1], -best[2]):
-                best = (pose, fit, rmse)
-    return best
+        _, evecs = np.linalg.eigh(np.cov((xz - xz.mean(axis=0)).T))
+        base = np.arctan2(evecs[0, -1], evecs[1, -1])
+        low, high = float(c[:, 1].min()), float(c[:, 1].max())
+        bottom = 0.0 if low < 0.1 else low
+        for axis in [a for a in range(3) if ext[a] >= height - 0.05]:
+            for y in {round(bottom + ext[axis] / 2, 3), round(high - ext[axis] / 2, 3)}:
+                mid = np.array([centre[0], y, centre[1]])
+                crop = scene[np.linalg.norm(scene - mid, axis=1) < radius]
+                few = _subsample(crop, cfg.search_points, cfg.seed)
+                for sign in (1, -1):
+                    for k in range(12):  # every 30 degrees: a square footprint has no axis
+                        w = np.eye(4)
+                        w[:3, :3] = _yaw(base + k * np.pi / 6) @ _resting(axis, sign)
+                        w[:3, 3] = mid
+                        hypotheses.append((score(few, template, w, ext / 2, cfg).key(), w,
+                                           crop, few))
+    best = None
+    for _, w, crop, few in sorted(hypotheses, key=lambda h: h[0],
+                                  reverse=True)[:cfg.search_hypotheses]:
+        found = _refine(few, template, w, ext / 2, cfg, wide=True)
+        if best is None or found.key() > best[0].key():
+            best = (found, crop)
+    if best is None:
+        return None
+    return _refine(best[1], template, best[0].pose, ext / 2, cfg)
 
 
 def _so3(m: np.ndarray) -> np.ndarray:
@@ -155,23 +287,18 @@ def _angle_deg(r: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
 
 
-def _refine(scene: np.ndarray, template, world_from_object: np.ndarray,
-            cfg: ObjectTrackConfig) -> tuple[np.ndarray, float, float]:
-    """The two ICP passes from a world_from_object guess: (pose, fitness, rmse)."""
-    t, fit, rmse = _icp(scene, template, np.linalg.inv(world_from_object), cfg.icp_distance_m)
-    t, fit, rmse = _icp(scene, template, t, cfg.icp_distance_m / 2)
-    return np.linalg.inv(t), fit, rmse
-
-
-def feature_init(scene: np.ndarray, template, cfg: ObjectTrackConfig
-                 ) -> tuple[np.ndarray, float, float] | None:
+def feature_init(scene: np.ndarray, template, cfg: ObjectTrackConfig,
+                 half_extent: np.ndarray | None = None) -> Found | None:
     """Global registration of the template into ``scene`` (N, 3) world points: FPFH
-    features, RANSAC over their matches, ICP. world_from_object, fitness, rmse, or None."""
+    features, RANSAC over their matches, ICP; scored in the object's box
+    (``half_extent`` (3,) metres; default the template's). The best, or None."""
     o3d = _o3d()
     reg = o3d.pipelines.registration
     v = cfg.feature_voxel_m
     if len(scene) < 30:
         return None
+    if half_extent is None:
+        half_extent = 0.5 * np.ptp(np.asarray(template.points), axis=0)
 
     def features(cloud):
         down = cloud.voxel_down_sample(v)
@@ -194,35 +321,50 @@ def feature_init(scene: np.ndarray, template, cfg: ObjectTrackConfig
         guess = np.asarray(res.transformation)
         if res.fitness == 0 or not np.isfinite(guess).all():
             continue
-        found = _refine(scene, template, np.linalg.inv(guess), cfg)
-        if best is None or (found[1], -found[2]) > (best[1], -best[2]):
-            best = found
+        best = _best(best, _refine(scene, template, np.linalg.inv(guess), half_extent, cfg))
     return best
 
 
 def keypoint_init(scene: np.ndarray, template, object_pts: np.ndarray,
-                  world_pts: np.ndarray, cfg: ObjectTrackConfig
-                  ) -> tuple[np.ndarray, float, float]:
+                  world_pts: np.ndarray, cfg: ObjectTrackConfig,
+                  half_extent: np.ndarray | None = None) -> Found:
     """The rigid fit of annotated keypoints (object_pts, world_pts: (K >= 3, 3) metres, the
-    template's frame and the world), refined by ICP: world_from_object, fitness, rmse."""
+    template's frame and the world), refined by ICP."""
     a, b = np.asarray(object_pts, float), np.asarray(world_pts, float)
     h = (a - a.mean(0)).T @ (b - b.mean(0))
     r = _so3(h.T)
     guess = np.eye(4)
     guess[:3, :3] = r
     guess[:3, 3] = b.mean(0) - r @ a.mean(0)
-    return _refine(scene, template, guess, cfg)
+    if half_extent is None:
+        half_extent = 0.5 * np.ptp(np.asarray(template.points), axis=0)
+    return _refine(scene, template, guess, half_extent, cfg)
+
+
+def _good(found: Found | None, cfg: ObjectTrackConfig) -> bool:
+    return found is not None and found.fitness >= cfg.min_fitness and \
+        found.inliers >= cfg.min_points and found.rmse_m <= cfg.max_rmse_m and \
+        found.coverage >= cfg.min_coverage
 
 
 def _initialise(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackConfig,
-                near: np.ndarray | None = None):
-    """Upright search, then global registration when that finds nothing good."""
-    found = upright_init(scene, mesh, template, cfg, near=near)
-    if found is None or found[1] < cfg.good_fitness:
-        crop = scene if near is None else scene[np.linalg.norm(scene - near, axis=1) < 1.0]
-        other = feature_init(crop, template, cfg)
-        if other is not None and (found is None or (other[1], -other[2]) > (found[1], -found[2])):
-            found = other
+                near: np.ndarray | None = None) -> Found | None:
+    """Resting search, then global registration when that finds nothing good; with
+    ``near`` (3,) world, only poses within ``search_radius_m`` of it (a lost object is
+    looked for near where it was)."""
+    def close(found: Found | None) -> Found | None:
+        if found is None or near is None or \
+                np.linalg.norm(found.pose[:3, 3] - near) <= cfg.search_radius_m:
+            return found
+        return None
+
+    found = close(resting_init(scene, mesh, template, cfg, near=near))
+    if found is None or found.fitness < cfg.good_fitness:
+        crop = scene if near is None else \
+            scene[np.linalg.norm(scene - near, axis=1) < cfg.search_radius_m +
+                  0.5 * float(np.linalg.norm(mesh.extent))]
+        found = _best(found, close(feature_init(crop, template, cfg,
+                                                np.asarray(mesh.extent) / 2)))
     return found
 
 
@@ -233,53 +375,73 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
     the first frame."""
     cfg = cfg or ObjectTrackConfig()
     template = template_cloud(mesh, cfg.samples)
-    radius = 0.5 * float(np.linalg.norm(mesh.extent)) + cfg.crop_margin_m
+    half = np.asarray(mesh.extent, float) / 2
+    radius = float(np.linalg.norm(half)) + cfg.crop_margin_m
     poses, fits, rmses, valid, reinit = [], [], [], [], []
+    recent: list[float] = []  # fitness of the last tracked frames
     prev = prev2 = None
+    wait = lost = 0  # frames until the next full search; frames lost in a row
+
+    def good(found: Found | None) -> bool:
+        """Good in itself, and about as good as the object looked lately (a pose that
+        explains much less of it than the last frames did is a wrong one)."""
+        return _good(found, cfg) and (not recent or found.fitness >= cfg.drop_ratio *
+                                      float(np.median(recent)))
+
+    def near_prediction(found: Found, pred: np.ndarray, slack: float) -> bool:
+        return np.linalg.norm(found.pose[:3, 3] - pred[:3, 3]) <= cfg.max_jump_m * slack \
+            and _angle_deg(found.pose[:3, :3] @ pred[:3, :3].T) <= cfg.max_jump_deg * slack
+
     for k, scene in enumerate(clouds):
+        found = None
         if prev is None:
             if keypoints is not None and k == 0:
-                found = keypoint_init(scene, template, *keypoints, cfg)
-            else:
+                found = keypoint_init(scene, template, *keypoints, cfg, half)
+            elif wait <= 0:
                 found = _initialise(scene, mesh, template, cfg)
-            if found is None or found[1] < cfg.min_fitness:
-                poses.append(np.full((4, 4), np.nan))
-                fits.append(0.0)
-                rmses.append(np.nan)
-                valid.append(False)
-                continue
-            pose, fit, rmse = found
-            reinit.append(k)
+            if good(found):
+                reinit.append(k)
         else:
             pred = prev.copy()
             if prev2 is not None and valid[-1]:  # constant velocity after a tracked frame
                 pred[:3, 3] = prev[:3, 3] + (prev[:3, 3] - prev2[:3, 3])
                 pred[:3, :3] = _so3((prev[:3, :3] @ prev2[:3, :3].T) @ prev[:3, :3])
             crop = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < radius]
-            ok = len(crop) >= 30
-            if ok:
-                pose, fit, rmse = _refine(crop, template, pred, cfg)
-                jump = np.linalg.norm(pose[:3, 3] - pred[:3, 3])
-                turn = _angle_deg(pose[:3, :3] @ pred[:3, :3].T)
-                ok = (fit >= cfg.min_fitness and rmse <= cfg.max_rmse_m and
-                      jump <= cfg.max_jump_m and turn <= cfg.max_jump_deg)
-            if not ok:
-                found = _initialise(scene, mesh, template, cfg, near=pred[:3, 3])
-                if found is not None and found[1] >= cfg.min_fitness:
-                    pose, fit, rmse = found
+            if len(crop) >= cfg.min_points:
+                slack = 1 if valid[-1] else 2
+                found = _refine(crop, template, pred, half, cfg, wide=not valid[-1])
+                if not near_prediction(found, pred, slack):
+                    found = None
+                if not good(found):  # a sudden move: wide ICP from the last pose and the
+                    for start in (pred, prev):  # prediction
+                        alt = _refine(crop, template, start, half, cfg, wide=True)
+                        if near_prediction(alt, pred, 2):
+                            found = _best(found, alt)
+            if not good(found) and wait <= 0:
+                found = _best(found, _initialise(scene, mesh, template, cfg,
+                                                 near=pred[:3, 3]))
+                if good(found):
                     reinit.append(k)
-                else:
-                    pose, fit, rmse = pred, 0.0, np.nan
-                    poses.append(pose)
-                    fits.append(fit)
-                    rmses.append(rmse)
-                    valid.append(False)
-                    prev2, prev = prev, pred
-                    continue
-        poses.append(pose)
-        fits.append(fit)
-        rmses.append(rmse)
-        valid.append(True)
-        prev2, prev = prev, pose
+        if good(found):
+            wait = lost = 0
+            poses.append(found.pose)
+            fits.append(found.fitness)
+            rmses.append(found.rmse_m)
+            valid.append(True)
+            recent = (recent + [found.fitness])[-10:]
+            prev2, prev = prev, found.pose
+            continue
+        if wait <= 0:
+            wait = cfg.retry_frames
+        wait -= 1
+        lost += 1
+        if lost >= cfg.retry_frames:  # lost for long: the object may look different now
+            recent = []
+        poses.append(np.full((4, 4), np.nan) if prev is None else pred)
+        fits.append(0.0 if found is None else found.fitness)
+        rmses.append(np.nan)
+        valid.append(False)
+        if prev is not None:
+            prev2, prev = prev, pred
     return ObjectTrack(np.array(poses), np.array(fits), np.array(rmses), np.array(valid),
                        reinit)

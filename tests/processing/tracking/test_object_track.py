@@ -93,9 +93,9 @@ def test_global_registration_finds_a_tilted_object():
     mesh, rng = _l_shape(), np.random.default_rng(0)
     scene, truth, _ = _tilted_scene(mesh, rng)
     cfg = ObjectTrackConfig()
-    pose, fit, _ = feature_init(scene, template_cloud(mesh, cfg.samples), cfg)
-    cm, deg = _errors(pose, truth)
-    assert cm < 1.0 and deg < 3.0 and fit > 0.5
+    found = feature_init(scene, template_cloud(mesh, cfg.samples), cfg)
+    cm, deg = _errors(found.pose, truth)
+    assert cm < 1.0 and deg < 3.0 and found.fitness > 0.9
     tr = track_object([scene, scene], mesh, cfg)  # no upright placement fits: features do
     assert tr.valid.all() and tr.reinitialised == [0]
     assert max(_errors(tr.poses[1], truth)) < 3.0
@@ -111,3 +111,92 @@ def test_annotated_keypoints_start_the_track():
     tr = track_object([scene], mesh, ObjectTrackConfig(), keypoints=(obj, world))
     cm, deg = _errors(tr.poses[0], truth)
     assert tr.valid[0] and cm < 1.0 and deg < 3.0
+
+
+def _box_scene(mesh, pose, rng, n=3000, noise=0.004):
+    """Points on the top and sides of ``mesh`` placed at ``pose`` (what cameras above
+    the floor see: no bottom face), with ``noise`` metres of Gaussian noise."""
+    import trimesh
+
+    surf, face = trimesh.sample.sample_surface(trimesh.Trimesh(mesh.vertices, mesh.faces),
+                                               4 * n, seed=2)
+    normals = trimesh.Trimesh(mesh.vertices, mesh.faces).face_normals[face] @ pose[:3, :3].T
+    keep = normals[:, 1] > -0.5
+    pts = surf[keep][:n] @ pose[:3, :3].T + pose[:3, 3]
+    return pts + rng.normal(scale=noise, size=pts.shape)
+
+
+def _person(rng, centre, n=6000):
+    """A standing body's worth of depth points: the sides of a 0.34 x 1.7 x 0.24 m slab at
+    ``centre`` (x, z), with 4 mm of noise."""
+    import trimesh
+
+    slab = trimesh.creation.box((0.34, 1.7, 0.24))
+    p = trimesh.sample.sample_surface(slab, n, seed=int(rng.integers(1 << 30)))[0]
+    p = p + rng.normal(scale=0.004, size=p.shape)
+    return p + (centre[0], 0.85, centre[1])
+
+
+def test_an_object_lying_on_a_table_is_found():
+    """FORCE takes begin with the object at rest anywhere: here the L-shape lies on its
+    side on a table 0.8 m up (its object z axis vertical), a person beside it."""
+    from processing.tracking.object_track import ObjectTrackConfig, track_object
+
+    mesh, rng = _l_shape(), np.random.default_rng(3)
+    truth = np.eye(4)
+    truth[:3, :3] = np.array([[np.cos(0.7), 0, np.sin(0.7)], [0, 1, 0],
+                              [-np.sin(0.7), 0, np.cos(0.7)]]) @ \
+        np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # object z up, then a yaw
+    half_up = 0.5 * float(np.abs(truth[1, :3]) @ mesh.extent)
+    truth[:3, 3] = (0.9, 0.8 + half_up, 0.4)
+    scene = np.concatenate([_box_scene(mesh, truth, rng), _person(rng, (0.1, 0.9))])
+    tr = track_object([scene, scene], mesh, ObjectTrackConfig())
+    assert tr.valid.all() and tr.reinitialised == [0]
+    cm, deg = _errors(tr.poses[0], truth)
+    assert cm < 1.0 and deg < 3.0, (cm, deg)
+
+
+def test_a_held_object_keeps_its_fitness_beside_the_body():
+    """The fitness counts only the points in the object's box: a body pressed against
+    a carried object (inside the bounding sphere, outside the box) does not lose it."""
+    from processing.tracking.object_track import ObjectTrackConfig, track_object
+
+    mesh, rng = _l_shape(), np.random.default_rng(4)
+    frames, truths = [], []
+    for k in range(6):
+        pose = np.eye(4)
+        pose[:3, 3] = (0.5 + 0.03 * k, 1.0, 0.0)  # carried at 0.9 m/s, 30 Hz
+        truths.append(pose)
+        body = _person(rng, (pose[0, 3] - 0.42, 0.0), 20000)  # torso 17 cm behind it
+        frames.append(np.concatenate([_box_scene(mesh, pose, rng, 1500), body]))
+    cfg = ObjectTrackConfig()
+    tr = track_object(frames, mesh, cfg, keypoints=(mesh.vertices[:4],
+                                                    mesh.vertices[:4] + truths[0][:3, 3]))
+    assert tr.valid.all() and tr.reinitialised == [0]
+    assert tr.fitness.min() > 0.9
+    assert max(max(_errors(p, t)) for p, t in zip(tr.poses, truths, strict=True)) < 1.5
+
+
+def test_a_lost_object_is_looked_for_again_but_not_every_frame():
+    """Frames without the object are invalid (the search does not put it on the person
+    1 m away); the full search runs once per ``retry_frames`` of them, and the object is
+    found again when it comes back."""
+    from processing.tracking import object_track as ot
+
+    mesh, rng = _l_shape(), np.random.default_rng(5)
+    pose = np.eye(4)
+    pose[:3, 3] = (0.5, 0.2, 0.0)  # resting upright on the floor
+    seen = np.concatenate([_box_scene(mesh, pose, rng), _person(rng, (1.5, 0.0))])
+    hidden = _person(rng, (1.5, 0.0))
+    frames = [seen] + [hidden] * 10 + [seen, seen]
+    calls = []
+    real = ot._initialise
+    ot._initialise = lambda *a, **k: calls.append(1) or real(*a, **k)
+    try:
+        tr = ot.track_object(frames, mesh, ot.ObjectTrackConfig(retry_frames=5))
+    finally:
+        ot._initialise = real
+    assert tr.valid.tolist() == [True] + [False] * 10 + [True, True]
+    assert len(calls) == 3  # frame 0, then frames 1 and 6 (lost), not 2-5 or 7-10
+    assert tr.reinitialised == [0]  # frame 11: the wide ICP from the last pose finds it
+    assert max(_errors(tr.poses[12], pose)) < 1.0
