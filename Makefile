@@ -151,11 +151,11 @@ inputs: setup
 	$(FK) benchmark inputs --data $(DATA) --split $(SPLIT)
 
 sim: setup
-	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=model|mismatch]" >&2; exit 2; }
+	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=model|mismatch] [REPLAY_FROM=start|contact]" >&2; exit 2; }
 	$(FK) sim --out $(SESSION) --motion $(or $(MOTION),procedural) --takes $(or $(TAKES),2) \
 	  --seconds $(or $(SECONDS),6) --scale $(or $(SCALE),0.5) --seed $(SEED) \
 	  --body $(or $(BODY),model) $(if $(FLYING),--flying-pixels $(FLYING),) \
-	  $(if $(filter 0 no false,$(MKV)),--no-mkv,)
+	  --replay-from $(or $(REPLAY_FROM),start) $(if $(filter 0 no false,$(MKV)),--no-mkv,)
 
 inspect: setup
 	@test -n "$(FILE)" || { echo "usage: make inspect FILE=recording.mkv|.mvnx|.bvh|.yml|take-dir [JSON=1]" >&2; exit 2; }

@@ -163,7 +163,9 @@ def object_symmetries(mesh_path: Path, tol_m: float = NEAR_SYMMETRY_RMS_M,
             shift = np.zeros(3)  # about the object frame's origin (its box centre)
             exact = bool(mesh.closest(pts @ r.T)[0].max() < 0.003)
             if not exact:
-                shift = centre - r @ centre  # about the surface's centre  # ICP of the turned surface onto itself, staying near the turn
+                # about the surface's centre, then ICP of the turned surface onto itself
+                # (kept only while it stays near the turn)
+                shift = centre - r @ centre
                 t0 = np.eye(4)
                 t0[:3, :3], t0[:3, 3] = r, shift
                 fix = trimesh.registration.icp(pts @ r.T + shift, tm, max_iterations=30,

@@ -94,8 +94,13 @@ def _shift(joints: np.ndarray, obj_trans: np.ndarray) -> np.ndarray:
     return shift
 
 
-def replay(source: Path, seconds: float) -> Motion:
-    """The first ``seconds`` of a processed sequence file, centred on the capture area.
+REPLAY_FROM = ("start", "contact")
+
+
+def replay(source: Path, seconds: float, start: str = "start") -> Motion:
+    """``seconds`` of a processed sequence file, centred on the capture area: from its
+    first frame (``start="start"``) or from 1 s before the first hand contact
+    (``"contact"``: the object still at rest, the interaction inside the window).
 
     The object mesh is read from ``<dataset>/objects/<obj_id>.ply`` beside the
     sequence's ``sequences/`` folder, the body model from the sequence's ``body_model``.
@@ -107,8 +112,13 @@ def replay(source: Path, seconds: float) -> Motion:
         if key not in seq:
             raise SchemaError(source, key, "a processed sequence key", "missing")
     fps = float(seq["fps"])
-    n = min(seq["poses"].shape[0], int(np.ceil(seconds * fps)) + 1)
-    arrays = {k: np.asarray(seq[k])[:n] for k in LINEAR + ROTATIONS + NEAREST}
+    if start not in REPLAY_FROM:
+        raise SchemaError(source, "replay start", " or ".join(REPLAY_FROM), start)
+    k0 = 0
+    if start == "contact" and "contacts" in seq and np.asarray(seq["contacts"]).any():
+        k0 = max(0, int(np.argmax(np.asarray(seq["contacts"]).any(axis=1))) - int(fps))
+    n = min(seq["poses"].shape[0] - k0, int(np.ceil(seconds * fps)) + 1)
+    arrays = {k: np.asarray(seq[k])[k0:k0 + n] for k in LINEAR + ROTATIONS + NEAREST}
     for k in LINEAR + ROTATIONS:
         arrays[k] = arrays[k].astype(np.float64)
     shift = _shift(arrays["joints"], arrays["obj_trans"])
@@ -121,7 +131,7 @@ def replay(source: Path, seconds: float) -> Motion:
     meta = {k: seq[k].item() if seq[k].ndim == 0 else seq[k] for k in SCALARS}
     return Motion(fps, model, mesh, betas, arrays, meta, f"replay of {source.name}",
                   {"source_file": source.name, "world_shift_m": shift.tolist(),
-                   "source_frames": n, **_interaction(seq)})
+                   "source_frames": n, "source_start_frame": k0, **_interaction(seq)})
 
 
 def _interaction(seq: dict) -> dict:

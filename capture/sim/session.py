@@ -80,6 +80,9 @@ class SimConfig:
         other proportions, clothing, shoes and closed hands: :mod:`capture.sim.person`;
         replayed motion keeps its proportions, whose contacts were measured on it); what
         was drawn is recorded per take in ``truth.json`` under ``body``
+    replay_from : where a replayed sequence's window begins: ``start`` (its first frame)
+        or ``contact`` (1 s before the first hand contact), recorded per take as
+        ``source_start_frame``
     """
 
     out: Path
@@ -98,6 +101,7 @@ class SimConfig:
     flying_pixels: float = 0.0
     heading_drift_deg_per_min: float = 1.0
     body: str = "model"
+    replay_from: str = "start"
     scenarios: list[procedural.Scenario] | None = field(default=None)
 
 
@@ -188,7 +192,7 @@ def _motion(source, index: int, cfg: SimConfig, rng: np.random.Generator
         m.meta["obj_id"] = f"{m.meta['obj_id']}_{index:03d}"
         m.mesh.name = m.meta["obj_id"]
         return m, person
-    m = replay(Path(source), cfg.seconds)
+    m = replay(Path(source), cfg.seconds, cfg.replay_from)
     return m, (make_person(m.model, rng, proportion=0.0) if mismatch else None)
 
 

@@ -35,6 +35,9 @@ class SimCommandConfig:
     body: str = option("model", "the person the cameras see: 'model' (the stand-in the "
                        "fitter fits) or 'mismatch' (other proportions, clothing, shoes, closed "
                        "hands: what tracking evaluation should use)")
+    replay_from: str = option("start", "where a replayed sequence's window begins: "
+                              "'start' (its first frame) or 'contact' (1 s before the "
+                              "first hand contact)")
     seed: int = option(0, "seed of everything random (same seed: identical files)")
 
 
@@ -45,7 +48,7 @@ def run(cfg: SimCommandConfig) -> int:
                               suit_drop_rate=cfg.suit_drop_rate,
                               flying_pixels=cfg.flying_pixels,
                               heading_drift_deg_per_min=cfg.heading_drift_deg_per_min,
-                              body=cfg.body, seed=cfg.seed))
+                              body=cfg.body, replay_from=cfg.replay_from, seed=cfg.seed))
     kind, errors = schemas.validate_path(root)
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     for t in truth["takes"]:

@@ -207,3 +207,27 @@ def test_procedural_session_ground_truth_is_a_processed_dataset(tmp_path):
     (root / "takes" / "take_000" / "take.json").write_text(json.dumps(doc))
     errors = schemas.validate_path(root)[1]
     assert any(e.key == "object_id" for e in errors)
+
+
+def test_replay_from_contact_starts_a_second_before_the_grasp(processed):
+    """--replay-from contact: the window begins 1 s before the first hand contact (the
+    object still at rest), and the take records where it began and what it shows."""
+    from capture.sim.motion import replay
+    from core.errors import SchemaError
+
+    path = processed
+    with np.load(path) as z:
+        contacts, fps, joints = z["contacts"], float(z["fps"]), z["joints"]
+        hand_mode = str(z["hand_mode"])
+    first = int(np.argmax(contacts.any(axis=1)))
+    assert first > fps  # the synthetic sequence has a walk before the grasp
+    m = replay(path, 1.5, "contact")
+    assert m.extra["source_start_frame"] == first - int(fps)
+    shift = np.asarray(m.extra["world_shift_m"])
+    np.testing.assert_allclose(m.arrays["joints"][0], joints[first - int(fps)] + shift,
+                               atol=1e-5)
+    assert m.extra["hands"] == ("both" if hand_mode == "both" else "one")
+    assert m.extra["action"] in ("carry", "push", "pull")
+    assert replay(path, 1.5).extra["source_start_frame"] == 0
+    with pytest.raises(SchemaError, match="replay start"):
+        replay(path, 1.5, "middle")

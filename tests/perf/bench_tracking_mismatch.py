@@ -1,6 +1,8 @@
 """Tracking measured honestly: the standard evaluation session (4 cameras, --scale
-0.5, FORCE motion replayed through the rig: two-handed carries light and heavy,
-one-handed carries left and right, a chair and a box pushed or pulled) with the
+0.5, FORCE motion replayed through the rig from 1 s before each sequence's first
+contact (--replay-from contact, so that the 6 s hold the grasp and the interaction):
+two-handed carries light and heavy, one-handed carries left and right, a chair and a
+box pushed or pulled) with the
 rendered person unlike the fitting model (--body mismatch), then calibrate, sync,
 track, label and evaluate; and the same session with --body model, so that the cost
 of the mismatch shows. Figures overall (worst take) and per action. Needs the FORCE
@@ -43,7 +45,8 @@ def run():
     for body in ("mismatch", "model"):
         session = simulate(SimConfig(out=tmp / body, motion=f"force:{data}",
                                      takes=len(SEQUENCES), seconds=6.0, scale=0.5, cameras=4,
-                                     calibration_poses=20, mkv=False, body=body, seed=0))
+                                     calibration_poses=20, mkv=False, body=body,
+                                     replay_from="contact", seed=0))
         t = time.perf_counter()
         process_session(session, run=RunOptions(progress=False))
         seconds = time.perf_counter() - t
