@@ -162,8 +162,8 @@ inspect: setup
 	$(FK) inspect $(FILE) $(if $(JSON),--json,)
 
 calibrate: setup
-	@test -n "$(SESSION)" || { echo "usage: make calibrate SESSION=dir [INTRINSICS=auto|charuco|factory]" >&2; exit 2; }
-	$(FK) calibrate --session $(SESSION) --intrinsics $(or $(INTRINSICS),auto) $(if $(OUTDIR),--out $(OUTDIR),) $(if $(RERUN),--rerun,)
+	@test -n "$(SESSION)" || { echo "usage: make calibrate SESSION=dir [INTRINSICS=auto|charuco|factory|FILE] [REFINE_INTRINSICS=0]" >&2; exit 2; }
+	$(FK) calibrate --session $(SESSION) --intrinsics $(or $(INTRINSICS),auto) $(if $(OUTDIR),--out $(OUTDIR),) $(if $(RERUN),--rerun,) $(if $(filter 0 no false,$(REFINE_INTRINSICS)),--no-refine-intrinsics,)
 
 calibrate-intrinsics: setup
 	@test -n "$(IMAGES)" -a -n "$(BOARD)" || { echo "usage: make calibrate-intrinsics IMAGES=dir BOARD=charuco:7x5:0.12:0.09:DICT_5X5_100 [YAML=intri.yml] [NAME=cam]" >&2; exit 2; }

@@ -8,8 +8,14 @@
    sharing the most views next), each from the rotation average (quaternion
    eigenvector) and the median translation of its estimates.
 3. **Bundle adjustment**: camera and board poses refined together over every
-   corner's reprojection error (intrinsics fixed; ``scipy.optimize.least_squares``
-   with a sparse Jacobian and a soft-L1 robust loss of 1 px scale).
+   corner's reprojection error (``scipy.optimize.least_squares`` with a sparse
+   Jacobian and a soft-L1 robust loss of 1 px scale); with ``refine_intrinsics``
+   each camera's focal lengths and principal point too, under a weak prior on the
+   intrinsics calibration (1 % focal, 4 px centre, against 0.2 px corner noise).
+   Fixed intrinsics put a lens's error into the extrinsics: a focal length off by
+   0.38 % (what 15 close-ups left on one camera of a seeded rig) moves a camera
+   2.8 m from the boards by 8 mm; the boards that several cameras see at once pin
+   the focal length down.
 
 Poses are 4 x 4, metres: ``ref_from_cam[c]`` maps camera c's points into the
 reference camera's frame (OpenCV camera frames: x right, y down, z forward).
@@ -77,7 +83,8 @@ class ExtrinsicsResult:
     """reference : serial of the reference camera; ref_from_cam : serial -> (4, 4);
     board_poses : view -> ref_from_board (4, 4); rms_px : serial -> RMS reprojection over
     its views after adjustment; view_rms_px : serial -> view -> RMS; rejected: views left
-    out and why; initial_rms_px : the same before adjustment."""
+    out and why; initial_rms_px : the same before adjustment; intrinsics : the lenses
+    the adjustment ended with."""
 
     reference: str
     ref_from_cam: dict[str, np.ndarray]
@@ -87,6 +94,8 @@ class ExtrinsicsResult:
     initial_rms_px: dict[str, float]
     rejected: list[dict] = field(default_factory=list)
     iterations: int = 0
+    intrinsics: dict[str, Intrinsics] = field(default_factory=dict)
+    """serial -> the lens after adjustment (the input's when not refined)."""
 
 
 def board_in_camera(view: View, intr: Intrinsics) -> tuple[np.ndarray, float]:
@@ -102,11 +111,31 @@ def board_in_camera(view: View, intr: Intrinsics) -> tuple[np.ndarray, float]:
     return _pose(rvec, tvec), rms
 
 
+PRIOR_FOCAL = 0.01
+"""Prior standard deviation of a focal length in the adjustment (share of it)."""
+PRIOR_CENTRE_PX = 4.0
+"""Prior standard deviation of the principal point (px)."""
+PRIOR_STD_SCALE = 3.0
+"""The prior of a lens calibrated from close-ups: this many times the standard deviations
+its calibration reports (those come from the Jacobian and understate the error: on a
+seeded rig one camera's focal length was 0.38 % off against a reported 0.14 %)."""
+CORNER_NOISE_PX = 0.2
+"""Corner detection noise the priors are weighed against (px)."""
+
+
 def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str, Intrinsics],
-                         max_view_rms_px: float = 2.0, folders: dict[str, str] | None = None
+                         max_view_rms_px: float = 2.0, folders: dict[str, str] | None = None,
+                         refine_intrinsics: bool = False,
+                         intrinsics_std: dict[str, tuple[float, ...]] | None = None
                          ) -> ExtrinsicsResult:
     """views : serial -> view name -> detected board (the same name is the same moment
-    in every camera); intrinsics : serial -> lens at the images' size."""
+    in every camera); intrinsics : serial -> lens at the images' size;
+    refine_intrinsics : adjust focal lengths and principal points too, each under a
+    prior of ``PRIOR_STD_SCALE`` times its ``intrinsics_std`` (serial -> fx, fy, cx, cy
+    standard deviations in px, from the intrinsics calibration); with
+    ``intrinsics_std`` given, only those lenses are refined (a factory or file lens is
+    kept as it is), else every lens under :data:`PRIOR_FOCAL` and
+    :data:`PRIOR_CENTRE_PX`."""
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
     from scipy.spatial.transform import Rotation
@@ -179,6 +208,18 @@ def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str
     free = [s for s in serials if s != reference]
     free_index = {s: i for i, s in enumerate(free)}
     nc, nb = len(free), len(shared)
+    refined = [] if not refine_intrinsics else serials if intrinsics_std is None else \
+        [s for s in serials if intrinsics_std.get(s) is not None]
+    ni = len(refined)
+    lens_of = np.array([cam_index[s] for s in refined], int)  # refined lens -> camera
+    base = np.stack([_params(intrinsics[s])[:4] for s in serials])  # fx fy cx cy
+    prior_sd = np.concatenate([PRIOR_FOCAL * base[lens_of, :2], np.full((ni, 2),
+                                                                        PRIOR_CENTRE_PX)],
+                              axis=1)
+    for i, s in enumerate(refined):
+        if intrinsics_std is not None:
+            prior_sd[i] = np.maximum(PRIOR_STD_SCALE * np.asarray(intrinsics_std[s][:4],
+                                                                  float), 1e-3)
 
     def pack(ref_from, boards):
         x = []
@@ -188,11 +229,11 @@ def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str
         for v in shared:
             m = boards[v]
             x += [*Rotation.from_matrix(m[:3, :3]).as_rotvec(), *m[:3, 3]]
-        return np.array(x)
+        return np.array(x + [0.0] * (4 * ni))
 
     def unpack(x):
         cams = x[: 6 * nc].reshape(nc, 6)
-        brd = x[6 * nc:].reshape(nb, 6)
+        brd = x[6 * nc:6 * (nc + nb)].reshape(nb, 6)
         rc = np.tile(np.eye(3), (len(serials), 1, 1))
         tc = np.zeros((len(serials), 3))
         for s, i in free_index.items():
@@ -201,13 +242,32 @@ def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str
         rb = Rotation.from_rotvec(brd[:, :3]).as_matrix()
         return rc, tc, rb, brd[:, 3:]
 
+    def lens_delta(x):
+        """(cameras, 4) pixels added to fx fy cx cy (zero for the lenses kept fixed)."""
+        out = np.zeros((len(serials), 4))
+        if ni:
+            out[lens_of] = x[6 * (nc + nb):].reshape(ni, 4)
+        return out
+
     def residuals(x):
         rc, tc, rb, tb = unpack(x)
         p_ref = np.einsum("nij,nj->ni", rb[obs_b], pts) + tb[obs_b]
         p_cam = np.einsum("nij,nj->ni", rc[obs_c], p_ref) + tc[obs_c]
-        return (project(prm, p_cam) - img).ravel()
+        delta = lens_delta(x)
+        if not ni:
+            return (project(prm, p_cam) - img).ravel()
+        lens = prm.copy()
+        lens[:, :4] += delta[obs_c]
+        prior = (CORNER_NOISE_PX * delta[lens_of] / prior_sd).ravel()
+        return np.concatenate([(project(lens, p_cam) - img).ravel(), prior])
 
-    sparsity = lil_matrix((2 * len(pts), 6 * (nc + nb)), dtype=int)
+    sparsity = lil_matrix((2 * len(pts) + 4 * ni, 6 * (nc + nb) + 4 * ni), dtype=int)
+    for c, cam in enumerate(lens_of):
+        rows_all = np.arange(len(pts))[obs_c == cam]
+        for k in range(4):
+            for r in (0, 1):
+                sparsity[2 * rows_all + r, 6 * (nc + nb) + 4 * c + k] = 1
+            sparsity[2 * len(pts) + 4 * c + k, 6 * (nc + nb) + 4 * c + k] = 1
     rows = np.arange(len(pts))
     for k in range(6):
         for r in (0, 1):
@@ -218,10 +278,17 @@ def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str
             for r in (0, 1):
                 sparsity[2 * sel + r, 6 * i + k] = 1
     x0 = pack(ref_from_cam, board0)
-    r0 = residuals(x0).reshape(-1, 2)
+    r0 = residuals(x0)[:2 * len(pts)].reshape(-1, 2)
     sol = least_squares(residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=1.0,
                         x_scale="jac", method="trf", max_nfev=200)
-    r1 = sol.fun.reshape(-1, 2)
+    r1 = sol.fun[:2 * len(pts)].reshape(-1, 2)
+    delta = lens_delta(sol.x)
+    lenses = {}
+    for s in serials:
+        fx, fy, cx, cy = base[cam_index[s]] + delta[cam_index[s]]
+        lenses[s] = Intrinsics(intrinsics[s].width, intrinsics[s].height, float(fx), float(fy),
+                               float(cx), float(cy), tuple(intrinsics[s].k),
+                               tuple(intrinsics[s].p))
     rc, tc, rb, tb = unpack(sol.x)
     out_cams = {}
     for s in serials:
@@ -242,4 +309,4 @@ def calibrate_extrinsics(views: dict[str, dict[str, View]], intrinsics: dict[str
     return ExtrinsicsResult(reference, out_cams, boards,
                             {s: rms(r1, obs_c == cam_index[s]) for s in serials}, view_rms,
                             {s: rms(r0, obs_c == cam_index[s]) for s in serials}, rejected,
-                            int(sol.nfev))
+                            int(sol.nfev), lenses)

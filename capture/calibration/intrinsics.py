@@ -33,13 +33,20 @@ class View:
 
 @dataclass
 class IntrinsicsResult:
+    """intrinsics; rms_px : RMS reprojection; view_rms_px : per view; rejected : views
+    left out and why; std : standard deviations of fx, fy, cx, cy (px, OpenCV's
+    estimate from the Jacobian; None when not computed)."""
+
     intrinsics: Intrinsics
     rms_px: float
     view_rms_px: dict[str, float]
     rejected: list[dict] = field(default_factory=list)
+    std: tuple[float, float, float, float] | None = None
 
     def to_json(self) -> dict:
         return {"intrinsics": self.intrinsics.to_json(), "rms_px": round(self.rms_px, 4),
+                **({"std_fx_fy_cx_cy_px": [round(v, 4) for v in self.std]} if self.std
+                   else {}),
                 "views_used": len(self.view_rms_px),
                 "view_rms_px": {k: round(v, 4) for k, v in self.view_rms_px.items()},
                 "rejected": self.rejected}
@@ -91,7 +98,7 @@ def calibrate(views: list[View], size: tuple[int, int], camera: str | None = Non
     flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
     rejected: list[dict] = []
     for _ in range(2):
-        rms, k, d, rvecs, tvecs = cv2.calibrateCamera(
+        rms, k, d, rvecs, tvecs, sd, *_ = cv2.calibrateCameraExtended(
             [v.obj for v in views], [v.img for v in views], size, None, None, flags=flags)
         per = _view_rms(views, k, d, rvecs, tvecs)
         limit = max(3 * float(np.median(per)), 1.0)
@@ -102,8 +109,10 @@ def calibrate(views: list[View], size: tuple[int, int], camera: str | None = Non
                       f"{limit:.2f} px"} for i in bad]
         views = [v for i, v in enumerate(views) if i not in bad]
     intr = Intrinsics.from_opencv(size[0], size[1], k, d)
+    std = tuple(float(v) for v in np.asarray(sd).ravel()[:4])
     return IntrinsicsResult(intr, float(rms), {v.name: e for v, e in zip(views, per,
-                                                                         strict=True)}, rejected)
+                                                                         strict=True)}, rejected,
+                            std)
 
 
 def image_files(folder: Path) -> list[Path]:

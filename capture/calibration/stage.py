@@ -65,6 +65,9 @@ class CalibrateConfig:
     depth_sigma2_mm_per_m2: float = option(1.5, "depth noise growth with the squared "
                                            "distance (mm / m^2; Kinect-style sensors: about "
                                            "1.5, sigma 4 cm at 5 m)")
+    refine_intrinsics: bool = option(True, "let the bundle adjustment refine each camera's "
+                                     "focal lengths and principal point (under a weak prior "
+                                     "on the intrinsics calibration)")
     plot: bool = option(True, "write rig.png")
     run: RunOptions = run_options(progress=False)
 
@@ -177,7 +180,7 @@ class CalibrateStage:
     the calibrated rig, report, OpenCV YAML and picture."""
 
     name = "calibrate"
-    version = "2"
+    version = "3"
     """2: the floor (world frame) by a noise-weighted, re-selected refit"""
 
     def plan(self, cfg: CalibrateConfig) -> list[WorkItem]:
@@ -226,7 +229,7 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
     if cfg.intrinsics not in INTRINSICS_SOURCES:
         from_file = intrinsics_from_files(Path(cfg.intrinsics), list(cameras))
     report: dict = {"session": str(session), "board": cal["board"], "cameras": {}}
-    views, intr_shared = {}, {}
+    views, intr_shared, intr_std = {}, {}, {}
     stream_color = {}
     for serial, cam in cameras.items():
         entry: dict = {}
@@ -265,6 +268,9 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
             entry["intrinsics"] = {"source": "charuco", **res.to_json(),
                                    "rejected": crej + res.rejected}
             lens = res.intrinsics.scaled(size[0] / csize[0]) if csize != size else res.intrinsics
+            if res.std is not None:
+                scale = size[0] / csize[0]
+                intr_std[serial] = tuple(v * scale for v in res.std)
         else:
             if serial in mkvs:
                 factory = mkvs[serial].color_intrinsics()
@@ -274,7 +280,16 @@ def calibrate_session(cfg: CalibrateConfig) -> dict:
         views[serial] = {v.name: v for v in vs}
         report["cameras"][serial] = entry
     res = ext.calibrate_extrinsics(views, intr_shared, cfg.max_view_rms_px,
-                                   {s: str(shared_dir / s) for s in cameras})
+                                   {s: str(shared_dir / s) for s in cameras},
+                                   refine_intrinsics=cfg.refine_intrinsics,
+                                   intrinsics_std=intr_std)
+    for serial, lens in res.intrinsics.items():
+        before = intr_shared[serial]
+        report["cameras"][serial]["bundle_adjustment_lens_change"] = {
+            "fx_pct": round(100 * (lens.fx / before.fx - 1), 4),
+            "fy_pct": round(100 * (lens.fy / before.fy - 1), 4),
+            "cx_px": round(lens.cx - before.cx, 3), "cy_px": round(lens.cy - before.cy, 3)}
+        intr_shared[serial] = lens
     report["reference_camera"] = res.reference
     for r in res.rejected:
         log.info("calibrate: camera %s view %s rejected: %s", r["camera"], r["view"],

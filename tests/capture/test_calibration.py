@@ -189,3 +189,46 @@ def test_calibrate_is_a_stage_that_skips_and_resumes(calibrated_session, tmp_pat
     ref = json.loads((done / "calibration_report.json").read_text())
     assert {**rep, "seconds": 0} == {**ref, "seconds": 0}
     assert run_calibration(cfg)["run"].skipped == ["session"]
+
+
+def test_bundle_adjustment_corrects_a_poorly_calibrated_lens(rig_session):
+    """One camera's close-up intrinsics 0.5 % off in focal length and 1 px in centre
+    (what a few poor close-ups leave): with its lens fixed, the bundle adjustment puts
+    the error into the extrinsics; refining that lens under its (wide) prior brings
+    focal length and camera positions back within tolerance."""
+    from capture.calibration.extrinsics import calibrate_extrinsics
+    from capture.calibration.intrinsics import detect_views, image_files
+    from capture.camera_model import Intrinsics, pose_from_json
+
+    doc = json.loads((rig_session / "session.json").read_text())
+    board = Board.from_json(doc["calibration"]["board"])
+    truth = {c["serial"]: c for c in
+             json.loads((rig_session / "ground_truth" / "truth.json").read_text())["cameras"]}
+    views, lenses, std = {}, {}, {}
+    for serial in sorted(truth):
+        vs, _, size = detect_views(image_files(rig_session / "calibration" / serial), board,
+                                   serial)
+        views[serial] = {v.name: v for v in vs}
+        true = Intrinsics.from_json(truth[serial]["color"])
+        lenses[serial] = true.scaled(size[0] / true.width)
+        std[serial] = (0.5, 0.5, 0.35, 0.35)             # a good close-up calibration
+    bad = sorted(truth)[1]
+    t = lenses[bad]
+    lenses[bad] = Intrinsics(t.width, t.height, t.fx * 1.005, t.fy * 1.005, t.cx + 1.0, t.cy,
+                             t.k, t.p)
+    std[bad] = (2.0, 2.0, 1.0, 1.0)                      # a poor one, and it says so
+
+    def errors(res):
+        ref = pose_from_json(truth[res.reference]["world_from_camera"])
+        pos = max(1000 * np.linalg.norm(
+            res.ref_from_cam[s][:3, 3] - (np.linalg.inv(ref) @ pose_from_json(
+                truth[s]["world_from_camera"]))[:3, 3]) for s in truth)
+        focal = 100 * abs(res.intrinsics[bad].fx / t.fx - 1)
+        return pos, focal
+
+    fixed = errors(calibrate_extrinsics(views, lenses))
+    refined = errors(calibrate_extrinsics(views, lenses, refine_intrinsics=True,
+                                          intrinsics_std=std))
+    assert fixed[1] == pytest.approx(0.5, abs=1e-6)
+    assert refined[1] < 0.25, refined
+    assert refined[0] < 5.0 and refined[0] < fixed[0], (fixed, refined)
