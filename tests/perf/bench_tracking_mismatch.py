@@ -11,7 +11,6 @@ sample in ../shared/data (skipped without it)."""
 import json
 import os
 import tempfile
-import time
 from pathlib import Path
 
 SEQUENCES = ("0630_15-2", "040723_6_3", "0630_19-1", "0630_35-2", "260923_04_1_2",
@@ -47,20 +46,28 @@ def run():
                                      takes=len(SEQUENCES), seconds=6.0, scale=0.5, cameras=4,
                                      calibration_poses=20, mkv=False, body=body,
                                      replay_from="contact", seed=0))
-        t = time.perf_counter()
-        process_session(session, run=RunOptions(progress=False))
-        seconds = time.perf_counter() - t
+        res = process_session(session, run=RunOptions(progress=False))
         ev = evaluate_capture(session)
         frames = sum(t["frames"] for t in json.loads(
             (session / "ground_truth" / "truth.json").read_text())["takes"])
-        out.append({"figure": f"body {body}: calibrate + sync + track {frames} camera "
-                              "frames", "value": round(frames / seconds, 2),
-                    "unit": "frames/s", "target": ">= 5 frames/s (track alone)"})
+        track = res["seconds"]["track"]
+        steps = ", ".join(f"{k} {v:.0f} s" for k, v in res["track"]["seconds"].items())
+        out.append({"figure": f"body {body}: forcekit track, {frames} camera frames "
+                              f"({steps})",
+                    "value": round(frames / track, 2), "unit": "frames/s",
+                    "target": ">= 5 frames/s"})
         for key, (unit, target) in FIGURES.items():
             w = ev["worst_take"].get(key, {})
-            out.append({"figure": f"body {body}: {key}, worst take ({w.get('take')}, "
-                                  f"{w.get('action')})", "value": ev.get(key), "unit": unit,
-                        "target": target})
+            pooled = key in ("contact_f1", "force_error_pct")  # pooled over every take
+            out.append({"figure": f"body {body}: {key}, "
+                                  f"{'all takes pooled' if pooled else 'worst take'}",
+                        "value": ev.get(key), "unit": unit, "target": target})
+            if pooled:
+                out.append({"figure": f"body {body}: {key}, worst take ({w.get('take')}, "
+                                      f"{w.get('action')})", "value": w.get("value"),
+                            "unit": unit})
+            else:
+                out[-1]["figure"] += f" ({w.get('take')}, {w.get('action')})"
             for action, row in sorted(ev["per_action"].items()):
                 if key in row:
                     out.append({"figure": f"body {body}: {key}, {action} "
