@@ -131,6 +131,9 @@ class Client:
                                   f"--accept-license:\n\n{lic['license']}")
             self._call("POST", f"/api/splits/{split}/license")
         manifest = self._call("GET", f"/api/splits/{split}/manifest").json()
+        if not manifest.get("files"):
+            raise ClientError(f"split {split!r} lists no files on {self.server}: nothing was "
+                              "downloaded")
         paths = []
         for entry in manifest["files"]:
             rel = Path(entry["path"])

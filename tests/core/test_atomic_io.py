@@ -65,3 +65,25 @@ def test_npz_bytes_are_reproducible_and_load_without_pickle(tmp_path):
         assert np.array_equal(z["a/x"], arrays["a/x"]) and str(z["name"]) == "s1"
     with pytest.raises(TypeError, match="pickle"):
         npz_bytes({"bad": np.array([object()], dtype=object)})
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_outputs_get_the_mode_a_plain_open_would(tmp_path, umask):
+    """mkstemp makes its files 0600; a finished output gets 0666 less the umask (0644
+    by default), so that a dataset folder can be shared and served by another user."""
+    import os
+    import stat
+
+    from core.atomic_io import atomic_path, atomic_save_npz, atomic_write_json
+
+    old = os.umask(umask)
+    try:
+        paths = [atomic_write_json(tmp_path / f"a{umask}.json", {"x": 1}),
+                 atomic_save_npz(tmp_path / f"b{umask}.npz", {"x": np.zeros(3)})]
+        with atomic_path(tmp_path / f"c{umask}.bin") as tmp:
+            tmp.write_bytes(b"x")
+        paths.append(tmp_path / f"c{umask}.bin")
+    finally:
+        os.umask(old)
+    for p in paths:
+        assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask, p
