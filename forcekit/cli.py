@@ -36,10 +36,31 @@ class _Parser(argparse.ArgumentParser):
     """An argument parser whose epilog may be a function, evaluated when the help is
     formatted (so that listing plug-ins costs nothing on a normal run)."""
 
+    argv: list[str] = []
+    """The command line being parsed (set by :func:`main`), for :meth:`error`."""
+    GLOBAL = ("--version", "--log-level", "--log-json", "--help", "-h")
+
     def format_help(self) -> str:
         if callable(self.epilog):
             self.epilog = self.epilog()
         return super().format_help()
+
+    def error(self, message: str):
+        """argparse names a missing required option before an unknown one: a typo
+        (``--dta X``) would be reported as ``--data`` missing. Name the unknown options
+        first, with the nearest known one."""
+        import difflib
+
+        known = [o for o in self._option_string_actions if o.startswith("--")]
+        unknown = [a.split("=", 1)[0] for a in self.argv if a.startswith("--")
+                   and a.split("=", 1)[0] not in known and a.split("=", 1)[0] not in self.GLOBAL]
+        if unknown and "required" in message:
+            hints = []
+            for u in unknown:
+                near = difflib.get_close_matches(u, known, n=1)
+                hints.append(f"{u}" + (f" (did you mean {near[0]}?)" if near else ""))
+            message = f"unrecognized arguments: {', '.join(hints)}; {message}"
+        super().error(message)
 
 
 def all_commands() -> list[Command]:
@@ -105,6 +126,7 @@ def build_parser(commands: Sequence[Command] | None = None) -> argparse.Argument
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    _Parser.argv = list(sys.argv[1:] if argv is None else argv)
     ns = parser.parse_args(argv)
     cmd: Command = ns._run
     from core.logs import setup_logging

@@ -142,3 +142,17 @@ def test_sim_command_writes_a_valid_session_and_refuses_bad_motion(tmp_path, cap
                  f"force:{tmp_path / 'nothing'}"]) == 2
     assert "no processed sequences to replay" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_mistyped_option_is_named_before_a_missing_one(capsys):
+    """argparse reports a missing required option first: ``splits --dta X`` said only
+    that --data is required. The unknown option comes first, with the nearest one."""
+    with pytest.raises(SystemExit) as err:
+        main(["splits", "--dta", "X"])
+    assert err.value.code == 2
+    msg = capsys.readouterr().err
+    assert "unrecognized arguments: --dta (did you mean --data?)" in msg
+    assert "required: --data" in msg
+    with pytest.raises(SystemExit):  # a global option is not "unknown"
+        main(["--log-level", "info", "splits"])
+    assert "unrecognized" not in capsys.readouterr().err
