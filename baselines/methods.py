@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from baselines.common.features import has_force
 from core.errors import ConfigError
 
 
@@ -51,6 +50,8 @@ class MethodSpec:
     @property
     def force_gated(self) -> bool:
         """Whether the object moves only when the predicted force overcomes the resistance."""
+        from baselines.common.features import has_force
+
         return has_force(self.physics)
 
 

@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from baselines.common.trainer import TrainConfig
+from baselines.common.train_config import TrainConfig
 from baselines.methods import METHODS
 from core.atomic_io import atomic_write_json
 from core.config import RunOptions, option, run_options

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -44,12 +44,12 @@ from baselines.common.features import (
 )
 from baselines.common.frames import to_root
 from baselines.common.phase import PeriodicAutoencoder, windows_for
+from baselines.common.train_config import TrainConfig
 from baselines.families import family
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE, kl_normal
 from benchmark.data import Dataset
 from benchmark.scoring import capacity_from
-from core.config import option
 from core.errors import ConfigError
 from core.provenance import code_version
 from core.rotations import matrix_to_rot6d, rot6d_to_matrix
@@ -59,28 +59,6 @@ log = logging.getLogger(__name__)
 CNET_KL = 0.1
 PAE_VERSION = 1
 """bump when the phase autoencoder or its training changes (the shared PAE's cache key)"""
-
-
-@dataclass
-class TrainConfig:
-    """Training settings (the defaults are the paper's optimiser settings)."""
-
-    epochs: int = option(20, "passes over the training samples")
-    batch_size: int = option(32, "samples per optimiser step")
-    lr: float = option(1e-4, "initial learning rate (Adam), decayed by a cosine")
-    lr_min: float = option(5e-6, "final learning rate")
-    seed: int = option(0, "seed of initialisation, sample order and noise")
-    pae_epochs: int = option(8, "passes of the phase autoencoder")
-    pae_lr: float = option(1e-3, "learning rate of the phase autoencoder")
-    samples_per_epoch: int = option(0, "cap on samples per pass (0: all), for small runs")
-    budget_frames: int = option(0, "training frames of the motion network (0: ``epochs`` "
-                                "passes); overrides epochs")
-    val_split: str = option("val", "split for the validation loss ('' or a missing split: "
-                            "none)")
-    val_samples: int = option(2048, "validation samples the loss is measured on")
-    curve_points: int = option(20, "points of the recorded learning curve")
-    device: str = option("cpu", "torch device: cpu | cuda (a GPU where one exists)")
-    threads: int = option(0, "torch CPU threads (0: torch's default)", affects_output=False)
 
 
 def _cosine(step: int, total: int, lr: float, lr_min: float) -> float:

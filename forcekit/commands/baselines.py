@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from baselines.common.trainer import TrainConfig
+from baselines.common.train_config import TrainConfig
 from baselines.stage import BaselinesConfig
 from core.atomic_io import atomic_save_npz
 from core.config import option

@@ -6,8 +6,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import schemas
-from capture.sim.session import SimConfig, simulate
 from core.config import option
 from forcekit.cli import Command
 
@@ -42,6 +40,9 @@ class SimCommandConfig:
 
 
 def run(cfg: SimCommandConfig) -> int:
+    import schemas
+    from capture.sim.session import SimConfig, simulate
+
     root = simulate(SimConfig(out=cfg.out, motion=cfg.motion, takes=cfg.takes,
                               seconds=cfg.seconds, scale=cfg.scale, cameras=cfg.cameras,
                               calibration_poses=cfg.calibration_poses, mkv=cfg.mkv,

@@ -156,3 +156,16 @@ def test_a_mistyped_option_is_named_before_a_missing_one(capsys):
     with pytest.raises(SystemExit):  # a global option is not "unknown"
         main(["--log-level", "info", "splits"])
     assert "unrecognized" not in capsys.readouterr().err
+
+
+def test_building_the_cli_imports_no_heavy_library():
+    """``forcekit --help`` / ``--version`` build every command's options: none of that
+    may import torch, open3d, cv2, pxr, ray, depthai, fastapi or scipy (2 s of the 3.5 s
+    ``--version`` took while the baselines' settings lived beside their trainer)."""
+    code = ("import sys; from forcekit.cli import build_parser; build_parser(); "
+            "print(' '.join(sorted(sys.modules)))")
+    loaded = set(subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                                text=True, check=True).stdout.split())
+    heavy = {"torch", "open3d", "cv2", "pxr", "ray", "depthai", "fastapi", "scipy",
+             "sqlalchemy", "trimesh", "matplotlib"}
+    assert not heavy & {m.split(".")[0] for m in loaded}
