@@ -10,10 +10,14 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from urllib.parse import quote
 
 from core.errors import ForcekitError
 from core.hashing import sha256_file
 from core.optional import require
+
+FILENAME_HEADER = "X-Forcekit-Filename"
+"""The header a client names its upload in (URL-quoted), for the server's messages."""
 
 CHUNK = 1 << 20
 DONE_STATES = ("scored", "failed", "dead")
@@ -89,7 +93,8 @@ class Client:
             try:
                 r = self._call("POST", "/api/submissions", params=params, content=body(),
                                headers={"Content-Type": "application/octet-stream",
-                                        "Content-Length": str(path.stat().st_size)})
+                                        "Content-Length": str(path.stat().st_size),
+                                        FILENAME_HEADER: quote(path.name)})
                 return r.json()
             except ClientError as exc:  # the server is busy: wait as it asks, then again
                 busy = exc.status == 503 or (exc.status == 429 and "quota" not in exc.body)

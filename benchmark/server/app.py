@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
+from benchmark.client import FILENAME_HEADER
 from benchmark.server import leaderboard, queue, views
 from benchmark.server.auth import AuthError, authenticate
 from benchmark.server.db import Database
@@ -47,6 +48,7 @@ from benchmark.server.submissions import (
     quota_error,
     receive,
     store,
+    upload_name,
 )
 from core.optional import require
 
@@ -266,6 +268,7 @@ def create_app(settings: ServerSettings, db: Database | None = None, warm: bool 
         with uploads.slot(token_id):
             upload = await receive(request.stream(), settings,
                                    int(declared) if declared and declared.isdigit() else None)
+        upload.name = upload_name(request.headers.get(FILENAME_HEADER))
 
         def checked_and_stored() -> tuple[Submission, bool]:
             with db.read() as s:

@@ -46,6 +46,8 @@ class Upload:
     sha256: str
     size: int
     meta: dict = field(default_factory=dict)
+    name: str = "the upload"
+    """the client's name for the file (:func:`upload_name`), for messages"""
 
 
 def incoming_path(settings: ServerSettings) -> Path:
@@ -145,6 +147,18 @@ async def receive(stream, settings: ServerSettings, declared: int | None) -> Upl
     return Upload(path, h.hexdigest(), size)
 
 
+def upload_name(header: str | None) -> str:
+    """The uploaded file's name for messages, from the ``FILENAME_HEADER``: its last
+    path part, only letters, digits and ``. _ - + ( )`` kept, at most 80 characters;
+    ``the upload`` when the client sent none (or nothing usable)."""
+    import re
+    from urllib.parse import unquote
+
+    name = unquote(header or "")[-400:].replace("\\", "/").rsplit("/", 1)[-1]
+    name = re.sub(r"[^A-Za-z0-9._+()-]", "", name).lstrip(".")[:80]
+    return name or "the upload"
+
+
 def check(upload: Upload, settings: ServerSettings, expected_of,
           num_betas: int | None = None, gate=contextlib.nullcontext) -> dict:
     """Check the upload headers first, then values one array at a time
@@ -159,14 +173,14 @@ def check(upload: Upload, settings: ServerSettings, expected_of,
     limit = int(settings.max_unpacked_mb * 2**20)
     meta, errors = check_file(upload.path, expected_of, None, limit, num_betas, gate)
     if errors:
-        raise UploadError(422, f"the submission has {len(errors)} problem(s)",
-                          [_public(e) for e in errors[:50]])
+        raise UploadError(422, f"{upload.name} has {len(errors)} problem(s)",
+                          [_public(e, upload.name) for e in errors[:50]])
     return meta
 
 
-def _public(err: SchemaError) -> str:
-    """A checker problem without the server's temp path."""
-    where = "submission.npz" + (f": key '{err.key}'" if err.key is not None else "")
+def _public(err: SchemaError, name: str = "the upload") -> str:
+    """A checker problem naming the uploaded file (not the server's temp path)."""
+    where = name + (f": key '{err.key}'" if err.key is not None else "")
     if err.frame is not None:
         where += f", frame {err.frame}"
     return f"{where}: expected {err.expected}, found {err.actual}"

@@ -396,14 +396,26 @@ def run_leaderboard(cfg: LeaderboardConfig) -> int:
     if cfg.json:
         print(json.dumps(board, indent=2))
         return 0
-    metrics = board["metrics"]
-    print(f"{board['phase']} / {board['protocol']}")
-    print("  #  " + f"{'method':28s}" + "".join(f"{m['key'][:14]:>16s}" for m in metrics))
-    for e in board["entries"]:
-        cells = "".join("{:>16s}".format("-" if e["scores"][m["key"]] is None
-                                         else f"{e['scores'][m['key']]:.2f}") for m in metrics)
-        print(f"{e['rank']:3d}  {e['method'][:28]:28s}{cells}")
+    print(format_leaderboard(board))
     return 0
+
+
+def format_leaderboard(board: dict) -> str:
+    """The leaderboard as a text table: every column as wide as its longest cell, so
+    that no metric's name is cut (``non_collision_pct``, ``force_feasibility``)."""
+    keys = [m["key"] for m in board["metrics"]]
+    head = ["#", "method", *keys]
+    rows = [[str(e["rank"]), e["method"], *("-" if e["scores"].get(k) is None
+                                           else f"{e['scores'][k]:.2f}" for k in keys)]
+            for e in board["entries"]]
+    width = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.rjust(w) if i != 1 else c.ljust(w)
+                         for i, (c, w) in enumerate(zip(cells, width, strict=True))).rstrip()
+
+    return "\n".join([f"{board['phase']} / {board['protocol']}", line(head),
+                      *(line(r) for r in rows)])
 
 
 @dataclass

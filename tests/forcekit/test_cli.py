@@ -169,3 +169,21 @@ def test_building_the_cli_imports_no_heavy_library():
     heavy = {"torch", "open3d", "cv2", "pxr", "ray", "depthai", "fastapi", "scipy",
              "sqlalchemy", "trimesh", "matplotlib"}
     assert not heavy & {m.split(".")[0] for m in loaded}
+
+
+def test_the_leaderboard_table_cuts_no_metric_name():
+    from forcekit.commands.server import format_leaderboard
+
+    board = {"phase": "test", "protocol": "offline",
+             "metrics": [{"key": "mpjpe_cm"}, {"key": "non_collision_pct"},
+                         {"key": "force_feasibility_pct"}],
+             "entries": [{"rank": 1, "method": "a method with a long name, v2",
+                          "scores": {"mpjpe_cm": 6.04, "non_collision_pct": 84.1,
+                                     "force_feasibility_pct": None}}]}
+    text = format_leaderboard(board).splitlines()
+    assert text[0] == "test / offline"
+    for key in ("non_collision_pct", "force_feasibility_pct", "mpjpe_cm"):
+        assert key in text[1]
+    assert "a method with a long name, v2" in text[2] and text[2].endswith("-")
+    assert text[1].index("non_collision_pct") + len("non_collision_pct") == \
+        text[2].index("84.10") + len("84.10")  # right-aligned under its header

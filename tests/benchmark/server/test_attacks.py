@@ -574,3 +574,29 @@ def test_a_method_author_goes_from_downloads_alone_to_a_scored_test_submission(
         rec = c.wait(c.submit(sub, "test")["id"], timeout_s=180, poll_s=0.5)
     assert rec["state"] == "scored", rec
     assert 0 < rec["scores"]["mpjpe_cm"] < 500
+
+
+@pytest.mark.parametrize("header,shown", [
+    ("my%20run%20v2.npz", "myrunv2.npz"),                    # spaces dropped
+    ("..%2F..%2Fetc%2Fpasswd", "passwd"),                     # no path, only the last part
+    ("C:%5Cusers%5Cx%5Cbest.npz", "best.npz"),                # nor a Windows one
+    ("%1b%5B31mred%0d%0aSet-Cookie:%20x", "31mredSet-Cookiex"),  # no escapes, no CR/LF
+    ("a" * 5000 + ".npz", "a" * 80),                          # at most 80 characters
+    ("%2e%2e", "the upload"),                                 # nothing usable left
+])
+def test_problems_name_the_uploaded_file_safely(server, tmp_path, header, shown):
+    """The server's 422 names the file the client sent (not ``submission.npz`` for
+    every upload), from a header a stranger controls: only its last path part, no
+    control characters, bounded."""
+    from benchmark.client import FILENAME_HEADER
+
+    path = _zip_with(tmp_path, "x.npz", _encrypted)
+    r = server.client.post("/api/submissions", params={"phase": "test"},
+                           content=path.read_bytes(),
+                           headers={**server.auth("alice"), FILENAME_HEADER: header})
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["problems"][0].startswith(shown + ": "), body["problems"][0]
+    assert "\n" not in r.text.replace("\\n", "") and "\x1b" not in r.text
+    r = server.upload(path)  # no header: "the upload"
+    assert r.json()["problems"][0].startswith("the upload: ")
