@@ -131,7 +131,7 @@ def build_library(out: str | Path, categories: tuple[str, ...] = CATEGORIES,
     """Build (or reuse) the library in ``out``: ``per_category`` procedural shapes of
     each category (seeds ``seed .. seed + per_category - 1``) and every mesh under
     ``user_dir``. Entries already built with the same source are kept."""
-    from tqdm import tqdm
+    from core.progress import bar as progress_bar
 
     out = Path(out)
     old = {}
@@ -148,7 +148,7 @@ def build_library(out: str | Path, categories: tuple[str, ...] = CATEGORIES,
                 rel = p.relative_to(user_dir)
                 jobs.append((f"user-{_slug(rel)}", str(p), rel))
     entries = []
-    for entry_id, source, what in tqdm(jobs, desc="shape library", disable=not progress):
+    for entry_id, source, what in progress_bar(jobs, desc="shape library", disable=not progress):
         prev = old.get((source, entry_id))
         if prev is not None and (prev.status != "ok" or (out / prev.mesh).is_file()) and \
                 not isinstance(what, Path):

@@ -164,7 +164,7 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
     workers, force, progress, executor = run.workers, run.rerun, run.progress, run.executor
     if executor not in EXECUTORS:
         raise ConfigError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
-    from tqdm import tqdm
+    from core.progress import bar as progress_bar
 
     start = time.perf_counter()
     items = stage.plan(config)
@@ -185,7 +185,7 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
             todo.append(it)
     log.info("%s: %d item(s), %d up to date, %d to run (%s, %d worker(s))", stage.name,
              len(items), len(report.skipped), len(todo), executor, workers)
-    bar = tqdm(total=len(items), desc=stage.name, unit="item", disable=not progress,
+    bar = progress_bar(total=len(items), desc=stage.name, unit="item", disable=not progress,
                initial=len(report.skipped) + len(report.failed))
 
     def finish(it: WorkItem, seconds: float | None, error: str | None,

@@ -541,8 +541,7 @@ def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], pr
                    seed: int = 0, batch: int = 120, meta: dict[str, str] | None = None,
                    progress: bool = False, device: str = "cpu") -> dict[str, np.ndarray]:
     """Roll out ``episodes`` in batches; returns a benchmark submission's arrays."""
-    from tqdm import tqdm
-
+    from core.progress import bar as progress_bar
     from schemas import submission
 
     out: dict[str, np.ndarray] = {"schema_version": np.array(submission.VERSION),
@@ -551,7 +550,7 @@ def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], pr
     for k, v in (meta or {}).items():
         out[f"meta/{k}"] = np.array(str(v))
     roll = Rollout(bundle, dataset, seed, device=device)
-    for s in tqdm(range(0, len(episodes), batch), desc=f"{bundle.spec.name} {protocol}",
+    for s in progress_bar(range(0, len(episodes), batch), desc=f"{bundle.spec.name} {protocol}",
                   disable=not progress, leave=False):
         chunk = episodes[s:s + batch]
         for ep, res in zip(chunk, roll.run(chunk), strict=True):

@@ -67,9 +67,9 @@ def _cosine(step: int, total: int, lr: float, lr_min: float) -> float:
 
 class _Progress:
     def __init__(self, total: int, desc: str, enabled: bool):
-        from tqdm import tqdm
+        from core.progress import bar
 
-        self.bar = tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False)
+        self.bar = bar(total=total, desc=desc, unit="step", disable=not enabled, leave=False)
 
     def update(self, loss: float):
         self.bar.set_postfix(loss=f"{loss:.4f}", refresh=False)

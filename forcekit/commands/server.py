@@ -431,13 +431,13 @@ class DownloadConfig(ClientConfig):
 
 
 def run_download(cfg: DownloadConfig) -> int:
-    from tqdm import tqdm
+    from core.progress import bar as progress_bar
 
-    bars: dict[str, tqdm] = {}
+    bars: dict = {}
 
     def progress(name: str, done: int, total: int) -> None:
         bar = bars.get(name) or bars.setdefault(
-            name, tqdm(total=total, unit="B", unit_scale=True, desc=name, leave=False))
+            name, progress_bar(total=total, unit="B", unit_scale=True, desc=name, leave=False))
         bar.n = done
         bar.refresh()
 
