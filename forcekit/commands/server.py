@@ -366,16 +366,44 @@ class StatusConfig(ClientConfig):
 def run_status(cfg: StatusConfig) -> int:
     with cfg.client() as c:
         st = c.wait(cfg.id) if cfg.wait else c.status(cfg.id)
-    if cfg.json:
-        print(json.dumps(st, indent=2))
-    else:
-        pos = f", queue position {st['queue_position']}" if st.get("queue_position") else ""
-        print(f"submission {st['id']} ({st['method']}, {st['protocol']}): {st['state']}{pos}"
-              + (f": {st['reason']}" if st.get("reason") else ""))
-        for k, v in (st.get("scores") or {}).items():
-            if isinstance(v, float):
-                print(f"  {k}: {v:.3f}")
+    print(json.dumps(st, indent=2) if cfg.json else format_status(st))
     return 0
+
+
+def _figure(v) -> str | None:
+    """A score value as text: a number, or a number with its interval."""
+    if isinstance(v, bool) or v is None:
+        return None
+    if isinstance(v, int | float):
+        return f"{v:.3f}"
+    if isinstance(v, dict):
+        mid = next((v[k] for k in ("mean", "value", "estimate") if isinstance(v.get(k),
+                                                                              int | float)), None)
+        ci = v.get("ci") or v.get("ci95")
+        if mid is not None:
+            return f"{mid:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if isinstance(ci, list | tuple)
+                                   and len(ci) == 2 else "")
+    return None
+
+
+def format_status(st: dict) -> str:
+    """A submission's status as the docs describe it: state (queue position, reason),
+    every score figure and every score version (scorer version, the ground truth's hash
+    or commitment, settings, seconds, source)."""
+    pos = f", queue position {st['queue_position']}" if st.get("queue_position") else ""
+    lines = [f"submission {st['id']} ({st['method']}, {st['protocol']}): {st['state']}{pos}"
+             + (f": {st['reason']}" if st.get("reason") else "")]
+    scores = st.get("scores") or {}
+    figures = {k: _figure(v) for k, v in scores.items()}
+    lines += [f"  {k}: {v}" for k, v in figures.items() if v is not None]
+    for ver in st.get("score_versions") or []:
+        gt = f"ground truth sha256 {ver['gt_sha256'][:12]}" if ver.get("gt_sha256") else \
+            f"ground-truth commitment {str(ver.get('gt_commitment', ''))[:12]}"
+        settings = ", ".join(f"{k}={v}" for k, v in (ver.get("settings") or {}).items())
+        lines.append(f"  score version {ver['version']}: scorer {ver.get('scorer_version')}, "
+                     f"{gt}, settings {{{settings}}}, {ver.get('seconds') or 0:.1f} s, "
+                     f"{ver.get('source') or 'scored'}, {ver.get('created_at', '')}")
+    return "\n".join(lines)
 
 
 @dataclass

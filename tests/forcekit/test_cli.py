@@ -187,3 +187,25 @@ def test_the_leaderboard_table_cuts_no_metric_name():
     assert "a method with a long name, v2" in text[2] and text[2].endswith("-")
     assert text[1].index("non_collision_pct") + len("non_collision_pct") == \
         text[2].index("84.10") + len("84.10")  # right-aligned under its header
+
+
+def test_status_prints_every_figure_and_every_score_version():
+    from forcekit.commands.server import format_status
+
+    st = {"id": 7, "method": "m", "protocol": "offline", "state": "scored",
+          "queue_position": None, "reason": None,
+          "scores": {"mpjpe_cm": 6.041, "per_action": {"carry": {"mpjpe_cm": 5.0}},
+                     "foot_slide_cm": {"mean": 1.5, "ci": [1.2, 1.9]}, "n": 30},
+          "score_versions": [
+              {"version": 1, "scorer_version": "forcekit 0.1.0", "gt_sha256": "ab" * 32,
+               "settings": {"collision": True}, "seconds": 12.25, "source": "upload",
+               "created_at": "2026-12-17T03:00:00Z"},
+              {"version": 2, "scorer_version": "forcekit 0.2.0", "gt_commitment": "cd" * 32,
+               "settings": {}, "seconds": 9.0, "source": "rescore",
+               "created_at": "2026-12-18T03:00:00Z"}]}
+    text = format_status(st)
+    assert "mpjpe_cm: 6.041" in text and "foot_slide_cm: 1.500 [1.200, 1.900]" in text
+    assert "n: 30.000" in text and "per_action" not in text
+    assert "score version 1: scorer forcekit 0.1.0, ground truth sha256 abababababab, " \
+           "settings {collision=True}, 12.2 s, upload" in text
+    assert "score version 2: scorer forcekit 0.2.0, ground-truth commitment cdcdcdcdcdcd" in text
