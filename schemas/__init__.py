@@ -8,6 +8,10 @@
 | ``take`` | ``take.json`` in a take folder | ``forcekit.take/1`` |
 | ``rig`` | ``rig.json`` | ``forcekit.rig/1`` |
 | ``manifest`` | ``manifest.json`` | ``forcekit.manifest/1`` |
+| ``dataset`` | processed dataset folder (its ``manifest.json``) | ``forcekit.manifest/1`` |
+| ``amass`` | AMASS export ``.npz`` | AMASS keys (:mod:`schemas.exports`) |
+| ``bvh`` | BVH export | ``HIERARCHY`` / ``MOTION`` |
+| ``usd`` | USD export (``.usd``, ``.usda``, ``.usdc``) | crate or text header |
 
 :func:`validate_path` detects the kind of a path and returns every
 violation; :func:`ensure_valid` raises the first.
@@ -22,9 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import ConfigError, SchemaError
-from schemas import manifest, processed, raw_session, rig, submission
+from schemas import exports, manifest, processed, raw_session, rig, submission
 
-KINDS = ("processed", "submission", "session", "take", "rig", "manifest")
+KINDS = ("processed", "submission", "session", "take", "rig", "manifest", "dataset", "amass",
+         "bvh", "usd")
 _JSON_BY_VERSION = {
     rig.VERSION: "rig", manifest.VERSION: "manifest",
     raw_session.VERSION: "session", raw_session.TAKE_VERSION: "take",
@@ -53,11 +58,20 @@ def detect_kind(path: str | Path) -> str:
             return "session"
         if (path / raw_session.TAKE_FILE).exists():
             return "take"
-        raise SchemaError(path, None, "a raw session folder (with session.json)",
-                          "a folder without session.json or take.json")
+        if (path / "manifest.json").exists():
+            return "dataset"
+        raise SchemaError(path, None, "a raw session folder (session.json), a take folder "
+                          "(take.json) or a processed dataset folder (manifest.json)",
+                          "a folder with none of them")
     if not path.exists():
-        raise SchemaError(path, None, "an existing file or folder", "no such path")
+        raise SchemaError(path, None, "an existing file or folder", "no such file or folder")
+    if path.suffix.lower() == ".bvh":
+        return "bvh"
+    if path.suffix.lower() in exports.USD_SUFFIXES:
+        return "usd"
     if path.suffix == ".npz":
+        if exports.looks_like_amass(path):
+            return "amass"
         version = _npz_version(path)
         return "submission" if version == submission.VERSION else "processed"
     if path.suffix == ".json":
@@ -70,8 +84,9 @@ def detect_kind(path: str | Path) -> str:
             return kind
         raise SchemaError(path, "schema_version", "one of " + ", ".join(_JSON_BY_VERSION),
                           repr(version))
-    raise SchemaError(path, None, "a .npz, a .json or a session folder",
-                      f"'{path.suffix or path.name}'")
+    raise SchemaError(path, None, "one of the kinds forcekit writes: " + ", ".join(KINDS)
+                      + " (a .npz, .json, .bvh, .usd file or a session, take or dataset "
+                      "folder)", f"'{path.suffix or path.name}'")
 
 
 def validate_path(path: str | Path, kind: str | None = None,
@@ -99,6 +114,14 @@ def validate_path(path: str | Path, kind: str | None = None,
         return kind, raw_session.validate_take(path if path.is_dir() else path.parent, set())
     if kind == "rig":
         return kind, rig.CONTRACT.validate_file(path)
+    if kind == "amass":
+        return kind, exports.validate_amass(path)
+    if kind == "bvh":
+        return kind, exports.validate_bvh(path)
+    if kind == "usd":
+        return kind, exports.validate_usd(path)
+    if kind == "dataset":
+        path = path / "manifest.json" if path.is_dir() else path
     errors = manifest.CONTRACT.validate_file(path)
     if verify_files and not errors:
         doc = json.loads(path.read_text(encoding="utf-8"))

@@ -35,7 +35,11 @@ def run_validate(cfg: ValidateConfig) -> int:
     elif errors:
         for e in errors:
             print(f"invalid: {e.message()}")
-        print(f"{cfg.path}: {len(errors)} problem(s) as a {kind}")
+        if kind == "unknown":
+            print(f"{cfg.path}: not a kind forcekit knows ({', '.join(schemas.KINDS)})")
+        else:
+            print(f"{cfg.path}: {len(errors)} problem(s) as {'an' if kind[0] in 'aeiou' else 'a'}"
+                  f" {kind}")
     else:
         print(f"{cfg.path}: valid {kind}")
     return 1 if errors else 0

@@ -268,3 +268,36 @@ def test_plots_and_render(imported_sample, tmp_path):
         assert im.size == (4 * 96, 72)
         px = np.asarray(im.convert("RGB"), dtype=np.int32)
     assert (np.abs(px - px[0, 0]).sum(axis=2) > 60).mean() > 0.05  # something was drawn
+
+
+def test_validate_recognises_every_export_and_the_dataset_folder(imported_sample, tmp_path):
+    """``forcekit validate`` knows what the toolkit writes: an AMASS export is not a
+    processed sequence with 20 missing keys, nor a dataset folder a raw session."""
+    import schemas
+    from processing.export_amass import export_amass
+    from processing.export_bvh import export_bvh
+    from processing.export_usd import export_usd
+
+    src = imported_sample["root"] / "sequences" / "0630_19-1.npz"
+    outs = {"amass": export_amass(src, tmp_path / "a.npz"),
+            "bvh": export_bvh(src, tmp_path / "s.bvh"),
+            "usd": export_usd(src, tmp_path / "s.usda")}
+    for kind, path in outs.items():
+        assert schemas.validate_path(path) == (kind, []), kind
+    assert schemas.validate_path(imported_sample["root"]) == ("dataset", [])
+    # broken ones name what is wrong
+    lines = outs["bvh"].read_text().splitlines()
+    (tmp_path / "cut.bvh").write_text("\n".join(lines[:-3]) + "\n")
+    kind, errors = schemas.validate_path(tmp_path / "cut.bvh")
+    assert kind == "bvh" and errors[0].key == "MOTION" and "frame lines" in errors[0].expected
+    with np.load(outs["amass"]) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["poses"] = arrays["poses"][:, :60]
+    np.savez(tmp_path / "bad.npz", **arrays)
+    kind, errors = schemas.validate_path(tmp_path / "bad.npz")
+    assert kind == "amass" and [e.key for e in errors] == ["poses"]
+    kind, errors = schemas.validate_path(tmp_path / "nothing-here")
+    assert kind == "unknown" and errors[0].actual == "no such file or folder"
+    (tmp_path / "empty").mkdir()
+    kind, errors = schemas.validate_path(tmp_path / "empty")
+    assert "dataset folder (manifest.json)" in errors[0].expected

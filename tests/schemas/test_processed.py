@@ -138,7 +138,7 @@ def test_unreadable_and_missing_files(tmp_path):
     _, errs = schemas.validate_path(bad, "processed")
     assert errs and errs[0].file == str(bad)
     _, [err] = schemas.validate_path(tmp_path / "none.npz")
-    assert err.actual == "no such path"
+    assert err.actual == "no such file or folder"
     with pytest.raises(SchemaError, match="none.npz"):
         schemas.ensure_valid(tmp_path / "none.npz")
 
