@@ -233,14 +233,14 @@ def evaluate_objects(session: Path, tracked: Path | None = None) -> dict:
         syms = sym_cache[oid]
         terr, rerr = _pose_errors(poses, gt_pose[v], syms)
         st, sr = _pose_errors(poses, gt_pose[v], [s for s in syms if s["exact"]])
+        def stat(err: np.ndarray, how) -> float | None:
+            return round(float(how(err)), 4) if len(err) else None
+
         row = {"valid_frames_pct": round(100 * float(v.mean()), 2)}
-        for name, err in (("translation_cm", terr), ("rotation_deg", rerr),
-                          ("translation_cm_strict", st), ("rotation_deg_strict", sr)):
-            row[f"{name}_mean" if not name.endswith("strict") else
-                name.replace("_strict", "_mean_strict")] = round(float(err.mean()), 4) \
-                if len(err) else None
-            if not name.endswith("strict"):
-                row[f"{name}_max"] = round(float(err.max()), 4) if len(err) else None
+        for name, err, strict in (("translation_cm", terr, st), ("rotation_deg", rerr, sr)):
+            row[f"{name}_mean"] = stat(err, np.mean)
+            row[f"{name}_max"] = stat(err, np.max)
+            row[f"{name}_mean_strict"] = stat(strict, np.mean)
         row["near_symmetries"] = [
             f"{s['turn']} (shift {100 * np.linalg.norm(s['transform'][:3, 3]):.1f} cm, "
             f"surface RMS {1000 * s['rms_m']:.1f} mm)" for s in syms if not s["exact"]]
