@@ -27,7 +27,10 @@
   falls well under that of the last frames), or whose pose jumps away from the
   prediction, is looked for again: first by wide ICP from the prediction and from
   the last pose (the FORCE release's object moves 13 cm in a frame at times), then
-  by the initialisation around it. A failed search is
+  by the rescue (:func:`rescue`: starts turned by 45 degrees about each axis and
+  moved by up to a few frames' reach, for a swung bag), then by the initialisation
+  around it (held to the fitness the object had before the loss, so that the person's
+  points do not pass for it). A failed search is
   retried every ``retry_frames`` frames (the frames between are invalid), so a
   long occlusion costs little.
 
@@ -59,9 +62,16 @@ class ObjectTrackConfig:
     ``feature_voxel_m`` voxels,
     ``feature_tries`` seeded runs, the best after ICP); retry_frames : after a failed
     search, frames until the next; search_radius_m : how far from the prediction a
-    lost object is looked for; drop_ratio : a pose whose fitness falls under this share of
-    the median of the last ten tracked frames is rejected (forgotten after
-    ``retry_frames`` lost frames)."""
+    lost object is looked for; icp_iterations / icp_relative_change : each ICP pass stops
+    after this many iterations or when fitness and inlier RMSE change by less than this
+    share (running on to the 1e-6 default costs 1.5x the time on the standard evaluation
+    session and lets a lost track drift onto the person); drop_ratio : a pose whose
+    fitness falls under this share of the median of the last ten tracked frames is
+    rejected (forgotten after ``retry_frames`` lost frames); a pose that a search found
+    after a loss is held to the frames before the loss for ``forget_frames`` lost frames
+    (a wrong pose on the person explains less of the box than the object did, and a
+    search soon after a loss finds such poses); rescue_hypotheses : how many of the
+    rescue's starts (:func:`rescue`) are refined."""
 
     icp_distance_m: float = 0.03
     crop_margin_m: float = 0.08
@@ -80,6 +90,10 @@ class ObjectTrackConfig:
     retry_frames: int = 5
     drop_ratio: float = 0.85
     search_radius_m: float = 0.6
+    rescue_hypotheses: int = 4
+    forget_frames: int = 30
+    icp_iterations: int = 30
+    icp_relative_change: float = 3e-4
     seed: int = 0
 
 
@@ -136,12 +150,15 @@ def box_mask(scene: np.ndarray, world_from_object: np.ndarray, half_extent: np.n
     return (np.abs(local) <= np.asarray(half_extent) + margin_m).all(axis=1)
 
 
-def _icp(scene: np.ndarray, template, init_obj_from_world: np.ndarray, dist: float):
+def _icp(scene: np.ndarray, template, init_obj_from_world: np.ndarray, dist: float,
+         cfg: ObjectTrackConfig):
     o3d = _o3d()
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
     est = o3d.pipelines.registration.TransformationEstimationPointToPlane(
         o3d.pipelines.registration.TukeyLoss(k=dist / 2))
-    crit = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=40)
+    crit = o3d.pipelines.registration.ICPConvergenceCriteria(
+        relative_fitness=cfg.icp_relative_change, relative_rmse=cfg.icp_relative_change,
+        max_iteration=cfg.icp_iterations)
     res = o3d.pipelines.registration.registration_icp(src, template, dist, init_obj_from_world,
                                                       est, crit)
     t = np.asarray(res.transformation)
@@ -176,9 +193,9 @@ def _refine(scene: np.ndarray, template, world_from_object: np.ndarray, half_ext
     """ICP from a world_from_object guess (a wide first pass when ``wide``), scored."""
     t = np.linalg.inv(world_from_object)
     if wide:
-        t = _icp(scene, template, t, 3 * cfg.icp_distance_m)
-    t = _icp(scene, template, t, cfg.icp_distance_m)
-    t = _icp(scene, template, t, cfg.icp_distance_m / 2)
+        t = _icp(scene, template, t, 3 * cfg.icp_distance_m, cfg)
+    t = _icp(scene, template, t, cfg.icp_distance_m, cfg)
+    t = _icp(scene, template, t, cfg.icp_distance_m / 2, cfg)
     return score(scene, template, np.linalg.inv(t), half_extent, cfg)
 
 
@@ -341,6 +358,41 @@ def keypoint_init(scene: np.ndarray, template, object_pts: np.ndarray,
     return _refine(scene, template, guess, half_extent, cfg)
 
 
+def _turns() -> list[np.ndarray]:
+    """The rescue's start rotations: none, and 45 degrees about each axis both ways."""
+    from scipy.spatial.transform import Rotation
+
+    out = [np.eye(3)]
+    for axis in np.eye(3):
+        for sign in (1, -1):
+            out.append(Rotation.from_rotvec(sign * np.pi / 4 * axis).as_matrix())
+    return out
+
+
+def rescue(scene: np.ndarray, template, last: np.ndarray, half_extent: np.ndarray,
+           cfg: ObjectTrackConfig, reach_m: float) -> Found | None:
+    """Look for a moving object that ICP lost (a swung bag turns tens of degrees between
+    frames): starts around ``last`` (4, 4) world_from_object, turned by
+    :func:`_turns` about its centre and moved by up to ``reach_m`` along each world axis,
+    scored as they are on a subsample of ``scene`` (N, 3); the best few refined by wide
+    ICP. The best found, or None."""
+    few = _subsample(scene, cfg.search_points, cfg.seed)
+    steps = (-reach_m, 0.0, reach_m)
+    starts = []
+    for r in _turns():
+        for dx in steps:
+            for dy in steps:
+                for dz in steps:
+                    w = last.copy()
+                    w[:3, :3] = r @ last[:3, :3]
+                    w[:3, 3] = last[:3, 3] + (dx, dy, dz)
+                    starts.append((score(few, template, w, half_extent, cfg).key(), w))
+    best = None
+    for _, w in sorted(starts, key=lambda h: h[0], reverse=True)[:cfg.rescue_hypotheses]:
+        best = _best(best, _refine(scene, template, w, half_extent, cfg, wide=True))
+    return best
+
+
 def _good(found: Found | None, cfg: ObjectTrackConfig) -> bool:
     return found is not None and found.fitness >= cfg.min_fitness and \
         found.inliers >= cfg.min_points and found.rmse_m <= cfg.max_rmse_m and \
@@ -379,6 +431,7 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
     radius = float(np.linalg.norm(half)) + cfg.crop_margin_m
     poses, fits, rmses, valid, reinit = [], [], [], [], []
     recent: list[float] = []  # fitness of the last tracked frames
+    before: list[float] = []  # their fitness when the track was lost
     prev = prev2 = None
     wait = lost = 0  # frames until the next full search; frames lost in a row
 
@@ -418,8 +471,17 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
                         if near_prediction(alt, pred, 2):
                             found = _best(found, alt)
             if not good(found) and wait <= 0:
-                found = _best(found, _initialise(scene, mesh, template, cfg,
-                                                 near=pred[:3, 3]))
+                reach = cfg.max_jump_m * min(lost + 1, 4)  # it moves on while lost
+                near = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < radius + reach]
+                if len(near) >= cfg.min_points:
+                    alt = rescue(near, template, pred, half, cfg, reach)
+                    if alt is not None and near_prediction(alt, pred, 2 + min(lost, 3)):
+                        found = _best(found, alt)
+            if not good(found) and wait <= 0:
+                alt = _initialise(scene, mesh, template, cfg, near=pred[:3, 3])
+                if alt is not None and (not before or alt.fitness >= cfg.drop_ratio *
+                                        float(np.median(before))):
+                    found = _best(found, alt)
                 if good(found):
                     reinit.append(k)
         if good(found):
@@ -429,14 +491,17 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
             rmses.append(found.rmse_m)
             valid.append(True)
             recent = (recent + [found.fitness])[-10:]
+            before = recent
             prev2, prev = prev, found.pose
             continue
         if wait <= 0:
             wait = cfg.retry_frames
         wait -= 1
         lost += 1
-        if lost >= cfg.retry_frames:  # lost for long: the object may look different now
+        if lost >= cfg.retry_frames:  # lost for a while: the object may look different now
             recent = []
+        if lost >= cfg.forget_frames:
+            before = []
         poses.append(np.full((4, 4), np.nan) if prev is None else pred)
         fits.append(0.0 if found is None else found.fitness)
         rmses.append(np.nan)
