@@ -3,7 +3,8 @@
 ``simulate`` writes what a real rig would: ``rig.json``; ChArUco calibration
 captures seen by several cameras at once; empty-room depth backgrounds; the
 object templates (``objects/objects.json`` + meshes); and per take the
-hardware-synced 30 fps RGB-D streams of every camera, both as image
+hardware-synced RGB-D streams (30 fps; 15 or 5 with ``fps``, as the Azure
+Kinect offers) of every camera, both as image
 sequences (16-bit PNG depth in mm, JPEG colour shaded from the same scene,
 ``timestamps.csv`` of device microseconds) and as an Azure-Kinect-style MKV
 (:mod:`capture.sim.mkv`), plus the Xsens suit's MVNX at 60 Hz on its own
@@ -47,7 +48,8 @@ from core.provenance import code_version
 from core.rotations import axis_angle_to_matrix
 from schemas import processed
 
-FPS = 30.0
+FPS_CHOICES = (5.0, 15.0, 30.0)
+"""The Azure Kinect's frame rates."""
 EPOCH_MS = 1_700_000_000_000
 """Absolute time of the session's clock zero (the MVNX ``ms`` attribute), fixed for
 byte-identical output."""
@@ -76,10 +78,13 @@ class SimConfig:
         switchable (0: off): dropped suit frames, the share of depth-edge pixels kept as
         mixed "flying" returns, the suit's magnetic heading drift; every noise model's
         settings are recorded in ``truth.json`` under ``sensors``
-    body : ``model`` (render the stand-in the fitter fits) or ``mismatch`` (a person with
-        other proportions, clothing, shoes and closed hands: :mod:`capture.sim.person`;
-        replayed motion keeps its proportions, whose contacts were measured on it); what
-        was drawn is recorded per take in ``truth.json`` under ``body``
+    body : ``mismatch`` (the default, what evaluation uses: a person with other
+        proportions, clothing, shoes and closed hands, :mod:`capture.sim.person`;
+        replayed motion keeps its proportions, whose contacts were measured on it) or
+        ``model`` (render the stand-in the fitter fits: the optimistic case); what was
+        drawn is recorded per take in ``truth.json`` under ``body``
+    fps : the cameras' frame rate (30, 15 or 5, the Azure Kinect's modes); fewer frames
+        for a quick session (``forcekit demo``)
     replay_from : where a replayed sequence's window begins: ``start`` (its first frame)
         or ``contact`` (1 s before the first hand contact), recorded per take as
         ``source_start_frame``
@@ -91,6 +96,7 @@ class SimConfig:
     seconds: float = 6.0
     scale: float = 0.5
     cameras: int = 4
+    fps: float = 30.0
     calibration_poses: int = 20
     calibration_scale: float = 1.0
     intrinsics_poses: int = 15
@@ -100,7 +106,7 @@ class SimConfig:
     suit_drop_rate: float = 0.0
     flying_pixels: float = 0.0
     heading_drift_deg_per_min: float = 1.0
-    body: str = "model"
+    body: str = "mismatch"
     replay_from: str = "start"
     scenarios: list[procedural.Scenario] | None = field(default=None)
 
@@ -234,7 +240,7 @@ def write_suit(take: Path, motion: Motion, cfg: SimConfig, clock: SuitClock,
     """The take's MVNX: 60 ticks per second of the suit's own clock, for as long as the
     cameras record, started a random moment (up to :data:`SUIT_START_S`) before or after
     them, as an operator starting two recorders would."""
-    ticks = int(round(frames / FPS * xsens.FPS))
+    ticks = int(round(frames / cfg.fps * xsens.FPS))
     delay = float(rng.uniform(-SUIT_START_S, SUIT_START_S))
     t_suit = clock.to_xsens(start_s + delay) + np.arange(ticks) / xsens.FPS
     t_take = (t_suit - clock.offset_s) / (1.0 + 1e-6 * clock.drift_ppm) - start_s
@@ -281,7 +287,7 @@ def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
     prov = {"made_by": "forcekit sim", "motion": motion.source, "seed": cfg.seed,
             "code_version": code_version(), "take_id": take_id}
     return atomic_save_npz(root / "ground_truth" / "sequences" / f"{take_id}.npz", {
-        "schema_version": processed.VERSION, "sequence_id": take_id, "fps": np.float64(FPS),
+        "schema_version": processed.VERSION, "sequence_id": take_id, "fps": np.float64(cfg.fps),
         "body_model": str(meta["body_model"]), "gender": str(meta["gender"]),
         "betas": motion.betas.astype(np.float32), "poses": frames["poses"].astype(np.float32),
         "trans": frames["trans"].astype(np.float32), "joints": joints.astype(np.float32),
@@ -302,20 +308,21 @@ def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
 def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                cfg: SimConfig, rng: np.random.Generator, start_us: int,
                clock: SuitClock, person: Person | None = None) -> dict:
-    frames = min(int(round(cfg.seconds * FPS)), int(np.floor(motion.duration_s * FPS)) + 1)
-    t_take = np.arange(frames) / FPS
+    frames = min(int(round(cfg.seconds * cfg.fps)),
+                 int(np.floor(motion.duration_s * cfg.fps)) + 1)
+    t_take = np.arange(frames) / cfg.fps
     stamps = start_us + np.rint(t_take * 1e6).astype(np.int64)
     sample = motion.sample(t_take)
     body_v, joints, obj_v = _posed(motion, sample, person)
     take = root / "takes" / take_id
     writers = {}
     imu = {}
-    frame_us = int(round(1e6 / FPS))
+    frame_us = int(round(1e6 / cfg.fps))
     for i, c in enumerate(cams):
         if cfg.mkv:
             writers[c.serial] = mkv.KinectMkvWriter(
                 take / "kinect" / f"{c.serial}.mkv", c, int(stamps[0]),
-                "MASTER" if i == 0 else "SUBORDINATE", FPS).__enter__()
+                "MASTER" if i == 0 else "SUBORDINATE", cfg.fps).__enter__()
             imu[c.serial] = mkv.imu_samples(c, int(stamps[0]), int(stamps[-1]) + frame_us, rng)
     try:
         for k in range(frames):
@@ -347,10 +354,10 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
         streams.append({"kind": "rgbd", "serial": c.serial,
                         "color": f"kinect/{c.serial}/color", "depth": f"kinect/{c.serial}/depth",
                         "timestamps": f"kinect/{c.serial}/timestamps.csv", "frames": frames,
-                        "fps": FPS})
+                        "fps": cfg.fps})
         if cfg.mkv:
             streams.append({"kind": "mkv", "serial": c.serial, "path": f"kinect/{c.serial}.mkv",
-                            "fps": FPS})
+                            "fps": cfg.fps})
     suit = write_suit(take, motion, cfg, clock, rng, start_us / 1e6, frames)
     streams.append({"kind": "mvnx", "path": "xsens/take.mvnx", "fps": xsens.FPS})
     atomic_write_json(take / "take.json", {
@@ -370,9 +377,12 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
 def simulate(cfg: SimConfig) -> Path:
     """Write the session folder ``cfg.out``; returns it."""
     root = Path(cfg.out)
+    if float(cfg.fps) not in FPS_CHOICES:
+        raise ConfigError(f"--fps {cfg.fps}: the Azure Kinect records at "
+                          f"{', '.join(f'{f:g}' for f in FPS_CHOICES)} frames per second")
     sources = motion_sources(cfg)
     cams = lab_rig(cfg.cameras, scale=cfg.scale, seed=cfg.seed)
-    atomic_write_json(root / "rig.json", rig_document(cams))
+    atomic_write_json(root / "rig.json", rig_document(cams, fps=cfg.fps))
     poses, closeups = write_calibration(root, cams, cfg)
     write_background(root, cams, cfg)
     rng = np.random.default_rng(cfg.seed + 2)

@@ -30,9 +30,11 @@ class SimCommandConfig:
                                   "returns instead of invalid (0-1)")
     heading_drift_deg_per_min: float = option(1.0, "the suit's magnetic heading drift "
                                               "(deg/min; 0: none)")
-    body: str = option("model", "the person the cameras see: 'model' (the stand-in the "
-                       "fitter fits) or 'mismatch' (other proportions, clothing, shoes, closed "
-                       "hands: what tracking evaluation should use)")
+    body: str = option("mismatch", "the person the cameras see: 'mismatch' (other "
+                       "proportions, clothing, shoes, closed hands than the fitting model: "
+                       "what evaluation uses) or 'model' (the stand-in the fitter fits)")
+    fps: float = option(30.0, "the cameras' frame rate: 30, 15 or 5 (the Azure Kinect's "
+                        "modes)")
     replay_from: str = option("start", "where a replayed sequence's window begins: "
                               "'start' (its first frame) or 'contact' (1 s before the "
                               "first hand contact)")
@@ -45,6 +47,7 @@ def run(cfg: SimCommandConfig) -> int:
 
     root = simulate(SimConfig(out=cfg.out, motion=cfg.motion, takes=cfg.takes,
                               seconds=cfg.seconds, scale=cfg.scale, cameras=cfg.cameras,
+                              fps=cfg.fps,
                               calibration_poses=cfg.calibration_poses, mkv=cfg.mkv,
                               suit_drop_rate=cfg.suit_drop_rate,
                               flying_pixels=cfg.flying_pixels,

@@ -58,7 +58,6 @@ from processing.tracking.takes import (
 )
 from schemas import processed
 
-FPS = 30.0
 BODY_FIT = "body_fit.npz"
 FUSED = "fused.npz"
 LABEL_SUMMARY = "extra/tracking_summary"
@@ -259,7 +258,7 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
         fcfg = ForceConfig(**{**asdict(fcfg), "eta": float(take.doc["friction"])})
     lab = label_interaction(hand_v, out.joints[:, 0], obj_rot, obj_trans,
                             object_mesh(session, take.doc["object_id"]), info["action"], mass,
-                            FPS, cfg.contact, cfg.action, fcfg)
+                            take.fps(), cfg.contact, cfg.action, fcfg)
     share = lab.contacts.mean(axis=0)
     hand_mode = ("none" if share.max() == 0 else "both" if share.min() > 0.5 * share.max()
                  else "left" if share[0] > share[1] else "right")
@@ -267,7 +266,8 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
     sres = next((t["residual_ms"] for t in sync["takes"] if t["take_id"] == take.id), np.nan)
     fitness = obj["fitness"][f]
     valid = ok & (fitness >= cfg.min_fitness) & (fit["residual_m"] <= cfg.max_residual_m)
-    return {"fused": fused, "lab": lab, "info": info, "mass": mass, "added_mass_kg": added,
+    return {"fps": take.fps(), "fused": fused, "lab": lab, "info": info, "mass": mass,
+            "added_mass_kg": added,
             "outcome": "failed" if attempt_failed(obj, cfg.moved_m) else "success",
             "hand_mode": hand_mode, "obj_rot": obj_rot, "obj_trans": obj_trans,
             "joints": out.joints[:, :22], "fcfg": fcfg,
@@ -337,7 +337,7 @@ class LabelStage:
                                                 "force": asdict(r["fcfg"])}}
         seq = {
             "schema_version": processed.VERSION, "sequence_id": item.id,
-            "fps": np.float64(FPS), "body_model": str(fused["body_model"]),
+            "fps": np.float64(r["fps"]), "body_model": str(fused["body_model"]),
             "gender": "neutral", "betas": fused["betas"].astype(np.float32),
             "poses": fused["poses"].astype(np.float32),
             "trans": fused["trans"].astype(np.float32),
@@ -401,5 +401,6 @@ def plot_quality(paths: list[Path], out: Path) -> Path | None:
     axes[1].set_ylabel("object fitness")
     axes[2].set_ylabel("IMU vs fit (deg)")
     axes[2].set_xlabel("time (s)")
-    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Tracking quality per take ({len(paths)} takes)")
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     return save_figure(fig, out)

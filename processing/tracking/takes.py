@@ -27,6 +27,14 @@ class Take:
     doc: dict
     out: Path
 
+    def fps(self) -> float:
+        """The cameras' frame rate (the first RGB-D or MKV stream's ``fps``; 30 when the
+        take.json does not say: the Azure Kinect's default)."""
+        for stream in self.doc.get("streams", []):
+            if stream.get("kind") in ("rgbd", "mkv") and stream.get("fps"):
+                return float(stream["fps"])
+        return 30.0
+
     def mvnx(self) -> Path:
         """The take's suit recording (the stream whose reader has the ``suit`` role)."""
         from capture.readers import registry

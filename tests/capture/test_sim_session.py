@@ -231,3 +231,36 @@ def test_replay_from_contact_starts_a_second_before_the_grasp(processed):
     assert replay(path, 1.5).extra["source_start_frame"] == 0
     with pytest.raises(SchemaError, match="replay start"):
         replay(path, 1.5, "middle")
+
+
+def test_a_15_fps_session_says_so_everywhere(processed, tmp_path):
+    """--fps 15 (an Azure Kinect mode): half the frames, 66.7 ms apart, and the rate in
+    take.json, the rig, the MKV, the ground truth, and the tracker's reading of the take;
+    the suit keeps its 60 Hz for as long as the cameras record."""
+    import av
+
+    from capture.readers.mvnx import read_mvnx
+    from core.errors import ConfigError
+    from processing.tracking.takes import session_takes
+
+    cfg = SimConfig(out=tmp_path / "s", motion=f"force:{processed}", takes=1, seconds=0.6,
+                    scale=0.25, cameras=2, calibration_poses=3, background_frames=1, fps=15.0)
+    root = simulate(cfg)
+    assert schemas.validate_path(root) == ("session", [])
+    take = root / "takes" / "take_000"
+    doc = json.loads((take / "take.json").read_text())
+    assert {s["fps"] for s in doc["streams"] if s["kind"] in ("rgbd", "mkv")} == {15.0}
+    assert json.loads((root / "rig.json").read_text())["sync"]["frame_rate"] == 15.0
+    serial = next(s["serial"] for s in doc["streams"] if s["kind"] == "rgbd")
+    stamps = np.loadtxt(take / "kinect" / serial / "timestamps.csv", delimiter=",",
+                        skiprows=1, dtype=np.int64)[:, 1]
+    assert len(stamps) == 9 and set(np.diff(stamps).tolist()) <= {66666, 66667}
+    with av.open(str(take / "kinect" / f"{serial}.mkv")) as c:
+        depth = next(s for s in c.streams if s.metadata.get("title") == "DEPTH")
+        assert float(depth.average_rate or depth.base_rate) == 15.0
+    with np.load(root / "ground_truth" / "sequences" / "take_000.npz") as gt:
+        assert float(gt["fps"]) == 15.0 and len(gt["joints"]) == 9
+    assert abs(len(read_mvnx(take / "xsens" / "take.mvnx").time_ms) - 0.6 * 60) <= 1
+    assert [t.fps() for t in session_takes(root)] == [15.0]
+    with pytest.raises(ConfigError, match="5, 15, 30"):
+        simulate(SimConfig(out=tmp_path / "bad", motion=f"force:{processed}", fps=25.0))
