@@ -149,6 +149,7 @@ class Client:
             if target.is_file() and sha256_file(target) == entry["sha256"]:
                 continue
             self._fetch(split, entry, target, progress)
+        record_download(out, split, manifest["files"], self.server)
         return paths
 
     def _fetch(self, split: str, entry: dict, target: Path, progress) -> None:
@@ -187,6 +188,44 @@ class Client:
         raise ClientError(f"{entry['path']}: the download does not match its SHA-256 "
                           f"{entry['sha256'][:12]}... after 3 tries")
 
+
+def record_download(out: str | Path, package: str, files: list[dict], server: str) -> None:
+    """Make a download folder usable by every ``--data`` command: ``splits.json`` gets
+    the split the download holds (its sequence names, from the ``sequences/`` files of
+    a split or the inputs files of a ``<split>-inputs`` package; other splits already
+    downloaded there are kept) and ``manifest.json`` every downloaded file with its
+    size, SHA-256 and split. Both are written atomically."""
+    import json
+
+    from benchmark.inputs import INPUTS_DIR, SUFFIX
+    from core.atomic_io import atomic_write_json
+
+    out = Path(out)
+    split = package[:-len(SUFFIX)] if package.endswith(SUFFIX) else package
+    under = f"{INPUTS_DIR}/{split}/" if package.endswith(SUFFIX) else "sequences/"
+    names = sorted(Path(e["path"]).stem for e in files
+                   if e["path"].startswith(under) and e["path"].endswith(".npz")
+                   and "/" not in e["path"][len(under):])
+
+    def load(name: str) -> dict:
+        try:
+            doc = json.loads((out / name).read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return {}
+        return doc if isinstance(doc, dict) else {}
+
+    splits = load("splits.json")
+    splits[split] = names
+    origin = splits.get("downloaded") if isinstance(splits.get("downloaded"), dict) else {}
+    splits["downloaded"] = {**origin, package: {"server": server, "files": len(files)}}
+    atomic_write_json(out / "splits.json", splits)
+    manifest = load("manifest.json")
+    entries = {e["path"]: e for e in manifest.get("files", []) if isinstance(e, dict)
+               and "path" in e}
+    for e in files:
+        entries[e["path"]] = {"path": e["path"], "size": int(e["size"]),
+                              "sha256": e["sha256"], "split": split}
+    atomic_write_json(out / "manifest.json", {"files": [entries[k] for k in sorted(entries)]})
 
 
 def _seconds(retry_after: str | None, default: float = 5.0) -> float:

@@ -17,6 +17,7 @@ import numpy as np
 
 from benchmark.data import Dataset, TestSequence
 from benchmark.protocols import Trial
+from core.errors import ConfigError
 from core.rotations import matrix_to_axis_angle
 from schemas import submission
 
@@ -139,6 +140,10 @@ class GroundTruthReplay:
         if self._library is None:
             self._library = [s for s in self.dataset.sequences(self.library_split)
                              if str(s["outcome"]) != "failed"]
+        if not self._library:
+            raise ConfigError(f"{self.dataset.root}: the ground-truth replay needs a "
+                              f"successful attempt in split {self.library_split!r} to replay "
+                              "online; it has none")
         hands = "both" if trial.hands == "both" else trial.hands
         ranked = sorted(self._library, key=lambda s: (
             s.action != trial.action, str(s["hand_mode"]) != hands,

@@ -59,8 +59,9 @@ class Dataset:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        if not (self.root / "sequences").is_dir():
-            raise ConfigError(f"{self.root}: not a processed dataset folder (no sequences/)")
+        if not (self.root / "sequences").is_dir() and not (self.root / "inputs").is_dir():
+            raise ConfigError(f"{self.root}: not a processed dataset folder (no sequences/, "
+                              "and no inputs/ of a downloaded inputs package)")
 
     def split(self, name: str) -> list[str]:
         path = self.root / "splits.json"
@@ -105,3 +106,17 @@ class Dataset:
     @functools.lru_cache(maxsize=4)  # noqa: B019
     def body_model(self, model_id: str, gender: str) -> BodyModel:
         return load_body_model_by_id(model_id, gender, self.root)
+
+
+def split_hash(dataset: Dataset, split: str) -> str:
+    """SHA-256 over ``split``'s sequence files and their object meshes (names and
+    bytes): what a method was trained or scored on, so that results from other data are
+    recognised (``forcekit admin seed-baselines`` refuses them)."""
+    import hashlib
+
+    names = dataset.split(split)
+    doc = {n: sha256_file(dataset.root / "sequences" / f"{n}.npz") for n in names}
+    objs = sorted({str(dataset.sequence(n)["obj_id"]) for n in names})
+    doc.update({f"object:{o}": sha256_file(dataset.root / "objects" / f"{o}.ply")
+                for o in objs})
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()

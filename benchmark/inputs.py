@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.controller import CONTROL_KEYS, Episode
+from benchmark.controller import CONTROL_KEYS, Episode, offline_episode
 from benchmark.data import Dataset
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.errors import SchemaError
@@ -99,6 +99,18 @@ def package_files(data: str | Path, package: str) -> list[dict] | None:
             raise SchemaError(path, rel, f"a path under {' or '.join(allowed)}", rel)
         out.append({"path": rel, "size": int(e["size"]), "sha256": str(e["sha256"])})
     return out
+
+
+def offline_episodes(ds: Dataset, split: str) -> list[Episode]:
+    """The offline episodes of ``split``: from its sequences when the folder has them,
+    else from the split's inputs package downloaded into it (``inputs/<split>/``, a
+    hidden test split's way to a method)."""
+    package = ds.root / INPUTS_DIR / split
+    names = ds.split(split)
+    if any(package.glob("*.npz")) and not all(
+            (ds.root / "sequences" / f"{n}.npz").is_file() for n in names):
+        return read_episodes(package)
+    return [offline_episode(s) for s in ds.sequences(split)]
 
 
 def read_episodes(folder: str | Path) -> list[Episode]:

@@ -11,7 +11,6 @@ from benchmark.controller import (
     ConstantVelocity,
     Episode,
     GroundTruthReplay,
-    offline_episode,
     online_episode,
     run_protocol,
 )
@@ -36,7 +35,9 @@ def episodes(ds: Dataset, protocol: str, split: str = "test") -> list[Episode]:
     """The offline protocol's episodes (one per sequence of ``split``) or the online
     protocol's (one per trial)."""
     if protocol == "offline":
-        return [offline_episode(s) for s in ds.sequences(split)]
+        from benchmark.inputs import offline_episodes
+
+        return offline_episodes(ds, split)
     if protocol == "online":
         from benchmark.scoring import online_trials
 
@@ -54,16 +55,18 @@ def write_reference(method: str, ds: Dataset, protocol: str, out: Path,
     return atomic_save_npz(out, arrays), len(eps)
 
 
-def score_references(data: Path, out: Path, split: str = "test") -> list[dict]:
-    """Both references on both protocols: submissions ``<out>/<method>_<protocol>.npz``
-    and their scores (:func:`benchmark.scoring.score`), in that order."""
+def score_references(data: Path, out: Path, split: str = "test",
+                     protocols: tuple[str, ...] = PROTOCOLS) -> list[dict]:
+    """Both references on ``protocols`` (default both): submissions
+    ``<out>/<method>_<protocol>.npz`` and their scores (:func:`benchmark.scoring.score`),
+    in that order."""
     from benchmark.scoring import score
 
     ds = Dataset(data)
     scores = []
     for method in REFERENCES:
         slug = reference_controller(method, ds).name.replace(" ", "-")
-        for protocol in PROTOCOLS:
+        for protocol in protocols:
             path, _ = write_reference(method, ds, protocol, Path(out) / f"{slug}_{protocol}.npz",
                                       split)
             scores.append(score(path, data, split))

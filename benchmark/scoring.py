@@ -22,7 +22,7 @@ from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
 from benchmark.table import Table
 from core.atomic_io import atomic_save_npz, atomic_write_json
-from core.errors import ConfigError
+from core.errors import ConfigError, SchemaError
 from core.hashing import sha256_file
 from core.rotations import axis_angle_to_matrix
 from core.stage import STAMP_DIR
@@ -194,6 +194,7 @@ def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: fl
                  ) -> Table:
     """One row per online trial."""
     rows, joints = [], []
+    model = None  # the dataset's body model, read once when a trial submits poses
     for trial in trials.trials:
         pred = _stack(data, f"{trial.trial_id}/joints", 3)[0]
         joints.append(pred)
@@ -215,7 +216,7 @@ def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: fl
         poses, trans = (_stack(data, f"{trial.trial_id}/poses", 2),
                         _stack(data, f"{trial.trial_id}/trans", 2))
         if poses is not None and trans is not None:
-            model = dataset.body_model(*_any_model(dataset))
+            model = model or dataset.body_model(*_any_model(dataset))
             p = metrics.CollisionTester(model, dataset.distance_field(trial.object),
                                         tolerance_m).run(poses[0], None, trans[0], obj_rot_m,
                                                          obj_trans)
@@ -264,9 +265,18 @@ def _rest_height(dataset: Dataset, obj: str) -> float:
 
 
 def _any_model(dataset: Dataset) -> tuple[str, str]:
-    """The dataset's body model (id, gender), read from its first test sequence: online
+    """The dataset's body model (id, gender), read from its first test sequence (any
+    sequence of a folder without a test split, e.g. a downloaded train split): online
     poses are evaluated with the model the dataset was made with."""
-    seq = dataset.sequence(dataset.split("test")[0])
+    try:
+        name = dataset.split("test")[0]
+    except (SchemaError, ConfigError, IndexError):
+        files = sorted((dataset.root / "sequences").glob("*.npz"))
+        if not files:
+            raise ConfigError(f"{dataset.root}: no sequence to read the body model from "
+                              "(sequences/ is empty)") from None
+        name = files[0].stem
+    seq = dataset.sequence(name)
     return str(seq["body_model"]), str(seq["gender"])
 
 

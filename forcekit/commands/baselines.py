@@ -80,10 +80,9 @@ def _roll_out(cfg, episodes_of, protocol: str, split: str):
 
 
 def predict_offline(cfg: PredictConfig):
-    from benchmark.controller import offline_episode
+    from benchmark.inputs import offline_episodes
 
-    return _roll_out(cfg, lambda ds: [offline_episode(s) for s in ds.sequences(cfg.split)],
-                     "offline", cfg.split)
+    return _roll_out(cfg, lambda ds: offline_episodes(ds, cfg.split), "offline", cfg.split)
 
 
 def _meta(bundle, split: str) -> dict[str, str]:

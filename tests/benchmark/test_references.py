@@ -29,3 +29,23 @@ def test_reference_errors_name_the_choices(bench_data, tmp_path):
     with pytest.raises(ConfigError, match="offline, online"):
         episodes(ds, "sideways")
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_the_replay_says_when_it_has_nothing_to_replay(bench_data, tmp_path):
+    """Online, the ground-truth replay needs a successful attempt in the train split; a
+    dataset whose train split holds only failed ones gets that said, not an IndexError."""
+    import json
+    import shutil
+
+    from benchmark.data import Dataset
+
+    data = tmp_path / "d"
+    shutil.copytree(bench_data, data)
+    doc = json.loads((data / "splits.json").read_text())
+    failed = [n for n in doc["train"] + doc["val"] + doc["test"]
+              if str(Dataset(data).sequence(n)["outcome"]) == "failed"]
+    doc["train"] = failed
+    (data / "splits.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match="needs a successful attempt in split 'train'"):
+        write_reference("gt-replay", Dataset(data), "online", tmp_path / "x.npz")
+    assert not (tmp_path / "x.npz").exists()

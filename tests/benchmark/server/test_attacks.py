@@ -570,6 +570,18 @@ def test_a_method_author_goes_from_downloads_alone_to_a_scored_test_submission(
                                        np.asarray(v, np.float64), atol=1e-6, err_msg=k)
     sub = atomic_save_npz(tmp_path / "cv.npz", run_protocol(ConstantVelocity(), episodes,
                                                             "offline"))
+    # the download folder works as --data too: its splits.json names the test split's
+    # sequences, and the offline protocol runs from the package
+    assert Dataset(out).split("test") == sorted(s.name for s in gts)
+    via_data = tmp_path / "cv_data.npz"
+    assert main(["benchmark", "reference", "constant-velocity", "--data", str(out),
+                 "--out", str(via_data)]) == 0
+    with np.load(sub) as a, np.load(via_data) as b:
+        motion = sorted(k for k in a.files if not k.startswith("meta/"))
+        assert motion == sorted(k for k in b.files if not k.startswith("meta/")) and motion
+        for k in motion:
+            if a[k].dtype.kind == "f":
+                np.testing.assert_allclose(a[k], b[k], atol=1e-6, err_msg=k)
     with Client(live_sqlite.url, token) as c:
         rec = c.wait(c.submit(sub, "test")["id"], timeout_s=180, poll_s=0.5)
     assert rec["state"] == "scored", rec

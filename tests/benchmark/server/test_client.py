@@ -52,6 +52,22 @@ def test_submit_status_leaderboard_and_download(live, reference_submission, tmp_
         assert sha256_file(out / e["path"]) == e["sha256"]
     assert not (out / "archives" / "test.tar.gz").exists()
     assert not list(out.rglob("*.part"))
+    # the download is a dataset folder: its splits.json names the split it holds, its
+    # manifest every file, and --data commands take it
+    from benchmark.data import Dataset
+
+    served = Dataset(live.settings.data)
+    assert Dataset(out).split("train") == served.split("train")
+    assert json.loads((out / "splits.json").read_text())["downloaded"]["train"]["server"] \
+        == live.url
+    got = {e["path"]: e["sha256"] for e in json.loads((out / "manifest.json").read_text())[
+        "files"]}
+    assert got == {e["path"]: e["sha256"] for e in offered}
+    ref = tmp_path / "gt_train.npz"
+    assert main(["benchmark", "reference", "gt-replay", "--data", str(out), "--split", "train",
+                 "--out", str(ref)]) == 0
+    assert main(["score", str(ref), "--data", str(out), "--split", "train"]) == 0
+    assert "mpjpe" in capsys.readouterr().out.lower()
 
     # resume: half an archive is left from an interrupted download
     archive = out / "archives" / "train.tar.gz"
