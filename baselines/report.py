@@ -35,7 +35,7 @@ def _keys(protocol: str, wanted: tuple[str, ...]) -> list[str]:
 def results_doc(scores: dict[str, dict]) -> dict:
     """method -> {about: description, paper, url, family (what the server's seeded
     entries show), offline, online: {key: value, key_ci95: [lo, hi], dataset: the data's
-    own figures}, training}."""
+    own figures}, training, scored_on: protocol -> the ground truth's hash}."""
     from baselines.methods import METHODS, about
 
     out = {}
@@ -56,6 +56,8 @@ def results_doc(scores: dict[str, dict]) -> dict:
         entry["training"]["frames"] = tr["curve"]["frames"][-1] if tr["curve"]["frames"] else 0
         entry["training"]["final_val_loss"] = tr["curve"]["val"][-1] if tr["curve"]["val"] \
             else None
+        if s.get("scored_on"):  # the ground truth's hashes: the server seeds only on it
+            entry["scored_on"] = s["scored_on"]
         entry["rollout_seconds"] = s.get("rollout_seconds")
         entry["scoring_seconds"] = s.get("scoring_seconds")
         out[name] = entry

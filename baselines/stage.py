@@ -97,7 +97,7 @@ class BaselinesStage:
         from benchmark.controller import offline_episode, online_episode
         from benchmark.data import Dataset
         from benchmark.protocols import read_trials
-        from benchmark.scoring import score
+        from benchmark.scoring import score, targets_sha256
         from core.atomic_io import atomic_save_npz
 
         scores_path, ckpt, off_path, on_path, curve_path = item.outputs
@@ -141,6 +141,8 @@ class BaselinesStage:
                          "final_loss": info["loss"][-1], "data_hash": info["data_hash"],
                          "code_version": info["code_version"], "settings": info["train"],
                          "device": info["device"]},
+            "scored_on": {"offline": targets_sha256(cfg.data, "offline", "test"),
+                          "online": targets_sha256(cfg.data, "online")},
             "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
 
 

@@ -3,14 +3,11 @@ as :class:`~baselines.common.features.Tracks`, and the hash that identifies it."
 
 from __future__ import annotations
 
-import hashlib
-import json
-
 import numpy as np
 
 from baselines.common.features import GOALS, Geometry, Tracks, object_geometry
 from baselines.common.frames import facing_yaw, orient_yaw, root_origin
-from benchmark.data import Dataset, TestSequence
+from benchmark.data import Dataset, TestSequence, split_hash
 from core.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
 MODEL_FPS = 30.0
@@ -114,12 +111,6 @@ def tracks_from(arrays: list[dict[str, np.ndarray]], geometry: list[Geometry],
 
 
 def data_hash(dataset: Dataset, split: str) -> str:
-    """SHA-256 over the split's sequence files and object meshes (names and bytes)."""
-    from core.hashing import sha256_file
-
-    names = dataset.split(split)
-    doc = {n: sha256_file(dataset.root / "sequences" / f"{n}.npz") for n in names}
-    objs = sorted({str(dataset.sequence(n)["obj_id"]) for n in names})
-    doc.update({f"object:{o}": sha256_file(dataset.root / "objects" / f"{o}.ply")
-                for o in objs})
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+    """SHA-256 over the split's sequence files and object meshes (names and bytes):
+    :func:`benchmark.data.split_hash`."""
+    return split_hash(dataset, split)

@@ -97,12 +97,31 @@ def add_split(db: Database, settings: ServerSettings, name: str, license_text: s
     return len(files)
 
 
-def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase: str) -> int:
-    """Leaderboard entries for the shipped methods from a ``forcekit baselines`` results
-    file (method -> protocol -> figures). Each is marked as a baseline and imported, with
-    the file and the training data's hash as its source. Returns entries added."""
+def _baseline_account(s) -> tuple:
+    """The team and user that own the imported and computed entries (made once)."""
     from sqlalchemy import select
 
+    team = auth.team_named(s, BASELINE_TEAM)
+    user = s.scalar(select(User).where(User.name == BASELINE_TEAM))
+    if user is None:
+        user = User(name=BASELINE_TEAM, team_id=team.id)
+        s.add(user)
+        s.flush()
+    return team, user
+
+
+def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase: str
+                   ) -> dict:
+    """Leaderboard entries for the shipped methods from a ``forcekit baselines`` results
+    file (method -> protocol -> figures). Each is marked as a baseline and imported, with
+    the file and the training data's hash as its source, but only when it was computed
+    on the served dataset: its ``training.data_hash`` must be the served train split's
+    (:func:`benchmark.data.split_hash`) and, where the file records them, its
+    ``scored_on`` hashes the phase's ground truth (:func:`benchmark.scoring.targets_sha256`).
+    Returns ``{"added": n, "refused": {method: reason}}``."""
+    from sqlalchemy import select
+
+    from benchmark.data import Dataset, split_hash
     from benchmark.scoring import targets_sha256
     from benchmark.server.score_job import numbers_only
     from benchmark.server.worker import scorer_version
@@ -114,23 +133,31 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
         raise ConfigError(f"{results}: not a readable results file ({exc})") from exc
     if isinstance(doc, dict) and isinstance(doc.get("methods"), dict):
         doc = doc["methods"]  # forcekit baselines' results: settings and findings beside
-    added = 0
+    added, refused = 0, {}
+    served = split_hash(Dataset(settings.data), "train")
     with db.write() as s:
         p = s.scalar(select(Phase).where(Phase.name == phase))
         if p is None:
             raise ConfigError(f"no phase {phase!r} (admin create-phase first)")
-        team = auth.team_named(s, BASELINE_TEAM)
-        user = s.scalar(select(User).where(User.name == BASELINE_TEAM))
-        if user is None:
-            user = User(name=BASELINE_TEAM, team_id=team.id)
-            s.add(user)
-            s.flush()
+        team, user = _baseline_account(s)
         for method, entry in sorted(doc.items()):
             if not isinstance(entry, dict):
                 raise SchemaError(results, method, "an object of protocol -> figures",
                                   type(entry).__name__)
+            trained = str((entry.get("training") or {}).get("data_hash", ""))
+            if trained != served:
+                refused[method] = (f"trained on data {trained[:12] or '(not recorded)'}, not "
+                                   f"the served train split ({served[:12]})")
+                continue
             for protocol in ("offline", "online"):
                 if not isinstance(entry.get(protocol), dict):
+                    continue
+                on = (entry.get("scored_on") or {}).get(protocol)
+                gt = targets_sha256(settings.data, protocol, p.split)
+                if on is not None and on != gt:
+                    refused[f"{method} {protocol}"] = (
+                        f"scored against ground truth {str(on)[:12]}, not phase {phase!r}'s "
+                        f"({gt[:12]})")
                     continue
                 values = numbers_only(entry[protocol])
                 digest = hashlib.sha256(json.dumps([method, protocol, values],
@@ -148,28 +175,84 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                                  paper_url=url, baseline=True, state="scored")
                 s.add(sub)
                 s.flush()
-                data_hash = str(entry.get("training", {}).get("data_hash", ""))[:12]
+                data_hash = trained[:12]
                 s.add(Score(submission_id=sub.id, version=1, values=values,
-                            scorer_version=f"{scorer_version()} (imported)",
-                            gt_sha256=targets_sha256(settings.data, protocol, p.split),
+                            scorer_version=f"{scorer_version()} (imported)", gt_sha256=gt,
                             settings={"protocol": protocol, "split": p.split},
                             source=f"{results.name}; trained on data {data_hash}"))
                 added += 1
-    return added
+    return {"added": added, "refused": refused}
 
 
 LICENSE_TEMPLATE = Path(__file__).with_name("data") / "license_template.txt"
 ADMIN_TOKEN_FILE = "admin.token"
 
 
+BOUNDS = {"gt-replay": "upper", "constant-velocity": "lower"}
+"""The reference methods the leaderboard shows as its bounds: the ground truth replayed
+(the data's own figures) and constant velocity (the naive floor)."""
+
+
+def seed_references(db: Database, settings: ServerSettings, phase: str) -> int:
+    """Leaderboard entries for the two reference methods, computed here on the served
+    data (both protocols, the phase's split) and marked as bounds (``kind: bound``);
+    their submissions are kept under ``<state>/references/<phase>/``. Safe to repeat:
+    returns entries added."""
+    from sqlalchemy import select
+
+    from benchmark.data import Dataset
+    from benchmark.references import PROTOCOLS, reference_controller, write_reference
+    from benchmark.scoring import score, targets_sha256
+    from benchmark.server.score_job import numbers_only
+    from benchmark.server.worker import scorer_version
+
+    ds = Dataset(settings.data)
+    with db.read() as s:
+        p = s.scalar(select(Phase).where(Phase.name == phase))
+        if p is None:
+            raise ConfigError(f"no phase {phase!r} (admin create-phase first)")
+        split = p.split
+    out = Path(settings.state) / "references" / phase
+    added = 0
+    for method, bound in BOUNDS.items():
+        name = reference_controller(method, ds).name
+        for protocol in PROTOCOLS:
+            path, _ = write_reference(method, ds, protocol,
+                                      out / f"{method}_{protocol}.npz", split)
+            values = numbers_only(score(path, settings.data, split))
+            digest = hashlib.sha256(json.dumps([name, protocol, bound, values],
+                                               sort_keys=True).encode()).hexdigest()
+            with db.write() as s:
+                team, user = _baseline_account(s)
+                if s.scalar(select(Submission).where(Submission.team_id == team.id,
+                                                     Submission.phase_id == p.id,
+                                                     Submission.sha256 == digest)):
+                    continue
+                sub = Submission(team_id=team.id, user_id=user.id, phase_id=p.id,
+                                 sha256=digest, method=name, protocol=protocol,
+                                 baseline=True, state="scored")
+                s.add(sub)
+                s.flush()
+                s.add(Score(submission_id=sub.id, version=1, values=values,
+                            scorer_version=scorer_version(),
+                            gt_sha256=targets_sha256(settings.data, protocol, split),
+                            settings={"protocol": protocol, "split": split, "bound": bound},
+                            source=f"reference method, the {bound} bound: computed by the "
+                                   "server on the served data"))
+                added += 1
+    return added
+
+
 def init(db: Database, settings: ServerSettings, license_text: str | None = None,
          results: Path | None = None, test_quota: tuple[int, int] = (5, 100),
-         val_quota: tuple[int, int] = (20, 1000)) -> dict:
+         val_quota: tuple[int, int] = (20, 1000), references: bool = False) -> dict:
     """Set up a fresh server in one go (safe to repeat): phase ``test`` (hidden, on the
     test split) and ``val`` (public, on the val split), the train and val splits offered
     for download under ``license_text`` (default: the shipped template), baseline
-    entries from ``results``, and a host administrator whose token is written to
-    ``<state>/admin.token`` (mode 600) the first time."""
+    entries from ``results`` (those computed on the served data), with ``references``
+    the two reference methods as bounds of each phase (:func:`seed_references`), and a
+    host administrator whose token is written to ``<state>/admin.token`` (mode 600) the
+    first time."""
     from sqlalchemy import select
 
     from benchmark.data import Dataset
@@ -187,7 +270,10 @@ def init(db: Database, settings: ServerSettings, license_text: str | None = None
     offered.append("test-inputs")  # what a method needs for a test submission
     for split in offered:
         add_split(db, settings, split, text)
-    seeded = seed_baselines(db, settings, results, "test") if results else 0
+    seeded = seed_baselines(db, settings, results, "test") if results else \
+        {"added": 0, "refused": {}}
+    bounds = sum(seed_references(db, settings, ph) for ph in
+                 ["test"] + (["val"] if "val" in offered else [])) if references else 0
     token_file = Path(settings.state) / ADMIN_TOKEN_FILE
     with db.read() as s:
         has_admin = s.scalar(select(User).where(User.is_admin.is_(True))) is not None
@@ -198,7 +284,7 @@ def init(db: Database, settings: ServerSettings, license_text: str | None = None
             with os.fdopen(fd, "w") as fh:
                 fh.write(token + "\n")
     return {"phases": ["test"] + (["val"] if "val" in offered else []),
-            "downloads": offered, "baselines": seeded,
+            "downloads": offered, "baselines": seeded, "bounds": bounds,
             "admin_token": str(token_file) if token_file.exists() else None,
             "license_template": license_text is None}
 

@@ -35,10 +35,12 @@ def entries(session, phase: Phase, protocol: str, commit_key: bytes = b"") -> li
                Submission.state == "scored")).all()
     out = []
     for sub, score, team in rows:
-        kind = "baseline" if sub.baseline else ("anonymous" if sub.anonymous else "method")
+        bound = (score.settings or {}).get("bound")
+        kind = "bound" if bound else "baseline" if sub.baseline else \
+            "anonymous" if sub.anonymous else "method"
         out.append({
             "id": sub.id, "method": sub.method, "team": None if sub.anonymous else team,
-            "kind": kind, "paper_url": sub.paper_url, "code_url": sub.code_url,
+            "kind": kind, "bound": bound, "paper_url": sub.paper_url, "code_url": sub.code_url,
             "submitted_at": sub.created_at.isoformat(timespec="seconds") + "Z",
             "score_version": score.version, "scorer_version": score.scorer_version,
             **views.ground_truth_fields(commit_key, score.gt_sha256, phase.hidden),
@@ -202,10 +204,12 @@ STYLE = """
 body{font-family:system-ui,sans-serif;margin:2rem;color:#222}
 table{border-collapse:collapse;margin:1rem 0}th,td{padding:.3rem .6rem;border-bottom:1px solid #ddd}
 th a{color:inherit}td.num{text-align:right;font-variant-numeric:tabular-nums}
-tr.baseline td{color:#555}.tag{font-size:.75rem;padding:0 .3rem;border-radius:3px;background:#eee}
+tr.baseline td,tr.bound td{color:#555}tr.bound{font-style:italic}
+.tag{font-size:.75rem;padding:0 .3rem;border-radius:3px;background:#eee}
 svg text{font-size:12px}rect.method{fill:#1f77b4}rect.baseline{fill:#999}
-rect.anonymous{fill:#ff7f0e}.legend span{display:inline-block;width:.8rem;height:.8rem;
-margin:0 .3rem 0 1rem}nav a{margin-right:1rem}
+rect.anonymous{fill:#ff7f0e}rect.bound{fill:#2ca02c}
+.legend span{display:inline-block;width:.8rem;height:.8rem;margin:0 .3rem 0 1rem}
+nav a{margin-right:1rem}
 """
 
 
@@ -229,7 +233,8 @@ def render_page(phase: Phase, phases: list[Phase], protocol: str, rows: list[dic
         links = " ".join(f'<a href="{e(u)}" rel="nofollow">{t}</a>' for t, u in
                          (("paper", r["paper_url"]), ("code", r["code_url"]))
                          if u and u.startswith(("https://", "http://")))
-        tag = "" if r["kind"] == "method" else f' <span class="tag">{r["kind"]}</span>'
+        label = f'{r["bound"]} bound' if r["kind"] == "bound" else r["kind"]
+        tag = "" if r["kind"] == "method" else f' <span class="tag">{label}</span>'
         cells = "".join(f'<td class="num" data-key="{m.key}">{_fmt(r["scores"].get(m.key))}'
                         "</td>" for m in metrics)
         body.append(f'<tr class="{r["kind"]}" data-id="{r["id"]}"><td>{r["rank"]}</td>'
@@ -247,7 +252,8 @@ has full precision.</p>
 <table id="leaderboard"><thead><tr><th>#</th><th>Method</th><th>Team</th>{head}
 <th>Links</th><th>Score</th></tr></thead><tbody>{"".join(body)}</tbody></table>
 <h2>{e(metric.header)}</h2><p class="legend"><span style="background:#1f77b4"></span>method
-<span style="background:#999"></span>baseline<span style="background:#ff7f0e"></span>anonymous</p>
+<span style="background:#999"></span>baseline<span style="background:#ff7f0e"></span>anonymous
+<span style="background:#2ca02c"></span>reference method (the upper or lower bound)</p>
 {_chart(rows, metric)}</body></html>"""
 
 

@@ -250,9 +250,20 @@ class SeedConfig(ServerSettings):
 def run_seed(cfg: SeedConfig) -> int:
     from benchmark.server import admin
 
-    n = admin.seed_baselines(_db(cfg), cfg, cfg.results, cfg.phase)
-    print(f"{n} baseline entries added to phase {cfg.phase} from {cfg.results}")
-    return 0
+    res = admin.seed_baselines(_db(cfg), cfg, cfg.results, cfg.phase)
+    print(f"{res['added']} baseline entries added to phase {cfg.phase} from {cfg.results}")
+    _refusals(res, cfg.results)
+    return 1 if res["refused"] and not res["added"] else 0
+
+
+def _refusals(res: dict, results) -> None:
+    """Say which baseline entries were not seeded, and why (stderr)."""
+    for method, reason in sorted(res["refused"].items()):
+        print(f"refused {method} from {results}: {reason}", file=sys.stderr)
+    if res["refused"]:
+        print("baseline entries are seeded only from results computed on the served dataset "
+              "(run forcekit baselines --data on it, or serve the data they came from)",
+              file=sys.stderr)
 
 
 @dataclass
@@ -279,15 +290,19 @@ class InitConfig(ServerSettings):
                                   "(default: the shipped template, to be replaced)")
     results: Path | None = option(None, "a forcekit baselines results file to seed the "
                                   "test leaderboard with (e.g. baselines/results.json)")
+    references: bool = option(True, "score the two reference methods on the served data "
+                              "and show them on every leaderboard as its bounds")
 
 
 def run_init(cfg: InitConfig) -> int:
     from benchmark.server import admin
 
     text = None if cfg.license is None else _license_text(cfg.license)
-    res = admin.init(_db(cfg), cfg, text, cfg.results)
+    res = admin.init(_db(cfg), cfg, text, cfg.results, references=cfg.references)
     print(f"phases: {', '.join(res['phases'])}; downloads: {', '.join(res['downloads'])}; "
-          f"{res['baselines']} baseline entries added")
+          f"{res['baselines']['added']} baseline entries and {res['bounds']} reference "
+          "(bound) entries added")
+    _refusals(res["baselines"], cfg.results)
     if res["license_template"]:
         print("warning: the downloads use the license template "
               f"({admin.LICENSE_TEMPLATE}); pass --license with your dataset's license",

@@ -49,7 +49,10 @@ def _fill(settings, prep, reference, tmp: Path) -> None:
     from tests.benchmark.server.conftest import variant
 
     db = prep["db"]
-    admin.seed_baselines(db, settings, ROOT / "baselines" / "results.json", "test")
+    from tests.benchmark.server.conftest import results_for
+
+    admin.seed_baselines(db, settings, results_for(settings.data, tmp / "results.json"),
+                         "test")
     from fastapi.testclient import TestClient
 
     from benchmark.server.app import create_app

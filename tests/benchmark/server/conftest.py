@@ -21,6 +21,24 @@ from tests.conftest import PG_URL, _have_postgres, need
 
 PG_SERVER = PG_URL
 LICENSE = "FORCE sample license: research use only.\n"
+COMMITTED_RESULTS = Path(__file__).resolve().parents[3] / "baselines" / "results.json"
+
+
+def results_for(data: Path, out: Path) -> Path:
+    """The committed baselines results as if computed on ``data``: their training hash
+    set to ``data``'s train split (what :func:`benchmark.server.admin.seed_baselines`
+    checks), so that pages and loads can show seeded entries on the tests' small data.
+    The refusal of the committed file itself is tested on its own."""
+    import json
+
+    from benchmark.data import split_hash
+
+    doc = json.loads(COMMITTED_RESULTS.read_text())
+    served = split_hash(Dataset(data), "train")
+    for entry in doc["methods"].values():
+        entry["training"]["data_hash"] = served
+    out.write_text(json.dumps(doc))
+    return out
 """The local PostgreSQL the database cases use ($FORCEKIT_TEST_POSTGRES)."""
 
 

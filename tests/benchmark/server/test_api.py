@@ -226,23 +226,61 @@ def test_downloads_need_the_license_and_serve_ranges(server):
                              headers=server.auth("bob")).status_code == 403
 
 
-def test_baselines_seed_the_leaderboard(server):
+def test_baselines_seed_the_leaderboard(server, tmp_path):
+    """Only results computed on the served data become entries: the committed file
+    (trained on the full release) is refused with its reason; the same figures on the
+    served data are seeded once; a protocol scored against other ground truth is
+    refused."""
+    from benchmark.data import Dataset, split_hash
+    from tests.benchmark.server.conftest import results_for
+
     committed = json.loads((ROOT / "baselines" / "results.json").read_text())["methods"]
-    n = admin.seed_baselines(server.db, server.settings, ROOT / "baselines" / "results.json",
-                             "test")
-    assert n == 2 * len(committed) and len(committed) >= 2  # methods x (offline, online)
-    assert admin.seed_baselines(server.db, server.settings,
-                                ROOT / "baselines" / "results.json", "test") == 0
+    res = admin.seed_baselines(server.db, server.settings, ROOT / "baselines" / "results.json",
+                               "test")
+    served = split_hash(Dataset(server.settings.data), "train")
+    assert res["added"] == 0 and set(res["refused"]) == set(committed)
+    trained = committed["force"]["training"]["data_hash"]
+    assert res["refused"]["force"] == (f"trained on data {trained[:12]}, not the served "
+                                       f"train split ({served[:12]})")
+    ours = results_for(server.settings.data, tmp_path / "results.json")
+    res = admin.seed_baselines(server.db, server.settings, ours, "test")
+    assert res == {"added": 2 * len(committed), "refused": {}} and len(committed) >= 2
+    assert admin.seed_baselines(server.db, server.settings, ours, "test")["added"] == 0
     board = server.client.get("/api/leaderboard", params={"protocol": "online"}).json()
     kinds = {e["kind"] for e in board["entries"]}
     assert kinds == {"baseline"} and len(board["entries"]) == len(committed)
     force = next(e for e in board["entries"] if e["method"] == "force")
-    results = json.loads((ROOT / "baselines" / "results.json").read_text())["methods"]
-    assert force["scores"]["success_rate_pct"] == results["force"]["online"]["success_rate_pct"]
+    assert force["scores"]["success_rate_pct"] == committed["force"]["online"]["success_rate_pct"]
     assert force["paper_url"].startswith("https://") and "imported" in force["scorer_version"]
+    assert served[:12] in force["source"]
     html = server.client.get("/leaderboard", params={"protocol": "online"}).text
     assert "baseline" in html and all(m in html for m in committed)
+    # figures that say they were scored against other ground truth stay out
+    doc = json.loads(ours.read_text())
+    doc["methods"] = {"force": {**doc["methods"]["force"], "scored_on": {
+        "offline": "0" * 64}}}
+    doc["methods"]["force"]["online"]["success_rate_pct"] = 1.0  # a new entry otherwise
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(doc))
+    res = admin.seed_baselines(server.db, server.settings, other, "test")
+    assert res["added"] == 1 and list(res["refused"]) == ["force offline"]
+    assert "scored against ground truth 000000000000" in res["refused"]["force offline"]
 
+
+def test_reference_methods_are_the_leaderboards_bounds(server):
+    n = admin.seed_references(server.db, server.settings, "val")
+    assert n == 4 and admin.seed_references(server.db, server.settings, "val") == 0
+    for protocol in ("offline", "online"):
+        board = server.client.get("/api/leaderboard",
+                                  params={"phase": "val", "protocol": protocol}).json()
+        bounds = {e["method"]: e["bound"] for e in board["entries"] if e["kind"] == "bound"}
+        assert bounds == {"ground-truth replay": "upper", "constant velocity": "lower"}
+        gt = next(e for e in board["entries"] if e["method"] == "ground-truth replay")
+        assert "computed by the server" in gt["source"]
+        if protocol == "offline":
+            assert gt["scores"]["mpjpe_cm"] < 0.01  # the data itself
+    html = server.client.get("/leaderboard", params={"phase": "val"}).text
+    assert "upper bound" in html and "lower bound" in html
 
 def test_admin_cli_and_migrations(db_url, tmp_path, bench_data, capsys):
     from alembic.autogenerate import compare_metadata

@@ -9,7 +9,13 @@ import httpx
 import pytest
 
 from benchmark.server import admin
-from tests.benchmark.server.conftest import LiveServer, make_settings, prepare, variant
+from tests.benchmark.server.conftest import (
+    LiveServer,
+    make_settings,
+    prepare,
+    results_for,
+    variant,
+)
 from tests.conftest import need
 
 CHROMIUM = "/usr/bin/chromium"
@@ -24,7 +30,9 @@ def test_leaderboard_page_sorts_and_shows_a_submitted_entry(bench_data, tmp_path
 
     settings = make_settings(bench_data, tmp_path / "state", f"sqlite:///{tmp_path / 'b.db'}")
     prep = prepare(settings)
-    admin.seed_baselines(prep["db"], settings, ROOT / "baselines" / "results.json", "test")
+    seeded = admin.seed_baselines(prep["db"], settings,
+                                  results_for(bench_data, tmp_path / "results.json"), "test")
+    assert not seeded["refused"]
     n = len(json.loads((ROOT / "baselines" / "results.json").read_text())["methods"])
     live = LiveServer(settings, tmp_path)
     live.start()
