@@ -92,34 +92,67 @@ def html_report(scores: list[dict], plot_name: str | None = None) -> str:
     return "\n".join(parts)
 
 
+PANELS = (("offline", "mpjpe_cm", "offline: MPJPE (cm, lower is better)"),
+          ("online", "success_rate_pct", "online: success (%, higher is better)"))
+"""One panel per protocol, each in its own unit."""
+
+
 def plot(scores: list[dict], out: Path) -> Path | None:
-    """Bar chart of the main figure per action and per method."""
+    """:func:`figure` as a PNG at ``out`` (None when there is nothing to draw)."""
+    import matplotlib.pyplot as plt
+
+    fig = figure(scores)
+    if fig is None:
+        return None
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return atomic_write_bytes(out, buf.getvalue())
+
+
+def figure(scores: list[dict]):
+    """The main figure per action and per method: a panel per protocol (MPJPE in cm
+    offline, success in % online), the actions every method of that protocol was scored
+    on side by side (a method without a figure for an action leaves its bar out, not
+    the group), each bar labelled with its value, the legend below the panels. A
+    matplotlib figure, or None."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    width = 0.8 / max(1, len(scores))
-    drawn = False
-    for i, s in enumerate(scores):
-        key = "mpjpe_cm" if s["protocol"] == "offline" else "success_rate_pct"
-        groups = s.get("per_action") or {}
-        names = list(groups)
-        vals = [groups[g].get(key) or 0.0 for g in names]
-        ax.bar([k + i * width for k in range(len(names))], vals, width,
-               label=f"{s['method']} ({s['protocol']})")
-        ax.set_xticks([k + 0.4 - width / 2 for k in range(len(names))], names)
-        drawn = True
-    if not drawn:
-        plt.close(fig)
+    panels = []
+    for protocol, key, title in PANELS:
+        rows = [s for s in scores if s["protocol"] == protocol and s.get("per_action")]
+        actions = sorted({a for s in rows for a in s["per_action"]})
+        if rows and actions:
+            panels.append((rows, actions, key, title))
+    if not panels:
         return None
-    ax.set_ylabel("MPJPE (cm) offline / success (%) online")
-    ax.legend(fontsize=8)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return atomic_write_bytes(out, buf.getvalue())
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    handles = {}
+    for ax, (rows, actions, key, title) in zip(axes[0], panels, strict=True):
+        width = 0.8 / len(rows)
+        for i, s in enumerate(rows):
+            xs = [k + (i - (len(rows) - 1) / 2) * width for k, a in enumerate(actions)
+                  if (s["per_action"].get(a) or {}).get(key) is not None]
+            vals = [s["per_action"][a][key] for a in actions
+                    if (s["per_action"].get(a) or {}).get(key) is not None]
+            bars = ax.bar(xs, vals, width, color=f"C{_method_index(scores, s['method'])}")
+            ax.bar_label(bars, fmt="%.1f", fontsize=7)  # a zero shows as 0.0, not as nothing
+            handles.setdefault(s["method"], bars)
+        ax.set_xticks(range(len(actions)), actions, rotation=20, ha="right")
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("Benchmark per action")
+    fig.legend(list(handles.values()), list(handles), loc="upper center",
+               bbox_to_anchor=(0.5, 0.0), ncol=min(4, len(handles)), fontsize=8, frameon=False)
+    return fig
+
+
+def _method_index(scores: list[dict], method: str) -> int:
+    """The same colour for a method in every panel."""
+    return list(dict.fromkeys(s["method"] for s in scores)).index(method) % 10
 
 
 def write_reports(scores: list[dict], folder: str | Path) -> dict[str, Path]:

@@ -41,6 +41,6 @@ def publish_dataset(data: Path, render_dir: Path, *, test_fraction: float = 0.25
     plot_com_vs_resistance(com_table(seqs), plots / "com_vs_resistance.png")
     video, sheet = render_sequence(load_sequence(first), RenderConfig(
         sequence=first, out=Path(render_dir) / f"{first.stem}.mp4", stride=render_stride,
-        width=render_size[0], height=render_size[1]))
+        width=render_size[0], height=render_size[1], progress=False))
     return {"splits": sp, "exports": data / "exports", "plots": plots, "video": video,
             "contact_sheet": sheet}

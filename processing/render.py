@@ -49,6 +49,8 @@ class RenderConfig:
     sheet_frames: int = option(8, "frames in the contact sheet")
     start: int = option(0, "first frame")
     stop: int = option(-1, "last frame (exclusive; -1: the end)")
+    progress: bool = option(True, "show progress (a bar on a terminal, plain lines in a log)",
+                            affects_output=False)
 
 
 def _arrow(origin: np.ndarray, vec: np.ndarray):
@@ -211,12 +213,20 @@ def contact_sheet(images: list[np.ndarray], labels: list[str], out: Path, cols: 
 
 def render_sequence(seq: Sequence, cfg: RenderConfig) -> tuple[Path, Path]:
     """Write the video and the contact sheet; returns their paths."""
+    from core.progress import bar
+
     renderer = Renderer(seq, cfg)
     idx = list(frame_indices(seq, cfg))
-    video = write_video((renderer.frame(t) for t in idx), Path(cfg.out),
-                        seq.fps / max(1, cfg.stride))
     picks = np.linspace(idx[0], idx[-1], min(cfg.sheet_frames, len(idx))).round().astype(int)
-    images = [renderer.frame(int(t)) for t in picks]
+    with bar(total=len(idx) + len(picks), desc=f"render {seq.name}", unit="frame",
+             disable=not cfg.progress) as progress:
+        def frames(ts):
+            for t in ts:
+                yield renderer.frame(int(t))
+                progress.update(1)
+
+        video = write_video(frames(idx), Path(cfg.out), seq.fps / max(1, cfg.stride))
+        images = list(frames(picks))
     labels = [f"{seq.name}  t={t / seq.fps:.1f}s  |F|={np.linalg.norm(seq['human_force'][t]):.0f}N"
               for t in picks]
     sheet = contact_sheet(images, labels, Path(cfg.out).with_suffix(".png"))

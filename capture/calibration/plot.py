@@ -25,6 +25,7 @@ def plot_rig(rig: dict, board_poses: dict[str, np.ndarray], board: Board, out: P
     w, h = board.squares[0] * board.square_m, board.squares[1] * board.square_m
     outline = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0], [0, 0, 0.0]])
     for ax, (title, a, b) in zip(axes, views, strict=True):
+        placed: list[np.ndarray] = []  # label anchors of this view
         ax.axhline(0.0, color="#999999", lw=0.8) if b == 1 else None
         for pose in board_poses.values():
             p = outline @ pose[:3, :3].T + pose[:3, 3]
@@ -41,7 +42,12 @@ def plot_rig(rig: dict, board_poses: dict[str, np.ndarray], board: Board, out: P
                 ax.plot([o[a], p[a]], [o[b], p[b]], color="#1f77b4", lw=0.8)
             ring = np.vstack([world, world[:1]])
             ax.plot(ring[:, a], ring[:, b], color="#1f77b4", lw=0.8)
-            ax.annotate(cam["serial"][-4:], (o[a], o[b]), fontsize=8)
+            # cameras that line up in this view (front and back ones in the side view)
+            # get their labels stacked, not printed over each other
+            near = sum(np.linalg.norm(q - o[[a, b]]) < 0.35 for q in placed)
+            placed.append(o[[a, b]])
+            ax.annotate(cam["serial"][-4:], (o[a], o[b]), xytext=(3, 3 + 11 * near),
+                        textcoords="offset points", fontsize=8)
         ax.set_title(title)
         ax.set_aspect("equal")
         ax.set_xlabel(["x", "y", "z"][a] + " (m)")

@@ -169,3 +169,36 @@ def test_data_motions_are_cached_by_content(dataset):
     again = data_motions(dataset)
     np.testing.assert_array_equal(first[0], again[0])
     assert apd(*first) == apd(*again) and apd(*first) > 0
+
+
+def test_the_report_figure_has_one_axis_per_unit_and_every_group():
+    """report.png: offline MPJPE (cm) and online success (%) on panels of their own; every
+    action a protocol was scored on is a group of that panel, whichever method lacks it;
+    a zero is a labelled bar; the legend lies outside both panels."""
+    import matplotlib.pyplot as plt
+
+    from benchmark.report import figure
+
+    def sc(method, protocol, key, per):
+        return {"method": method, "protocol": protocol,
+                "per_action": {a: {key: v} for a, v in per.items()}}
+
+    fig = figure([sc("gt", "offline", "mpjpe_cm", {"carry": 0.0, "pull": 0.0}),
+                  sc("cv", "offline", "mpjpe_cm", {"carry": 20.0, "push": 18.0}),
+                  sc("gt", "online", "success_rate_pct", {"push": 70.0})])
+    try:
+        off, on = fig.axes
+        assert "cm" in off.get_title() and "%" not in off.get_title()
+        assert "%" in on.get_title()
+        assert [t.get_text() for t in off.get_xticklabels()] == ["carry", "pull", "push"]
+        labels = [t.get_text() for t in off.texts]
+        assert labels.count("0.0") == 2 and "20.0" in labels and "18.0" in labels
+        assert len(off.patches) == 4 and len(on.patches) == 1
+        fig.canvas.draw()
+        legend = fig.legends[0].get_window_extent()
+        for ax in fig.axes:
+            assert not legend.overlaps(ax.get_window_extent())
+        assert fig.texts and fig.texts[0].get_text()  # a title
+    finally:
+        plt.close(fig)
+    assert figure([]) is None

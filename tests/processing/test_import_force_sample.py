@@ -243,7 +243,7 @@ def test_rerun_skips_everything(imported_sample):
     assert len(res["assemble"].skipped) == 24
 
 
-def test_plots_and_render(imported_sample, tmp_path):
+def test_plots_and_render(imported_sample, tmp_path, capsys):
     import av
 
     from processing.plots import com_table, plot_com_vs_resistance, plot_timeline
@@ -262,6 +262,10 @@ def test_plots_and_render(imported_sample, tmp_path):
     with av.open(str(video)) as c:
         frames = sum(1 for _ in c.decode(video=0))
     assert frames == len(range(0, seq.frames, 60))
+    # progress: off a terminal, plain lines (the last one when it ends), no escape codes
+    err = capsys.readouterr().err
+    assert f"render 260923_10_1_1: {frames + 4}/{frames + 4} frame (100 %)" in err
+    assert "\r" not in err and "\x1b" not in err
     from PIL import Image
 
     with Image.open(sheet) as im:
