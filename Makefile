@@ -29,7 +29,7 @@ PYTEST_ARGS ?=
         clean help
 
 help:
-	@echo "make setup | test | demo | lint | perf"
+	@echo "make setup | test | demo [FULL=1] | lint | perf"
 	@echo "make validate FILE=path [KIND=processed|submission|session|take|rig|manifest]"
 	@echo "make body-info [JSON=1] [MODEL=auto|smplh|smpl|standin]"
 	@echo "make body-mesh MESH=out.ply | body-pose MOTION=file-or-dir OUT=dir [WORKERS=n]"
@@ -40,7 +40,7 @@ help:
 	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir|INPUTS=dir [PROTOCOL=offline]"
 	@echo "make inputs DATA=dir [SPLIT=test]   (a split's inputs package: what a method may see)"
-	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [SEED=0] [MKV=0]"
+	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [FPS=30] [BODY=mismatch|model] [SEED=0] [MKV=0]"
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 	@echo "make record-oak SESSION=dir [SECONDS=10]   (connected OAK-D devices)"
@@ -85,7 +85,8 @@ test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 demo: setup
-	$(FK) demo --out $(OUT) $(if $(wildcard $(RELEASE)/force_npz),--release $(RELEASE),)
+	$(FK) demo --out $(OUT) $(if $(wildcard $(RELEASE)/force_npz),--release $(RELEASE),) \
+	  $(if $(filter 1 yes true,$(FULL)),--full,)
 
 lint: setup
 	$(BIN)/ruff check core schemas capture processing augmentation baselines benchmark forcekit tests
@@ -151,10 +152,10 @@ inputs: setup
 	$(FK) benchmark inputs --data $(DATA) --split $(SPLIT)
 
 sim: setup
-	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=model|mismatch] [REPLAY_FROM=start|contact]" >&2; exit 2; }
+	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=mismatch|model] [FPS=30|15|5] [REPLAY_FROM=start|contact]" >&2; exit 2; }
 	$(FK) sim --out $(SESSION) --motion $(or $(MOTION),procedural) --takes $(or $(TAKES),2) \
 	  --seconds $(or $(SECONDS),6) --scale $(or $(SCALE),0.5) --seed $(SEED) \
-	  --body $(or $(BODY),model) $(if $(FLYING),--flying-pixels $(FLYING),) \
+	  --body $(or $(BODY),mismatch) --fps $(or $(FPS),30) $(if $(FLYING),--flying-pixels $(FLYING),) \
 	  --replay-from $(or $(REPLAY_FROM),start) $(if $(filter 0 no false,$(MKV)),--no-mkv,)
 
 inspect: setup
@@ -228,9 +229,11 @@ shapes: setup
 	@test -n "$(LIB)" || { echo "usage: make shapes LIB=library-dir [LIBRARY=user-meshes-dir]" >&2; exit 2; }
 	$(FK) shapes --out $(LIB) $(if $(LIBRARY),--library $(LIBRARY),)
 
-# The benchmark server on SQLite (or DB=postgresql://...), serving the FORCE sample
-# (imported on first use, as for make baselines) with the baseline entries seeded.
-SERVE_DATA ?= $(OUT)/force_sample
+# The benchmark server on SQLite (or DB=postgresql://...), serving the data make baselines
+# trained and scored on when it is there (then its entries are seeded), else the FORCE
+# sample (imported on first use; the committed baseline entries come from other data, so
+# admin init refuses them and says why). The reference methods are scored on it as bounds.
+SERVE_DATA ?= $(if $(wildcard $(BASELINE_DATA)/splits.json),$(BASELINE_DATA),$(OUT)/force_sample)
 STATE  ?= server_state
 PORT   ?= 8000
 HOST   ?= 127.0.0.1
