@@ -133,5 +133,6 @@ def make_person(model: BodyModel, rng: np.random.Generator, proportion: float = 
         centre = template[sel].mean(axis=0)
         offset[sel] = (centre - template[sel]) * hands
     settings = {"body": "mismatch", "bone_factors": factors,
-                "clothing_m": list(clothing_m), "shoes": shoes, "hands_closed": hands}
+                "clothing_m": list(clothing_m), "shoes": shoes, "hands_closed": hands,
+                "fitting_model": model.id, "person_model": skeleton.id}
     return Person(skeleton, offset, settings)

@@ -278,17 +278,29 @@ def _friction(motion: Motion) -> dict:
 
 
 def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
-                       joints: np.ndarray, stamps_us: np.ndarray, cfg: SimConfig) -> Path:
-    """The take's truth as a processed sequence at the cameras' frame times."""
+                       joints: np.ndarray, stamps_us: np.ndarray, cfg: SimConfig,
+                       person: Person | None = None) -> Path:
+    """The take's truth as a processed sequence at the cameras' frame times. With a
+    ``person`` unlike the fitting model, ``joints`` are the person's skeleton (the
+    truth) while ``body_model`` names the fitting model, which the person's ``poses``,
+    ``betas`` and ``trans`` pose (a dataset of the truth then loads like any other);
+    ``extra/person_model`` names the person's own skeleton (``truth.json``,
+    ``takes[].body``, says how it was drawn)."""
     shift = np.asarray(motion.extra.get("world_shift_m", [0.0, 0.0, 0.0]))
     w = np.eye(4)
     w[:3, 3] = shift
     meta = motion.meta
     prov = {"made_by": "forcekit sim", "motion": motion.source, "seed": cfg.seed,
             "code_version": code_version(), "take_id": take_id}
+    model_id = str(meta["body_model"])
+    extra = {}
+    if person is not None:
+        model_id = person.settings["fitting_model"]
+        extra["extra/person_model"] = person.settings["person_model"]
+        prov["joints"] = "the rendered person's skeleton, unlike body_model's"
     return atomic_save_npz(root / "ground_truth" / "sequences" / f"{take_id}.npz", {
         "schema_version": processed.VERSION, "sequence_id": take_id, "fps": np.float64(cfg.fps),
-        "body_model": str(meta["body_model"]), "gender": str(meta["gender"]),
+        "body_model": model_id, "gender": str(meta["gender"]),
         "betas": motion.betas.astype(np.float32), "poses": frames["poses"].astype(np.float32),
         "trans": frames["trans"].astype(np.float32), "joints": joints.astype(np.float32),
         "obj_id": str(meta["obj_id"]), "obj_rot": frames["obj_rot"].astype(np.float32),
@@ -301,7 +313,7 @@ def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
         "added_mass_kg": np.float64(meta["added_mass_kg"]), "outcome": str(meta["outcome"]),
         "hand_mode": str(meta["hand_mode"]), "world_frame": processed.WORLD_FRAME,
         "world_from_source": w, "provenance": json.dumps(prov, sort_keys=True),
-        "extra/device_time_us": stamps_us.astype(np.int64),
+        "extra/device_time_us": stamps_us.astype(np.int64), **extra,
     })
 
 
@@ -365,7 +377,7 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
         "object_id": str(motion.meta["obj_id"]),
         "added_mass_kg": float(motion.meta["added_mass_kg"]), **_friction(motion),
         "streams": streams, "notes": motion.source})
-    gt = write_ground_truth(root, take_id, motion, sample, joints, stamps, cfg)
+    gt = write_ground_truth(root, take_id, motion, sample, joints, stamps, cfg, person)
     return {"take_id": take_id, "motion": motion.source, "frames": frames,
             "start_us": start_us, "outcome": str(motion.meta["outcome"]),
             "object_id": str(motion.meta["obj_id"]),
