@@ -153,7 +153,7 @@ def reusable_checkpoint(path: Path, spec, ds, train_cfg: TrainConfig):
     from dataclasses import asdict
 
     from baselines.common import checkpoint
-    from baselines.common.data import data_hash
+    from benchmark.data import split_hash
     from core.errors import SchemaError
 
     if not Path(path).exists():
@@ -163,7 +163,7 @@ def reusable_checkpoint(path: Path, spec, ds, train_cfg: TrainConfig):
     except SchemaError:  # another code version's layout: retrain
         return None
     same = (asdict(bundle.spec) == asdict(spec) and bundle.info.get("train") == asdict(
-        train_cfg) and bundle.info.get("data_hash") == data_hash(ds, "train"))
+        train_cfg) and bundle.info.get("data_hash") == split_hash(ds, "train"))
     return bundle if same else None
 
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from baselines.common.features import GOALS, Geometry, Tracks, object_geometry
 from baselines.common.frames import facing_yaw, orient_yaw, root_origin
-from benchmark.data import Dataset, TestSequence, split_hash
+from benchmark.data import Dataset, TestSequence
 from core.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
 MODEL_FPS = 30.0
@@ -108,9 +108,3 @@ def tracks_from(arrays: list[dict[str, np.ndarray]], geometry: list[Geometry],
                   length=np.array([len(a["joints"]) for a in arrays]),
                   fps=np.full(b, rate), geometry=geometry, rotations=rotations,
                   goal=np.stack([a["goal"] for a in arrays]))
-
-
-def data_hash(dataset: Dataset, split: str) -> str:
-    """SHA-256 over the split's sequence files and object meshes (names and bytes):
-    :func:`benchmark.data.split_hash`."""
-    return split_hash(dataset, split)

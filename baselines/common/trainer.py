@@ -27,7 +27,6 @@ from baselines.common import checkpoint
 from baselines.common.checkpoint import Bundle, OutputsToInputs, Stats, build_motion_net
 from baselines.common.data import (
     MODEL_FPS,
-    data_hash,
     geometry_for,
     nearest,
     resample_sequence,
@@ -48,7 +47,7 @@ from baselines.common.train_config import TrainConfig
 from baselines.families import family
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE, kl_normal
-from benchmark.data import Dataset
+from benchmark.data import Dataset, split_hash
 from benchmark.scoring import capacity_from
 from core.errors import ConfigError
 from core.provenance import code_version
@@ -401,7 +400,7 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     info = {"train": asdict(cfg), "data": str(dataset.root), "split": split,
             "speeds": action_speeds(tracks), "speeds_p90": action_speeds(tracks, q=90),
             "body_model": str(seqs[0]["body_model"]),
-            "data_hash": data_hash(dataset, split), "code_version": code_version(),
+            "data_hash": split_hash(dataset, split), "code_version": code_version(),
             "sequences": len(seqs), "samples": len(ep), "model_fps": MODEL_FPS,
             "loss": curve["train"], "curve": curve, "pae_loss": pae_hist, "cnet_loss": chist,
             "frames_per_s": round(curve["frames"][-1] / max(motion_s, 1e-9), 1)
@@ -441,7 +440,7 @@ def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress:
 
     from core.atomic_io import atomic_path
 
-    key = hashlib.sha256(json.dumps([data_hash(dataset, split), cfg.pae_epochs, cfg.pae_lr,
+    key = hashlib.sha256(json.dumps([split_hash(dataset, split), cfg.pae_epochs, cfg.pae_lr,
                                      cfg.seed, PAE_VERSION]).encode()).hexdigest()[:16]
     path = Path(folder) / f"pae-{key}.pt"
     pae = PeriodicAutoencoder()

@@ -135,6 +135,7 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
         doc = doc["methods"]  # forcekit baselines' results: settings and findings beside
     added, refused = 0, {}
     served = split_hash(Dataset(settings.data), "train")
+    gts: dict[str, str] = {}  # protocol -> the phase's ground-truth hash (read once)
     with db.write() as s:
         p = s.scalar(select(Phase).where(Phase.name == phase))
         if p is None:
@@ -153,7 +154,8 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                 if not isinstance(entry.get(protocol), dict):
                     continue
                 on = (entry.get("scored_on") or {}).get(protocol)
-                gt = targets_sha256(settings.data, protocol, p.split)
+                gt = gts.get(protocol) or gts.setdefault(
+                    protocol, targets_sha256(settings.data, protocol, p.split))
                 if on is not None and on != gt:
                     refused[f"{method} {protocol}"] = (
                         f"scored against ground truth {str(on)[:12]}, not phase {phase!r}'s "
