@@ -280,6 +280,9 @@ class FastPath:
     which give the same answer or the error."""
 
     PATHS = {"/api/leaderboard": "json", "/leaderboard": "html"}
+    STALE_PERIODS = 3
+    """A board last checked within this many refresh periods may be answered while it
+    is re-checked in the background; an older one is checked before the answer."""
 
     def __init__(self, app, cache: Cache):
         self.app, self.cache = app, cache
@@ -312,10 +315,16 @@ class FastPath:
         if board is None:
             from fastapi.concurrency import run_in_threadpool
 
+            import time
+
             stale = self.cache.peek(phase, protocol)
-            if stale is not None and self.cache.refresh_s > 0:
-                # answer from the board we have; one refresh at a time in the background
-                # (no request waits on the database, and no herd of refreshes)
+            if (stale is not None and self.cache.refresh_s > 0
+                    and time.monotonic() - stale.checked < self.STALE_PERIODS
+                    * self.cache.refresh_s):
+                # a board checked moments ago: answer from it; one refresh at a time in
+                # the background (under load no request waits on the database, and no
+                # herd of refreshes). An older one (the first request after a quiet
+                # spell) is checked first, so that a score that came in meanwhile shows.
                 board = stale
                 if (phase, protocol) not in self._refreshing:
                     self._refreshing.add((phase, protocol))

@@ -310,3 +310,28 @@ def test_admin_cli_and_migrations(db_url, tmp_path, bench_data, capsys):
         user, tok = authenticate(s, f"Bearer {token}", "submit")
         assert user.name == "carol" and tok.token_hash != token and token not in tok.token_hash
     db.dispose()
+
+
+def test_leaderboard_after_a_quiet_spell_shows_new_scores(bench_data, tmp_path, db_url):
+    """With the live server's refresh period, a board answered long ago is checked
+    before it is answered again: the first look after a score came in shows it (the
+    fast path used to answer the board built at start-up, however old)."""
+    import time
+
+    from fastapi.testclient import TestClient
+
+    from benchmark.server.app import create_app
+    from tests.benchmark.server.conftest import make_settings, prepare
+
+    settings = make_settings(bench_data, tmp_path / "state", db_url,
+                             leaderboard_refresh_s=0.2)
+    prep = prepare(settings)
+    with TestClient(create_app(settings)) as client:
+        get = lambda: client.get("/api/leaderboard", params={"phase": "val"}).json()  # noqa: E731
+        assert get()["entries"] == []
+        assert admin.seed_references(prep["db"], settings, "val") == 4
+        time.sleep(0.2 * 3 + 0.3)  # longer ago than the fast path answers from
+        assert {e["method"] for e in get()["entries"]} == {"ground-truth replay",
+                                                           "constant velocity"}
+        html = client.get("/leaderboard", params={"phase": "val"}).text
+        assert "ground-truth replay" in html
