@@ -313,9 +313,9 @@ class FastPath:
             return await self.app(scope, receive, send)
         board = self.cache.fresh(phase, protocol)
         if board is None:
-            from fastapi.concurrency import run_in_threadpool
-
             import time
+
+            from fastapi.concurrency import run_in_threadpool
 
             stale = self.cache.peek(phase, protocol)
             if (stale is not None and self.cache.refresh_s > 0
