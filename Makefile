@@ -94,6 +94,14 @@ lint: setup
 perf: setup
 	$(BIN)/python -m tests.perf --out perf_out $(if $(ONLY),--only $(ONLY),)
 
+# One stage under cProfile on a prepared input (tests/perf/profile.py): perf_out/profile/
+# STAGE.prof and STAGE.txt (own time by package, the costliest functions).
+# STAGE=import-force|sim|track|track-objects|fit-bodies|fuse-imu|label|score, or
+# ARGS='any forcekit command line'.
+profile: setup
+	@test -n "$(STAGE)$(ARGS)" || { echo "usage: make profile STAGE=import-force|sim|track|track-objects|fit-bodies|fuse-imu|label|score (or ARGS='forcekit args')" >&2; exit 2; }
+	$(BIN)/python -m tests.perf.profile $(STAGE) $(if $(ARGS),--args "$(ARGS)",) --out perf_out/profile
+
 validate: setup
 	@test -n "$(FILE)" || { echo "usage: make validate FILE=path" >&2; exit 2; }
 	$(FK) validate $(FILE) $(if $(KIND),--kind $(KIND),)
@@ -111,7 +119,7 @@ body-pose: setup
 
 
 import-force: setup
-	$(FK) import-force --release $(RELEASE) --out $(DATA) --model $(MODEL) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),) \
+	$(FK) import-force --release $(RELEASE) --out $(DATA) --model $(MODEL) $(if $(filter command line environment,$(origin WORKERS)),--workers $(WORKERS),) $(if $(EXECUTOR),--executor $(EXECUTOR),) \
 	  $(if $(OBJECTS),--objects $(OBJECTS),)
 
 splits: setup

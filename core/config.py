@@ -44,7 +44,7 @@ class RunOptions:
     """How a stage runs, never what it writes: shared by every stage's config (its field
     ``run``) and read by :func:`core.runner.run_stage`."""
 
-    workers: int = option(1, "parallel worker processes (one work item each)",
+    workers: int = option(1, "parallel worker processes (one work item each; 0: one per CPU)",
                           affects_output=False)
     executor: str = option("local", "where items run: 'local' (a process pool of "
                            "--workers) or 'ray' (one task per item on a local Ray instance, "

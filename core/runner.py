@@ -22,6 +22,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import logging
+import os
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -153,7 +154,8 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
     """Run ``stage`` over its planned items; see the module docstring.
 
     run : how to run (default: the config's ``run`` field, else :class:`RunOptions`'s
-        defaults): ``workers`` processes in the local pool (1: in this process; with Ray,
+        defaults): ``workers`` processes in the local pool (1: in this process; 0: one
+        per CPU, ``os.cpu_count()``; with Ray,
         the CPUs of the local instance it starts, ignored when joining a cluster),
         ``executor`` ``local`` or ``ray``, ``rerun`` items even when up to date,
         ``progress`` bar
@@ -162,6 +164,9 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
     """
     run = run or getattr(config, "run", None) or RunOptions()
     workers, force, progress, executor = run.workers, run.rerun, run.progress, run.executor
+    if workers < 0:
+        raise ConfigError(f"workers {workers}: expected 0 (one per CPU) or more")
+    workers = workers or os.cpu_count() or 1
     if executor not in EXECUTORS:
         raise ConfigError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
     from core.progress import bar as progress_bar
@@ -220,7 +225,9 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
             except Exception as exc:  # one item's failure must not stop the others
                 finish(it, None, reason(exc), exc)
     else:
-        with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        with cf.ProcessPoolExecutor(max_workers=workers, initializer=_limit_threads,
+                                    initargs=(threads,)) as pool:
             futures = {pool.submit(_execute, stage, it, config): it for it in todo}
             for fut in cf.as_completed(futures):
                 it = futures[fut]
@@ -252,6 +259,23 @@ def run_single(stage: Stage, config: Any, *, run: RunOptions | None = None) -> R
         if len(causes) == 1 and isinstance(causes[0], ForcekitError):
             raise causes[0] from None
         raise
+
+
+_THREAD_LIMIT = None
+
+
+def _limit_threads(threads: int) -> None:
+    """Pool worker initializer: at most ``threads`` BLAS / OpenMP threads per worker
+    (the CPUs shared out among the workers). Without it every worker's OpenBLAS starts
+    a thread per CPU that spin-waits between small matrix products: on 2 CPUs with 2
+    workers the FORCE import spent a third of its CPU time so (22 s user for 14 s of
+    work)."""
+    global _THREAD_LIMIT
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(threads)  # for libraries (torch) loaded later
+    from threadpoolctl import threadpool_limits
+
+    _THREAD_LIMIT = threadpool_limits(limits=threads)  # kept: the limit lasts
 
 
 def _run_ray(stage: Stage, todo: list[WorkItem], config: Any, workers: int, retries: int,

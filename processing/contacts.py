@@ -69,11 +69,76 @@ def hand_contacts(hand_world: dict[str, np.ndarray], obj_rot: np.ndarray,
     points = np.full((t, 2, 3), np.nan)
     dists = np.zeros((t, 2))
     for h, side in enumerate(("left", "right")):
-        local = np.einsum("tji,tnj->tni", obj_rot, hand_world[side] - obj_trans[:, None])
-        d, closest = mesh.closest(local)
-        best = np.argmin(d, axis=1)
-        dists[:, h] = d[np.arange(t), best]
+        local = (hand_world[side] - obj_trans[:, None]) @ obj_rot  # R^T (p - t), per frame
+        d, pts = _hand_distance(local, mesh, cfg.off_m)
+        dists[:, h] = d
         contacts[:, h] = hysteresis(dists[:, h], cfg.on_m, cfg.off_m, cfg.min_frames)
-        pts = closest[np.arange(t), best]
         points[contacts[:, h], h] = pts[contacts[:, h]]
     return contacts, points, dists
+
+
+COARSE_STEP = 8
+"""Every ``COARSE_STEP``-th hand vertex is measured on every frame (see
+:func:`_hand_distance`)."""
+
+
+def _hand_distance(local: np.ndarray, mesh: ObjectMesh, exact_within_m: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest distance from a hand's skin to the surface, and the closest surface point.
+
+    local : (T, N, 3) metres, the hand's vertices in the object frame.
+    Returns (T,) metres and (T, 3) metres, object frame.
+
+    Exact wherever the hand may be within ``exact_within_m`` of the surface; beyond,
+    a bound that shows it is farther (no contact can start or hold there). A frame
+    whose hand is farther than that from the mesh's bounding box keeps the distance to
+    the box (a lower bound: no closest point, NaN). The others first measure a coarse
+    subset of the vertices. A vertex ``v`` lies ``|v - c|`` from its coarse neighbour
+    ``c`` on that frame, so its distance is at least ``d(c) - |v - c|`` (distance is
+    1-Lipschitz), and the coarse minimum bounds the answer from above. Frames whose
+    lower bound is beyond ``exact_within_m`` keep the coarse figures (an upper bound,
+    within the largest such gap of the truth); on the others only the vertices whose
+    bound does not exceed the coarse minimum can be nearest, and only they are
+    measured. The labels are those of measuring every vertex on every frame, at a
+    fraction of the cost.
+    """
+    t, n = local.shape[:2]
+    # the distance to the mesh's bounding box never exceeds the distance to the mesh:
+    # frames whose whole hand is farther than exact_within_m from the box are decided
+    dist = np.linalg.norm(np.maximum(np.maximum(mesh.vertices.min(axis=0) - local,
+                                                local - mesh.vertices.max(axis=0)), 0.0),
+                          axis=2).min(axis=1)
+    point = np.full((t, 3), np.nan)
+    todo = np.flatnonzero(dist <= exact_within_m)
+    if todo.size:
+        dist[todo], point[todo] = _hand_distance_near(local[todo], mesh, exact_within_m)
+    return dist, point
+
+
+def _hand_distance_near(local: np.ndarray, mesh: ObjectMesh, exact_within_m: float
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_hand_distance` on frames near the object's bounding box."""
+    t, n = local.shape[:2]
+    coarse = np.arange(0, n, COARSE_STEP)
+    # each vertex's coarse neighbour: the nearest on the first frame (any choice keeps
+    # the bound exact, since the gap is measured on every frame; a near one keeps it small)
+    first = local[0]
+    column = np.argmin(np.linalg.norm(first[:, None] - first[coarse][None], axis=2), axis=1)
+    d_coarse, closest = mesh.closest(local[:, coarse])
+    best = np.argmin(d_coarse, axis=1)
+    rows = np.arange(t)
+    dist, point = d_coarse[rows, best], closest[rows, best]
+    gap = np.linalg.norm(local - local[:, coarse[column]], axis=2)          # (T, N)
+    near = np.flatnonzero(dist - gap.max(axis=1) <= exact_within_m)
+    if not near.size:
+        return dist, point
+    bound = d_coarse[near][:, column] - gap[near]                           # (F, N)
+    frame, vertex = np.nonzero(bound <= dist[near, None])
+    d, pts = mesh.closest(local[near[frame], vertex])
+    order = np.lexsort((d, frame))  # by frame, nearest first
+    first_of = order[np.r_[True, frame[order][1:] != frame[order][:-1]]]
+    hit = near[frame[first_of]]
+    better = d[first_of] < dist[hit]
+    dist[hit[better]] = d[first_of][better]
+    point[hit[better]] = pts[first_of][better]
+    return dist, point

@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
-from core.body import BodyModel, load_body_model
+from core.body import BodyModel, BodyOutput, load_body_model
 from core.config import RunOptions, option, run_options
 from core.errors import SchemaError, StageError
 from core.hashing import sha256_file
@@ -76,7 +76,7 @@ class ImportForceConfig:
     contact: ContactConfig = option(default_factory=ContactConfig, help="hand contact")
     action: ActionConfig = option(default_factory=ActionConfig, help="action labels")
     force: ForceConfig = option(default_factory=ForceConfig, help="human force")
-    run: RunOptions = run_options()
+    run: RunOptions = run_options(workers=0)
 
 
 @dataclass
@@ -171,17 +171,26 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     t = seq.frames
     joints = np.zeros((t, model.num_joints, 3))
     com = np.zeros((t, 3))
-    vmin, vmax = np.zeros((t, 3)), np.zeros((t, 3))
     hand_v = {k: np.zeros((t, len(v), 3)) for k, v in hands.items()}
-    for sl, out in model.forward_chunks(seq.poses, betas, trans, CHUNK):
+    # Only what the labels need is skinned (the hands' vertices, then one coordinate of
+    # every vertex for the lowest skin point): exactly what posing the whole mesh gives.
+    chunks = [slice(s, s + CHUNK) for s in range(0, t, CHUNK)]
+    kins = []
+    for sl in chunks:
+        kin = model.kinematics(seq.poses[sl], betas, trans[sl])
+        kins.append(kin)
+        out = BodyOutput(None, kin.transforms[..., :3, 3], kin.transforms, kin.rest_joints,
+                         kin.rest_vertices)
         joints[sl] = out.joints
         com[sl] = model.center_of_mass(out)
-        vmin[sl], vmax[sl] = out.vertices.min(axis=1), out.vertices.max(axis=1)
         for k, ids in hands.items():
-            hand_v[k][sl] = out.vertices[:, ids]
+            hand_v[k][sl] = model.skin_vertices(kin, ids)
     up = detect_up_axis(joints[:, 15], joints[:, 0])
     axis = "xyz".index(up[1])
-    lowest = vmin[:, axis] if up[0] == "+" else -vmax[:, axis]
+    lowest = np.zeros(t)
+    for sl, kin in zip(chunks, kins, strict=True):
+        height = model.skin_coordinate(kin, axis)
+        lowest[sl] = height.min(axis=1) if up[0] == "+" else -height.max(axis=1)
     align = align_to_floor(up, lowest, still_frames(joints[:, 0], up, cfg.fps))
     # Everything into the world frame.
     joints, com = align.points(joints), align.points(com)
@@ -196,7 +205,7 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
     mass = info["own_mass_kg"] + ann.added_mass_kg
     lab = label_interaction(hand_v, joints[:, 0], obj_rot_m, obj_trans, mesh, info["action"],
                             mass, cfg.fps, cfg.contact, cfg.action, cfg.force)
-    atomic_save_npz(item.outputs[0], {
+    atomic_save_npz(item.outputs[0], {  # a work file, read once: stored, not deflated
         "poses": poses.astype(np.float32), "trans": trans_w.astype(np.float32),
         "betas": np.zeros(0, np.float32) if betas is None else betas.astype(np.float32),
         "joints": joints[:, :22].astype(np.float32), "com": com.astype(np.float32),
@@ -211,7 +220,7 @@ def analyse_sequence(item: WorkItem, cfg: ImportForceConfig) -> None:
         "up_axis": up, "floor_height": np.float64(align.floor_height),
         "mass_kg": np.float64(mass), "body_model": model.id, "gender": model.gender,
         "action_class": info["action"],
-    })
+    }, compress=False)
 
 
 class AssembleStage:

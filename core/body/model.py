@@ -312,6 +312,71 @@ class BodyModel:
                                               out.rest_joints, out.rest_vertices)))
         return out
 
+    def _posed_rest(self, kin: Kinematics, vertex_ids: np.ndarray | None = None) -> np.ndarray:
+        """Rest vertices with the pose blend shapes, (B or 1, N, 3) numpy (all vertices
+        for ``vertex_ids=None``)."""
+        rest = np.asarray(kin.rest_vertices)
+        if vertex_ids is not None:
+            rest = rest[:, vertex_ids]
+        if self.posedirs is None:
+            return rest
+        b, j = kin.rotations.shape[:2]
+        feat = (np.asarray(kin.rotations)[:, 1:] - np.eye(3)).reshape(b, 9 * (j - 1))
+        dirs = self.posedirs if vertex_ids is None else self.posedirs[vertex_ids]
+        return rest + np.einsum("vcp,bp->bvc", dirs, feat)
+
+    @functools.cached_property
+    def _sparse_weights(self):
+        """The (V, J) skinning weights as a CSR matrix (a vertex has a few influences)."""
+        from scipy.sparse import csr_matrix
+
+        return csr_matrix(self.weights)
+
+    def skin_vertices(self, kin: Kinematics, vertex_ids: np.ndarray) -> np.ndarray:
+        """Exactly the vertices :meth:`forward` gives, for chosen vertex ids only (numpy).
+
+        kin : from :meth:`kinematics` (numpy); vertex_ids : (N,) int
+        Returns (B, N, 3) metres, world. Costs O(B N J) instead of O(B V J).
+        """
+        b, j = kin.skin.shape[:2]
+        skin = np.asarray(kin.skin).reshape(b, j, 12).transpose(1, 0, 2).reshape(j, b * 12)
+        t = (self.weights[vertex_ids] @ skin).reshape(-1, b, 3, 4)    # (N, B, 3, 4)
+        rest = np.broadcast_to(self._posed_rest(kin, vertex_ids), (b, len(vertex_ids), 3))
+        out = t[..., 3].copy()
+        for c in range(3):
+            out += t[..., c] * rest.transpose(1, 0, 2)[:, :, c:c + 1]
+        return out.transpose(1, 0, 2)
+
+    def skin_coordinate(self, kin: Kinematics, axis: int) -> np.ndarray:
+        """One world coordinate of every skin vertex, exactly as :meth:`forward` (numpy).
+
+        kin : from :meth:`kinematics` (numpy); axis : 0, 1 or 2 (x, y, z)
+        Returns (B, V) metres. A third of the skinning, with the sparse weights: what
+        the lowest skin point along an axis needs, at a small part of the cost.
+        """
+        b, j = kin.skin.shape[:2]
+        rows = np.asarray(kin.skin)[:, :, axis, :]                     # (B, J, 4)
+        rest_v = np.asarray(kin.rest_vertices)
+        if self.posedirs is None and (rest_v.shape[0] == 1 or rest_v.strides[0] == 0):
+            # one rest mesh for the batch: coordinate = M @ rows, with the sparse
+            # M[v, 4 j + c] = w_vj [rest_v, 1]_c (a few influences per vertex)
+            from scipy.sparse import csr_matrix
+
+            w = self._sparse_weights
+            vh = np.concatenate([rest_v[0], np.ones((rest_v.shape[1], 1))], axis=1)
+            owner = np.repeat(np.arange(w.shape[0]), np.diff(w.indptr))
+            data = (w.data[:, None] * vh[owner]).ravel()
+            cols = (w.indices[:, None] * 4 + np.arange(4)).ravel()
+            m = csr_matrix((data, cols, w.indptr * 4), shape=(w.shape[0], 4 * j))
+            return (m @ rows.reshape(b, 4 * j).T).T  # (B, V), a transposed view
+        t = self._sparse_weights @ rows.transpose(1, 0, 2).reshape(j, b * 4)
+        t = t.reshape(-1, b, 4)                                        # (V, B, 4)
+        rest = self._posed_rest(kin).transpose(1, 0, 2)                # (V, B or 1, 3)
+        out = t[..., 3].copy()
+        for c in range(3):
+            out += t[..., c] * rest[..., c]
+        return out.T
+
     def skin_points(self, kin: Kinematics, frames: np.ndarray, vertex_ids: np.ndarray,
                     influences: int = 4, skin: np.ndarray | None = None) -> np.ndarray:
         """Posed positions of chosen skin vertices on chosen frames (numpy).
@@ -324,15 +389,24 @@ class BodyModel:
         """
         idx, w = self.top_weights(influences)
         skin = kin.skin if skin is None else skin
-        skin = np.asarray(skin, dtype=np.float32).reshape(*skin.shape[:2], 12)
-        wv = w[vertex_ids].astype(np.float32)
-        blend = np.zeros((frames.size, 12), np.float32)
-        for k in range(idx.shape[1]):  # blend the k influences' transforms, then apply once
-            rows = slice(None) if k == 0 else np.flatnonzero(wv[:, k] > 0)
-            blend[rows] += wv[rows, k:k + 1] * skin[frames[rows], idx[vertex_ids[rows], k]]
-        blend = blend.reshape(-1, 3, 4)
-        rest = np.asarray(kin.rest_vertices[frames, vertex_ids], dtype=np.float32)
-        return np.einsum("nij,nj->ni", blend[..., :3], rest) + blend[..., 3]
+        t, j = skin.shape[:2]
+        flat = np.asarray(skin, dtype=np.float32).reshape(t * j, 12)
+        vi, wv = idx[vertex_ids], w[vertex_ids].astype(np.float32)
+        base = np.asarray(frames) * j
+        # blend the k influences' transforms (one flat gather each), then apply once
+        blend = flat.take(base + vi[:, 0], axis=0)
+        blend *= wv[:, :1]
+        for k in range(1, idx.shape[1]):
+            rows = np.flatnonzero(wv[:, k] > 0)
+            blend[rows] += wv[rows, k:k + 1] * flat.take(base[rows] + vi[rows, k], axis=0)
+        rest_v = np.asarray(kin.rest_vertices)
+        if rest_v.strides[0] == 0 or rest_v.shape[0] == 1:  # one shape for every frame
+            rest = rest_v[0].astype(np.float32, copy=False).take(vertex_ids, axis=0)
+        else:
+            rest = np.asarray(rest_v[frames, vertex_ids], dtype=np.float32)
+        b = blend.reshape(-1, 3, 4)
+        return (b[..., 0] * rest[:, :1] + b[..., 1] * rest[:, 1:2] + b[..., 2] * rest[:, 2:3]
+                + b[..., 3])
 
     @functools.lru_cache(maxsize=4)  # noqa: B019  (models live for the whole run)
     def top_weights(self, k: int = 4) -> tuple[np.ndarray, np.ndarray]:

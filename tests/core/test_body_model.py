@@ -70,6 +70,25 @@ def test_pose_blend_shapes_follow_definition(tiny_model):
                                np.einsum("vij,vj->vi", skin_rot, offsets), atol=1e-12)
 
 
+@pytest.mark.parametrize("which", ["tiny", "standin"])
+def test_partial_skinning_equals_the_whole_mesh(which, tiny_model, standin):
+    """skin_vertices / skin_coordinate (what the importer skins: hands, then one axis of
+    every vertex) give exactly the vertices of forward(), pose blend shapes (the tiny
+    model has them) and shapes included."""
+    m = tiny_model if which == "tiny" else standin
+    j = m.num_joints
+    pose = _poses(7, j, seed=3)
+    betas = np.random.default_rng(4).normal(size=(7, 3))
+    betas[:] = betas[0]  # one shape for the sequence, as a subject has
+    trans = np.random.default_rng(5).normal(size=(7, 3))
+    whole = m.forward(pose, betas, trans).vertices
+    kin = m.kinematics(pose, betas, trans)
+    ids = np.array([0, 3, m.num_vertices - 1, 5, 3])
+    np.testing.assert_allclose(m.skin_vertices(kin, ids), whole[:, ids], atol=1e-12)
+    for axis in range(3):
+        np.testing.assert_allclose(m.skin_coordinate(kin, axis), whole[..., axis], atol=1e-12)
+
+
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 1e-5)])
 def test_numpy_and_torch_agree(standin, dtype, tol):
     pose, betas, trans = _poses(4, 52), RNG.normal(size=(4, 5)), RNG.normal(size=(4, 3))

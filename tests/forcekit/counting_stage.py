@@ -33,8 +33,11 @@ class CountingStage:
 
     def process(self, item, config):
         Path(config.out).mkdir(parents=True, exist_ok=True)
+        from threadpoolctl import threadpool_info
+
+        blas = max((i["num_threads"] for i in threadpool_info()), default=0)
         with open(Path(config.out).parent / "executions.log", "a") as fh:
-            fh.write(f"{item.id} {os.getpid()}\n")
+            fh.write(f"{item.id} {os.getpid()} {blas}\n")
         time.sleep(config.sleep)
         if item.id == config.fail:
             raise ValueError(f"cannot process {item.id}")

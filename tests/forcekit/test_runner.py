@@ -76,6 +76,25 @@ def test_process_pool_gives_the_same_outputs(cfg, tmp_path):
     assert (cfg.out / "take4.out").read_text() == "TAKE 4"
 
 
+def test_pool_workers_share_the_cpus_and_zero_means_one_per_cpu(cfg, monkeypatch):
+    """Each of N pool workers gets cpu_count // N BLAS threads (not one per CPU each,
+    which spin against each other); ``workers=0`` is one worker per CPU; a negative
+    count is refused."""
+    import numpy  # noqa: F401  (OpenBLAS loaded, so that its threads can be counted)
+
+    from core.errors import ConfigError
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    run_stage(CountingStage(), cfg, run=RunOptions(workers=0, progress=False))
+    lines = [line.split() for line in (cfg.out.parent / "executions.log").read_text()
+             .splitlines()]
+    assert len(lines) == 5 and 1 <= len({pid for _, pid, _ in lines}) <= 2
+    assert all(pid != str(os.getpid()) for _, pid, _ in lines)  # a pool, not in-process
+    assert {blas for _, _, blas in lines} == {"1"}
+    with pytest.raises(ConfigError, match="workers -1"):
+        run_stage(CountingStage(), cfg, run=RunOptions(workers=-1, progress=False))
+
+
 def test_resumes_after_a_kill(cfg):
     """Kill a slow run after two items finished; the rerun does only the rest."""
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pkgutil
 import sys
 import time
@@ -20,11 +21,22 @@ def _run_isolated(mod: str) -> list[dict]:
     caches, threads or child processes behind (and peak-memory readings are its own)."""
     import subprocess
 
-    code = (f"import json, sys; from tests.perf import {mod} as m; "
-            "sys.stdout.write('\\n@@FIGURES@@' + json.dumps(m.run()))")
+    code = (f"import json, resource, sys; from tests.perf import {mod} as m; "
+            "figures = m.run(); "
+            "peak = max(resource.getrusage(w).ru_maxrss for w in "
+            "(resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)); "
+            "sys.stdout.write('\\n@@FIGURES@@' + json.dumps([figures, peak]))")
+    load = os.getloadavg()[0]
     proc = subprocess.run([sys.executable, "-c", code], check=True, stdout=subprocess.PIPE,
                           text=True)
-    return json.loads(proc.stdout.rsplit("@@FIGURES@@", 1)[1])
+    figures, peak_kib = json.loads(proc.stdout.rsplit("@@FIGURES@@", 1)[1])
+    figures.append({"figure": f"{mod}: peak resident memory of one process (the benchmark "
+                              "or its largest child)", "value": round(peak_kib / 1024),
+                    "unit": "MiB"})
+    figures.append({"figure": f"{mod}: load average (1 min) before / after, "
+                              f"{os.cpu_count()} CPUs",
+                    "value": f"{load:.2f} / {os.getloadavg()[0]:.2f}", "unit": ""})
+    return figures
 
 
 def main(argv=None) -> int:

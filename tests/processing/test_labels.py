@@ -83,3 +83,52 @@ def test_up_axis_detection_and_rotation(up):
     lowest = np.r_[np.full(40, -0.9), np.full(10, -0.5)]
     a = align_to_floor(up, lowest)
     assert a.floor_height == -0.9 and a.translation[1] == 0.9
+
+
+def test_hand_distance_is_exact_near_the_object_and_bounded_far(standin):
+    """The coarse-then-fine hand distance equals the full query wherever the hand may be
+    within the exact range, and far away stays an upper bound within the hand's
+    coarse spacing, so the labels equal those of measuring every vertex."""
+    import trimesh
+
+    from processing.contacts import ContactConfig, _hand_distance, hand_contacts
+    from processing.objects import ObjectMesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.25)  # its box is larger
+    mesh = ObjectMesh(ball.vertices, ball.faces, "ball")
+    rng = np.random.default_rng(0)
+    ids = standin.hand_vertex_ids(160)["left"]
+    hand = standin.v_template[ids] - standin.v_template[ids].mean(axis=0)  # a real hand
+    t = 200
+    path = np.linspace(1.5, 0.3, t)[:, None] * np.ones(3) / np.sqrt(3)  # towards a corner
+
+    local = hand[None] + path[:, None]
+    local += rng.normal(scale=0.003, size=local.shape)       # fingers move a little
+    full, _ = mesh.closest(local)
+    truth = full.min(axis=1)
+    d, p = _hand_distance(local, mesh, exact_within_m=0.16)
+    near = truth <= 0.16
+    assert near.any() and (~near).any()
+    np.testing.assert_allclose(d[near], truth[near], atol=1e-6)
+    far = ~near
+    assert np.all(d[far] > 0.16)                              # shown to be out of reach
+    boxed = far & np.isnan(p[:, 0])                           # decided by the bounding box
+    assert boxed.any() and np.all(d[boxed] <= truth[boxed] + 1e-6)
+    coarse = far & ~boxed                                     # by the coarse vertices
+    assert coarse.any() and np.all(d[coarse] >= truth[coarse] - 1e-6)
+    assert np.all(d[coarse] - truth[coarse] < 0.03)           # within the coarse spacing
+    nearest = local[near][np.arange(near.sum()), full[near].argmin(axis=1)]
+    np.testing.assert_allclose(np.linalg.norm(p[near] - nearest, axis=1), truth[near],
+                               atol=1e-5)
+    # labels: the same as from every vertex
+    cfg = ContactConfig()
+    world = {"left": local, "right": local[::-1].copy()}
+    rot, tr = np.broadcast_to(np.eye(3), (t, 3, 3)), np.zeros((t, 3))
+    contacts, _, dists = hand_contacts(world, rot, tr, mesh, cfg)
+    expect = hysteresis(truth, cfg.on_m, cfg.off_m, cfg.min_frames)
+    np.testing.assert_array_equal(contacts[:, 0], expect)
+    np.testing.assert_array_equal(
+        contacts[:, 1], hysteresis(truth[::-1], cfg.on_m, cfg.off_m, cfg.min_frames))
+    close = truth <= cfg.off_m  # exact where a contact could start or hold
+    assert close.any()
+    np.testing.assert_allclose(dists[close, 0], truth[close], atol=1e-6)
