@@ -45,10 +45,15 @@ def _publish(tmp: str | Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "wb") -> Iterator[IO[Any]]:
+def atomic_write(path: str | Path, mode: str = "wb", durable: bool = True
+                 ) -> Iterator[IO[Any]]:
     """Open a temporary file for writing; on success rename it to ``path``.
 
     On an exception the temporary file is removed and ``path`` is untouched.
+    durable : fsync the file before the rename (a power cut cannot leave it empty).
+        ``False`` is for bulk writers of many small files that flush once at the end
+        (:func:`flush_to_disk`) before they write the file that makes the set valid
+        (the simulator's images, before its ``take.json``); the rename stays atomic.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")
@@ -59,13 +64,20 @@ def atomic_write(path: str | Path, mode: str = "wb") -> Iterator[IO[Any]]:
         with os.fdopen(fd, mode, encoding=None if "b" in mode else "utf-8") as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         _publish(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def flush_to_disk() -> None:
+    """Write every file written so far to disk (``sync``): one call after many
+    ``durable=False`` writes costs a fraction of an fsync per file."""
+    os.sync()
 
 
 @contextlib.contextmanager
@@ -88,9 +100,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically and return the path."""
-    with atomic_write(path, "wb") as fh:
+def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = True) -> Path:
+    """Write ``data`` to ``path`` atomically and return the path (``durable``: see
+    :func:`atomic_write`)."""
+    with atomic_write(path, "wb", durable) as fh:
         fh.write(data)
     return Path(path)
 

@@ -42,34 +42,136 @@ class DepthNoise:
         return self.sigma0_mm + self.sigma2_mm_per_m2 * z_m ** 2
 
 
+INVALID_ID = 4294967295
+"""Geometry id of a ray that hits nothing (open3d's ``RaycastingScene.INVALID_ID``)."""
+
+
+def _floor_rectangle(vertices: np.ndarray, faces: np.ndarray) -> tuple | None:
+    """(height, x0, x1, z0, z1) when the mesh is a horizontal, axis-aligned rectangle of
+    two triangles (the lab floor), else None."""
+    v = np.asarray(vertices, np.float64)
+    if v.shape != (4, 3) or len(faces) != 2 or np.ptp(v[:, 1]) > 0:
+        return None
+    xs, zs = np.unique(v[:, 0]), np.unique(v[:, 2])
+    if len(xs) != 2 or len(zs) != 2:
+        return None
+    return float(v[0, 1]), float(xs[0]), float(xs[1]), float(zs[0]), float(zs[1])
+
+
 @dataclass
 class Scene:
-    """Meshes in an open3d ``RaycastingScene``, built once and cast into by every camera.
+    """Meshes to cast rays into, built once per frame and cast into by every camera.
 
-    meshes : [(vertices (V, 3) metres world, faces (F, 3))]; ``ids[k]`` is mesh k's id.
+    meshes : [(vertices (V, 3) metres world, faces (F, 3))]; ``ids[k]`` is mesh k's id
+    in the hits. A horizontal, axis-aligned rectangle (the lab floor) is intersected
+    analytically, and only the rays that can reach the other meshes' bounding box are
+    cast into open3d's ``RaycastingScene`` (an Embree BVH): the body and the object fill
+    a fifth of a view or less, so a frame costs a fraction of casting every pixel, with
+    the same hits (``reference=True`` casts every ray into every mesh, for tests).
     """
 
-    raycasting: object
+    raycasting: object | None
     ids: list[int]
+    floor: tuple | None = None
+    floor_id: int = 0
+    bounds: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
+    mesh_ids: tuple[int, ...] = ()
+    reference: bool = False
 
     @classmethod
-    def of(cls, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Scene:
+    def of(cls, meshes: list[tuple[np.ndarray, np.ndarray]], reference: bool = False
+           ) -> Scene:
         o3d = require("open3d", "rendering", "open3d-cpu")
-        scene = o3d.t.geometry.RaycastingScene()
-        ids = [scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
-                                   o3d.core.Tensor(np.asarray(f, np.uint32))) for v, f in meshes]
-        return cls(scene, ids)
-
-    def cast(self, rays: np.ndarray) -> dict:
-        o3d = require("open3d", "rendering", "open3d-cpu")
-        return self.raycasting.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+        floor, floor_id, ids, mesh_ids = None, 0, [], []
+        dynamic = []
+        for k, (v, f) in enumerate(meshes):
+            rect = None if reference or floor is not None else _floor_rectangle(v, f)
+            if rect is not None:
+                floor, floor_id = rect, k
+            else:
+                dynamic.append((k, v, f))
+            ids.append(k)
+        scene = None
+        if dynamic:
+            scene = o3d.t.geometry.RaycastingScene()
+            for k, v, f in dynamic:
+                got = scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
+                                          o3d.core.Tensor(np.asarray(f, np.uint32)))
+                mesh_ids.append(k)
+                assert got == len(mesh_ids) - 1
+            boxes = tuple((np.asarray(v, np.float64).min(axis=0),
+                           np.asarray(v, np.float64).max(axis=0)) for _, v, _ in dynamic)
+        return cls(scene, ids, floor, floor_id, boxes if dynamic else (), tuple(mesh_ids),
+                   reference)
 
     def cast_camera(self, intr: Intrinsics, world_from_camera: np.ndarray
                     ) -> tuple[dict, np.ndarray]:
-        """Cast every pixel of a camera; returns the hits and the (H, W, 3) float32 world
-        ray directions (the rays of a static camera are built once and reused)."""
-        tensor, dirs = _world_rays(intr, np.asarray(world_from_camera, np.float64).tobytes())
-        return self.raycasting.cast_rays(tensor), dirs
+        """Cast every pixel of a camera. Returns the hits, ``{"t_hit": (H, W) float32
+        metres (inf: none), "geometry_ids": (H, W) uint32 (INVALID_ID: none),
+        "cos": (H, W) float32 |surface normal . ray| (0: none),
+        "blocks": [(rows, columns) slices]: outside them only the floor was hit}``, and the
+        (H, W, 3) float32 world ray directions (the rays of a static camera are built once
+        and reused)."""
+        pose = np.asarray(world_from_camera, np.float64)
+        key = pose.tobytes()
+        tensor, dirs = _world_rays(intr, key)
+        h, w = dirs.shape[:2]
+        if self.floor is not None:
+            t_hit, gid, cos = (a.copy() for a in _floor_hits(intr, key, self.floor,
+                                                             self.floor_id))
+        else:
+            t_hit = np.full((h, w), np.inf, np.float32)
+            gid = np.full((h, w), INVALID_ID, np.uint32)
+            cos = np.zeros((h, w), np.float32)
+        out = {"t_hit": t_hit, "geometry_ids": gid, "cos": cos, "blocks": []}
+        if self.raycasting is None:
+            return out, dirs
+        blocks = None if self.reference else _blocks(
+            [_box_pixels(intr, pose, lo, hi) for lo, hi in self.bounds])
+        if blocks is None:
+            blocks = [(slice(0, h), slice(0, w))]
+        o3d = require("open3d", "rendering", "open3d-cpu")
+        remap = np.asarray(self.mesh_ids, np.uint32)
+        for block in blocks:
+            if block == (slice(0, h), slice(0, w)):
+                hit = self.raycasting.cast_rays(tensor)
+            else:
+                sub = dirs[block].reshape(-1, 3)
+                rays = np.concatenate([np.broadcast_to(pose[:3, 3].astype(np.float32),
+                                                       sub.shape), sub], axis=1)
+                hit = self.raycasting.cast_rays(o3d.core.Tensor(rays))
+            view_t, view_g, view_c = t_hit[block], gid[block], cos[block]  # views: written
+            th = hit["t_hit"].numpy().reshape(view_t.shape)
+            nearer = th < view_t
+            ids = hit["geometry_ids"].numpy().reshape(view_t.shape)
+            n = hit["primitive_normals"].numpy().reshape(*view_t.shape, 3)
+            d = dirs[block]
+            shade = np.abs(n[..., 0] * d[..., 0] + n[..., 1] * d[..., 1] + n[..., 2] * d[..., 2])
+            np.copyto(view_t, th, where=nearer)
+            np.copyto(view_g, remap[np.minimum(ids, len(remap) - 1)], where=nearer)
+            np.copyto(view_c, shade, where=nearer)
+        out["blocks"] = blocks
+        return out, dirs
+
+
+def _blocks(blocks: list) -> list | None:
+    """The pixel blocks to cast: one per mesh, or their bounding block when that is no
+    larger than the two apart (the body holding the object); None: cast every pixel."""
+    if any(b is None for b in blocks):
+        return None
+    blocks = [b for b in blocks if b[0].start < b[0].stop and b[1].start < b[1].stop]
+
+    def area(b):
+        return (b[0].stop - b[0].start) * (b[1].stop - b[1].start)
+
+    while len(blocks) > 1:
+        a, b = blocks[0], blocks[1]
+        both = (slice(min(a[0].start, b[0].start), max(a[0].stop, b[0].stop)),
+                slice(min(a[1].start, b[1].start), max(a[1].stop, b[1].stop)))
+        if area(both) > area(a) + area(b):
+            break  # apart: cast separately (an overlap is cast twice, harmlessly)
+        blocks = [both, *blocks[2:]]
+    return blocks
 
 
 @functools.lru_cache(maxsize=64)
@@ -81,6 +183,64 @@ def _world_rays(intr: Intrinsics, pose_bytes: bytes):
     dirs = dirs.astype(np.float32)
     dirs.flags.writeable = False
     return o3d.core.Tensor(rays.astype(np.float32)), dirs
+
+
+@functools.lru_cache(maxsize=64)
+def _floor_hits(intr: Intrinsics, pose_bytes: bytes, floor: tuple, floor_id: int):
+    """The floor rectangle's hits for a static camera (computed once; read-only)."""
+    height, x0, x1, z0, z1 = floor
+    pose = np.frombuffer(pose_bytes, np.float64).reshape(4, 4)
+    dirs = intr.pixel_rays() @ pose[:3, :3].T
+    o = pose[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (height - o[1]) / dirs[..., 1]
+    p = o + t[..., None] * dirs
+    hit = (t > 0) & (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 2] >= z0) & (p[..., 2] <= z1)
+    t_hit = np.where(hit, t, np.inf).astype(np.float32)
+    gid = np.where(hit, floor_id, INVALID_ID).astype(np.uint32)
+    cos = np.where(hit, np.abs(dirs[..., 1].astype(np.float32)), 0.0).astype(np.float32)
+    for a in (t_hit, gid, cos):
+        a.flags.writeable = False
+    return t_hit, gid, cos
+
+
+@functools.lru_cache(maxsize=32)
+def _normalised(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel ray's x / z and y / z in the camera frame (undistorted)."""
+    r = intr.pixel_rays()
+    return r[..., 0] / r[..., 2], r[..., 1] / r[..., 2]
+
+
+def _box_pixels(intr: Intrinsics, world_from_camera: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, margin: float = 0.01) -> tuple[slice, slice] | None:
+    """(rows, columns): the pixel block whose rays may hit the box ``lo``..``hi``
+    (world, metres, grown by ``margin``), or None when the camera is too close to tell
+    (then every pixel is cast). The box's image lies in the rectangle of its corners'
+    pinhole projections (a convex set in front of the camera projects into the hull of
+    its corners); the rows and columns whose undistorted rays reach into that rectangle
+    in normalised coordinates bound the block, so the lens distortion is accounted for
+    (the block may be a little larger than needed, never smaller)."""
+    corners = np.array(np.meshgrid(*zip(lo - margin, hi + margin, strict=True), indexing="ij")
+                       ).reshape(3, -1).T
+    cam = (corners - world_from_camera[:3, 3]) @ world_from_camera[:3, :3]
+    if np.any(cam[:, 2] <= 0.05):
+        return None
+    x, y = cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2]
+    row_lo, row_hi, col_lo, col_hi = _normalised_ranges(intr)
+    rows = np.flatnonzero((row_lo <= y.max()) & (row_hi >= y.min()))
+    cols = np.flatnonzero((col_lo <= x.max()) & (col_hi >= x.min()))
+    if not rows.size or not cols.size:
+        return slice(0, 0), slice(0, 0)
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
+@functools.lru_cache(maxsize=32)
+def _normalised_ranges(intr: Intrinsics):
+    """Per image row, the smallest and largest y / z of its pixels' rays; per column
+    the same of x / z (camera frame, undistorted): a pixel block that holds every ray
+    of a normalised rectangle is found from these in O(H + W)."""
+    nx, ny = _normalised(intr)
+    return ny.min(axis=1), ny.max(axis=1), nx.min(axis=0), nx.max(axis=0)
 
 
 def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
@@ -96,12 +256,11 @@ def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     rays_c = intr.pixel_rays()
     hit, dirs = scene.cast_camera(intr, world_from_depth)
-    rng_m = hit["t_hit"].numpy().astype(np.float64)
-    normal = hit["primitive_normals"].numpy()
+    rng_m = hit["t_hit"].astype(np.float64)
     z = rng_m * rays_c[..., 2]  # range along the unit ray -> camera z
     z[~np.isfinite(z) | (z > MAX_RANGE_M)] = np.nan
     clean = z.copy()
-    cos = np.abs(np.einsum("hwc,hwc->hw", normal, dirs)).astype(np.float64)
+    cos = hit["cos"].astype(np.float64)
     amp = None
     if ir:
         hit_any = np.isfinite(rng_m)
@@ -151,18 +310,41 @@ def render_color(intr: Intrinsics, world_from_color: np.ndarray,
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     ids = scene.ids
     hit, dirs = scene.cast_camera(intr, world_from_color)
-    geom = hit["geometry_ids"].numpy()
-    normals = hit["primitive_normals"].numpy()
-    shade = np.abs(np.einsum("hwc,hwc->hw", normals, dirs))
     palette = np.full((max(ids, default=0) + 2, 3), 0.35 * 255.0, np.float32)  # last: background
     for k, gid in enumerate(ids):
         palette[gid] = 255.0 * np.asarray(GEOMETRY_COLOURS[min(k, 2)])
+    if scene.floor is not None:  # the lit floor is the same on every frame: shade the block
+        img = _floor_colour(intr, np.asarray(world_from_color, np.float64).tobytes(),
+                            scene.floor, scene.floor_id, palette.tobytes()).copy()
+        blocks = hit["blocks"]
+    else:
+        img = np.empty((*hit["cos"].shape, 3), np.uint8)
+        blocks = [(slice(None), slice(None))]
+    for block in blocks:
+        img[block] = _shaded(hit["geometry_ids"][block], hit["cos"][block], palette)
+    # sensor noise: uniform integer steps shared by the three channels (std noise_std);
+    # on the truncated shading, exactly clip(shade + noise) truncated as before
+    half = max(1, int(round(noise_std * np.sqrt(3.0))))
+    noise = rng.integers(-half, half + 1, img.shape[:2], dtype=np.int8)
+    return np.clip(img.astype(np.int16) + noise[..., None], 0, 255).astype(np.uint8)
+
+
+def _shaded(geom: np.ndarray, cos: np.ndarray, palette: np.ndarray) -> np.ndarray:
+    """Lambert shading from a head light, truncated to uint8 (..., 3)."""
     hit_any = geom < len(palette) - 1
     index = np.where(hit_any, geom, len(palette) - 1)
-    light = np.where(hit_any, 0.3 + 0.7 * shade, 1.0).astype(np.float32)
+    light = np.where(hit_any, 0.3 + 0.7 * cos, 1.0).astype(np.float32)
     img = np.take(palette, index, axis=0)
     img *= light[..., None]
-    # sensor noise: uniform integer steps shared by the three channels (std noise_std)
-    half = max(1, int(round(noise_std * np.sqrt(3.0))))
-    img += rng.integers(-half, half + 1, light.shape, dtype=np.int8)[..., None]
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=64)
+def _floor_colour(intr: Intrinsics, pose_bytes: bytes, floor: tuple, floor_id: int,
+                  palette_bytes: bytes) -> np.ndarray:
+    """(H, W, 3) uint8: the floor alone, shaded, before noise (a static camera's)."""
+    _, gid, cos = _floor_hits(intr, pose_bytes, floor, floor_id)
+    palette = np.frombuffer(palette_bytes, np.float32).reshape(-1, 3)
+    img = _shaded(gid, cos, palette)
+    img.flags.writeable = False
+    return img

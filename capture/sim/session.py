@@ -26,8 +26,10 @@ Everything is seeded: the same seed and inputs give byte-identical files
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,7 +41,13 @@ from capture.sim.depth import DepthNoise, Scene, render_color, render_depth
 from capture.sim.motion import Motion, replay
 from capture.sim.person import Person, make_person
 from capture.sim.xsens import SuitClock
-from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json, atomic_write_text
+from core.atomic_io import (
+    atomic_save_npz,
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    flush_to_disk,
+)
 from core.body.loaders import load_body_model
 from core.errors import ConfigError
 from core.mesh import ObjectMesh
@@ -131,13 +139,14 @@ def motion_sources(cfg: SimConfig) -> list[Path] | list[procedural.Scenario]:
 
 def _image(path: Path, img: np.ndarray, params: tuple[int, ...] = ()) -> bytes:
     """Encode ``img`` (OpenCV channel order) by ``path``'s suffix, write it atomically
-    and return the encoded bytes."""
+    and return the encoded bytes. Not synced file by file: the take flushes its images
+    once (:func:`core.atomic_io.flush_to_disk`) before it writes ``take.json``."""
     cv2 = require("cv2", "writing images", "opencv-contrib-python-headless")
     ok, buf = cv2.imencode(path.suffix, img, list(params))
     if not ok:
         raise OSError(f"could not encode {path}")
     data = buf.tobytes()
-    atomic_write_bytes(path, data)
+    atomic_write_bytes(path, data, durable=False)
     return data
 
 
@@ -156,15 +165,20 @@ def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list
     if cfg.calibration_scale != cfg.scale:  # the same rig, captured at another resolution
         cams = lab_rig(cfg.cameras, scale=cfg.calibration_scale, seed=cfg.seed)
     rng = np.random.default_rng([cfg.seed, 7])
-    closeups = {}
-    for c in cams:
-        for i, pose in enumerate(poses):
-            img, _ = charuco.render_board(c, pose)
-            _png(root / "calibration" / c.serial / f"{i:06d}.png", img[..., ::-1])
+    closeups, stills = {}, []
+    for c in cams:  # the poses first, in the seeded order; then the stills in parallel
+        stills += [(c, pose, root / "calibration" / c.serial / f"{i:06d}.png")
+                   for i, pose in enumerate(poses)]
         closeups[c.serial] = charuco.closeup_poses(c, cfg.intrinsics_poses, rng)
-        for i, pose in enumerate(closeups[c.serial]):
-            img, _ = charuco.render_board(c, pose)
-            _png(root / INTRINSICS_DIR / c.serial / f"{i:06d}.png", img[..., ::-1])
+        stills += [(c, pose, root / INTRINSICS_DIR / c.serial / f"{i:06d}.png")
+                   for i, pose in enumerate(closeups[c.serial])]
+
+    def still(job) -> None:  # OpenCV's remap and encoder release the GIL
+        c, pose, path = job
+        _png(path, charuco.render_board(c, pose)[0][..., ::-1])
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(still, stills))
     return poses, closeups
 
 
@@ -336,26 +350,45 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                 take / "kinect" / f"{c.serial}.mkv", c, int(stamps[0]),
                 "MASTER" if i == 0 else "SUBORDINATE", cfg.fps).__enter__()
             imu[c.serial] = mkv.imu_samples(c, int(stamps[0]), int(stamps[-1]) + frame_us, rng)
+    # Images are encoded and written by a thread pool (OpenCV and file writes release
+    # the GIL) while the next frame renders; the MKV gets each frame's JPEG in order.
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=2)
+    pending: list = []
+
+    def drain() -> None:
+        for serial, stamp, jpeg, written, depth, ir, chunk in pending:
+            written.result()
+            if cfg.mkv:
+                writers[serial].add(stamp, jpeg.result(), depth, ir, chunk)
+        pending.clear()
+
     try:
         for k in range(frames):
             scene = Scene.of([FLOOR, (body_v[k], motion.model.faces),
                               (obj_v[k], motion.mesh.faces)])  # cast by every camera
+            queued = []
             for c in cams:
                 depth, _, ir = render_depth(c.depth, c.world_from_depth, scene, rng,
                                             depth_noise(cfg), ir=True)
                 base = take / "kinect" / c.serial
-                _png(base / "depth" / f"{k:06d}.png", depth)
-                jpeg = _jpeg(base / "color" / f"{k:06d}.jpg",
-                             render_color(c.color, c.world_from_color, scene, rng))
+                written = pool.submit(_png, base / "depth" / f"{k:06d}.png", depth)
+                jpeg = pool.submit(_jpeg, base / "color" / f"{k:06d}.jpg",
+                                   render_color(c.color, c.world_from_color, scene, rng))
+                chunk = None
                 if cfg.mkv:
                     s = imu[c.serial]
                     t_ns = s["acc_timestamp_ns"].astype(np.int64)
                     chunk = s[(t_ns >= stamps[k] * 1000) & (t_ns < (stamps[k] + frame_us) * 1000)]
-                    writers[c.serial].add(int(stamps[k]), jpeg, depth, ir, chunk)
+                queued.append((c.serial, int(stamps[k]), jpeg, written, depth, ir, chunk))
+            drain()  # the frame before: encoded meanwhile
+            pending.extend(queued)
+        drain()
     except BaseException as exc:
+        pool.shutdown(wait=True, cancel_futures=True)
         for w in writers.values():
             w.__exit__(type(exc), exc, exc.__traceback__)
         raise
+    pool.shutdown(wait=True)
     for w in writers.values():
         w.__exit__(None, None, None)
     streams = []
@@ -429,6 +462,7 @@ def simulate(cfg: SimConfig) -> Path:
         "suit_clock": {"offset_s": clock.offset_s, "drift_ppm": clock.drift_ppm,
                        "epoch_ms": EPOCH_MS,
                        "model": "t_xsens = offset_s + (1 + drift_ppm 1e-6) t_kinect"}})
+    flush_to_disk()  # the images were written unsynced: all on disk before the index
     atomic_write_json(root / "session.json", {
         "schema_version": "forcekit.raw_session/1", "session_id": f"sim-{cfg.seed}",
         "source": "sim", "rig": "rig.json",

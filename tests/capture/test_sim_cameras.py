@@ -109,3 +109,40 @@ def test_flying_pixels_lie_between_the_silhouette_and_the_background():
     assert mixed.mean() > 0.5                                 # not just one surface or other
     anywhere = (far - z > 0.05) | (z - near > 0.05)
     np.testing.assert_array_equal(on[~anywhere], off[~anywhere])  # the rest is untouched
+
+
+def test_culled_raycasting_equals_casting_every_pixel(standin):
+    """The renderer intersects the floor analytically and casts only the pixels whose
+    rays can reach the body and object: the hits equal those of casting every pixel
+    into every mesh (open3d's BVH), for depth and colour cameras of the whole rig."""
+    import trimesh
+
+    from capture.sim.depth import INVALID_ID, Scene
+
+    floor_v = np.array([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6.0]])
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])
+    body = standin.forward(np.random.default_rng(0).normal(scale=0.2, size=156), None,
+                           np.array([0.3, 0.9, -0.2])).vertices
+    box = trimesh.creation.box(extents=(0.5, 0.4, 0.3))
+    separate = 0
+    for at in ([0.6, 0.5, 0.1], [-1.6, 0.3, 1.3]):  # held by the body; apart from it
+        meshes = [(floor_v, floor_f), (body, standin.faces), (box.vertices + at, box.faces)]
+        fast, ref = Scene.of(meshes), Scene.of(meshes, reference=True)
+        assert fast.floor is not None and ref.floor is None
+        for cam in lab_rig(4, scale=0.5, seed=0):
+            views = ((cam.depth, cam.world_from_depth), (cam.color, cam.world_from_color))
+            for intr, pose in views:
+                a, _ = fast.cast_camera(intr, pose)
+                b, _ = ref.cast_camera(intr, pose)
+                separate += len(a["blocks"]) > 1
+                cast = sum((r.stop - r.start) * (c.stop - c.start) for r, c in a["blocks"])
+                assert cast < 0.5 * b["t_hit"].size  # the floor is not cast
+                hit = np.isfinite(b["t_hit"])
+                assert 0.3 < hit.mean() < 1.0
+                np.testing.assert_array_equal(np.isfinite(a["t_hit"]), hit)
+                np.testing.assert_allclose(a["t_hit"][hit], b["t_hit"][hit], atol=1e-5)
+                np.testing.assert_array_equal(a["geometry_ids"], b["geometry_ids"])
+                assert set(np.unique(b["geometry_ids"])) <= {0, 1, 2, INVALID_ID}
+                assert {0, 1} <= set(np.unique(b["geometry_ids"]))
+                np.testing.assert_allclose(a["cos"], b["cos"], atol=1e-6)
+    assert separate > 0  # the object apart from the body: two blocks, cast separately
