@@ -92,7 +92,7 @@ lint: setup
 	$(BIN)/ruff check core schemas capture processing augmentation baselines benchmark forcekit tests
 
 perf: setup
-	$(BIN)/python -m tests.perf --out perf_out $(if $(ONLY),--only $(ONLY),)
+	$(BIN)/python -m tests.perf --out perf_out $(if $(ONLY),--only $(ONLY),) $(if $(SKIP),--skip $(SKIP),)
 
 # One stage under cProfile on a prepared input (tests/perf/profile.py): perf_out/profile/
 # STAGE.prof and STAGE.txt (own time by package, the costliest functions).

@@ -42,13 +42,19 @@ def _run_isolated(mod: str) -> list[dict]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tests.perf")
     parser.add_argument("--out", type=Path, default=Path("perf_out"))
-    parser.add_argument("--only", default="", help="run only benchmarks whose name contains this")
+    parser.add_argument("--only", default="", help="run only benchmarks whose name contains "
+                        "this (or one of several, comma-separated)")
+    parser.add_argument("--skip", default="", help="leave out benchmarks whose name contains "
+                        "one of these (comma-separated)")
     args = parser.parse_args(argv)
     import tests.perf as pkg
 
     results = []
     for mod in sorted(m.name for m in pkgutil.iter_modules(pkg.__path__)):
-        if not mod.startswith("bench_") or args.only not in mod:
+        only = [w for w in args.only.split(",") if w] or [""]
+        skip = [w for w in args.skip.split(",") if w]
+        if (not mod.startswith("bench_") or not any(w in mod for w in only)
+                or any(w in mod for w in skip)):
             continue
         start = time.perf_counter()
         figures = _run_isolated(mod)
