@@ -7,6 +7,7 @@ import argparse
 import json
 import os
 import pkgutil
+import subprocess
 import sys
 import time
 from datetime import UTC, datetime
@@ -19,8 +20,6 @@ from core.provenance import code_version, machine_info
 def _run_isolated(mod: str) -> list[dict]:
     """Run one benchmark in a process of its own, so that the ones before it leave no
     caches, threads or child processes behind (and peak-memory readings are its own)."""
-    import subprocess
-
     code = (f"import json, resource, sys; from tests.perf import {mod} as m; "
             "figures = m.run(); "
             "peak = max(resource.getrusage(w).ru_maxrss for w in "
@@ -49,7 +48,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     import tests.perf as pkg
 
-    results = []
+    results, failed = [], []
     for mod in sorted(m.name for m in pkgutil.iter_modules(pkg.__path__)):
         only = [w for w in args.only.split(",") if w] or [""]
         skip = [w for w in args.skip.split(",") if w]
@@ -57,7 +56,12 @@ def main(argv=None) -> int:
                 or any(w in mod for w in skip)):
             continue
         start = time.perf_counter()
-        figures = _run_isolated(mod)
+        try:
+            figures = _run_isolated(mod)
+        except subprocess.CalledProcessError as exc:  # the others still run; exit 1
+            failed.append(mod)
+            figures = [{"figure": f"{mod}: FAILED (exit {exc.returncode}; its traceback "
+                                  "is above)", "value": "failed", "unit": ""}]
         for f in figures:
             f.setdefault("target", None)
             f["benchmark"] = mod
@@ -73,7 +77,9 @@ def main(argv=None) -> int:
     print(json.dumps(report, indent=2))
     print(f"wrote {args.out / 'perf.json'}, " + ", ".join(str(p) for p in paths.values()),
           file=sys.stderr)
-    return 0
+    if failed:
+        print(f"failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -41,9 +41,8 @@ def _training_throughput(ds) -> list[dict]:
     """Training frames per second of every method's motion network (its objective, Adam)
     at batch 32 and 256, on normalised features of the synthetic set (the cost of a
     step does not depend on the data's values)."""
-    from baselines.common.checkpoint import Stats, build_motion_net
+    from baselines.common.checkpoint import OutputsToInputs, Stats, build_motion_net
     from baselines.common.trainer import (
-        _ScheduledStats,
         clip_length,
         clip_starts,
         features,
@@ -64,7 +63,7 @@ def _training_throughput(ds) -> list[dict]:
         opt = torch.optim.Adam(net.parameters(), lr=1e-4)
         starts = clip_starts(ep, t, clip_length(spec))
         gen = torch.Generator().manual_seed(0)
-        conv = _ScheduledStats(xs, ys)
+        conv = OutputsToInputs(xs, ys)
         frames_per = clip_length(spec) if spec.family == "cvae" else 1
         for bs in (32, 256):
             idx = torch.from_numpy(np.resize(starts, bs))
