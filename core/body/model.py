@@ -325,6 +325,13 @@ class BodyModel:
         dirs = self.posedirs if vertex_ids is None else self.posedirs[vertex_ids]
         return rest + np.einsum("vcp,bp->bvc", dirs, feat)
 
+    @staticmethod
+    def _shared_rest(kin: Kinematics) -> np.ndarray | None:
+        """The (V, 3) rest mesh when every frame of ``kin`` has the same one (one shape
+        for the batch: :meth:`kinematics` broadcasts it), else None."""
+        rest_v = np.asarray(kin.rest_vertices)
+        return rest_v[0] if rest_v.shape[0] == 1 or rest_v.strides[0] == 0 else None
+
     @functools.cached_property
     def _sparse_weights(self):
         """The (V, J) skinning weights as a CSR matrix (a vertex has a few influences)."""
@@ -356,14 +363,14 @@ class BodyModel:
         """
         b, j = kin.skin.shape[:2]
         rows = np.asarray(kin.skin)[:, :, axis, :]                     # (B, J, 4)
-        rest_v = np.asarray(kin.rest_vertices)
-        if self.posedirs is None and (rest_v.shape[0] == 1 or rest_v.strides[0] == 0):
+        shared = self._shared_rest(kin)
+        if self.posedirs is None and shared is not None:
             # one rest mesh for the batch: coordinate = M @ rows, with the sparse
             # M[v, 4 j + c] = w_vj [rest_v, 1]_c (a few influences per vertex)
             from scipy.sparse import csr_matrix
 
             w = self._sparse_weights
-            vh = np.concatenate([rest_v[0], np.ones((rest_v.shape[1], 1))], axis=1)
+            vh = np.concatenate([shared, np.ones((shared.shape[0], 1))], axis=1)
             owner = np.repeat(np.arange(w.shape[0]), np.diff(w.indptr))
             data = (w.data[:, None] * vh[owner]).ravel()
             cols = (w.indices[:, None] * 4 + np.arange(4)).ravel()
@@ -399,11 +406,12 @@ class BodyModel:
         for k in range(1, idx.shape[1]):
             rows = np.flatnonzero(wv[:, k] > 0)
             blend[rows] += wv[rows, k:k + 1] * flat.take(base[rows] + vi[rows, k], axis=0)
-        rest_v = np.asarray(kin.rest_vertices)
-        if rest_v.strides[0] == 0 or rest_v.shape[0] == 1:  # one shape for every frame
-            rest = rest_v[0].astype(np.float32, copy=False).take(vertex_ids, axis=0)
+        shared = self._shared_rest(kin)
+        if shared is not None:  # one shape for every frame
+            rest = shared.astype(np.float32, copy=False).take(vertex_ids, axis=0)
         else:
-            rest = np.asarray(rest_v[frames, vertex_ids], dtype=np.float32)
+            rest = np.asarray(np.asarray(kin.rest_vertices)[frames, vertex_ids],
+                              dtype=np.float32)
         b = blend.reshape(-1, 3, 4)
         return (b[..., 0] * rest[:, :1] + b[..., 1] * rest[:, 1:2] + b[..., 2] * rest[:, 2:3]
                 + b[..., 3])
