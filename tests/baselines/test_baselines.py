@@ -37,6 +37,16 @@ from forcekit.cli import main
 TINY = TrainConfig(epochs=1, samples_per_epoch=96, pae_epochs=1, seed=3)
 
 
+@pytest.fixture
+def few_trials(monkeypatch):
+    """The online protocol cut to 3 trials per kind (12, not 120) for the tests that
+    drive whole commands: they test the commands' plumbing and resumption, not the
+    protocol, and a 120-trial rollout costs half a minute per method on 2 cores."""
+    import benchmark.protocols
+
+    monkeypatch.setattr(benchmark.protocols, "TRIALS_PER_KIND", 3)
+
+
 @pytest.fixture(scope="module")
 def ds(bench_data):
     return Dataset(bench_data)
@@ -200,7 +210,7 @@ def test_every_method_trains_and_predicts_valid_submissions(ds, name, tmp_path):
         assert np.isfinite(arrays[f"{t.trial_id}/joints"]).all()
 
 
-def test_cli_train_predict_online_score(bench_data, tmp_path, capsys):
+def test_cli_train_predict_online_score(bench_data, tmp_path, capsys, few_trials):
     ckpt, off, on = tmp_path / "nsm.pt", tmp_path / "off.npz", tmp_path / "on.npz"
     trials = write_trials(online_trials(Dataset(bench_data)), tmp_path / "trials.json")
     assert main(["train", "nsm", "--data", str(bench_data), "--out", str(ckpt),
@@ -372,7 +382,8 @@ def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bu
         6.0 - roll._stop(e))
 
 
-def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch):
+def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch,
+                                                    few_trials):
     out = tmp_path / "bl"
     args = ["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "nsm",
             "force", "--train-budget-frames", "192", "--train-batch-size", "32",
@@ -415,10 +426,20 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert "2 ran" in capsys.readouterr().out
     assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
     assert (out / "scores" / "force.json").stat().st_mtime_ns != score_stamp
-    # other training settings do retrain
-    assert main([*args[:-1], "--train-lr", "2e-4", "--methods", "nsm", "--no-progress"]) == 0
-    doc = json.loads((out / "scores" / "nsm.json").read_text())
-    assert doc["training"]["settings"]["lr"] == 2e-4
+    # other training settings do retrain (the stage keeps a checkpoint only when
+    # reusable_checkpoint accepts it; the retraining path itself ran in the first call)
+    from baselines.stage import DEFAULT_TRAIN, reusable_checkpoint
+
+    train_cfg = TrainConfig(**{**DEFAULT_TRAIN, "budget_frames": 192, "batch_size": 32,
+                               "pae_epochs": 1, "curve_points": 3})
+    ds = Dataset(bench_data)
+    assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
+                               train_cfg) is not None
+    for change in ({"lr": 2e-4}, {"budget_frames": 384}, {"seed": 1}):
+        assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
+                                   dataclasses.replace(train_cfg, **change)) is None, change
+    assert reusable_checkpoint(out / "checkpoints" / "force.pt", method("nsm"), ds,
+                               train_cfg) is None  # another method's checkpoint
 
 
 def test_a_gpu_device_without_a_gpu_is_a_clear_error(bench_data, tmp_path, capsys):
