@@ -88,6 +88,17 @@ def _view_rms(views, k, d, rvecs, tvecs) -> list[float]:
     return out
 
 
+OUTLIER_FACTOR = 3.0
+"""A view whose reprojection RMS exceeds this many times the median view's is left out
+and the lens calibrated again (at most twice)."""
+OUTLIER_FLOOR_PX = 0.5
+"""...unless its RMS is under this (px): when every view fits to a tenth of a pixel, three
+times the median is no sign of a bad view. It was 1.0 px: on a seeded rig (seed 11) one
+close-up of 15 fitted at 0.75 px against a median of 0.13 (some corners 1.7 px off) and
+pulled the principal point 2.4 px and the focal length 0.37 % away; without it 0.4 px
+and 0.19 %. Good ChArUco close-ups fit at 0.1-0.3 px, so 0.5 px keeps them all."""
+
+
 def calibrate(views: list[View], size: tuple[int, int], camera: str | None = None,
               rational: bool = True, min_views: int = 4) -> IntrinsicsResult:
     """Intrinsics from board views of one camera (image size (w, h))."""
@@ -101,7 +112,7 @@ def calibrate(views: list[View], size: tuple[int, int], camera: str | None = Non
         rms, k, d, rvecs, tvecs, sd, *_ = cv2.calibrateCameraExtended(
             [v.obj for v in views], [v.img for v in views], size, None, None, flags=flags)
         per = _view_rms(views, k, d, rvecs, tvecs)
-        limit = max(3 * float(np.median(per)), 1.0)
+        limit = max(OUTLIER_FACTOR * float(np.median(per)), OUTLIER_FLOOR_PX)
         bad = [i for i, e in enumerate(per) if e > limit]
         if not bad or len(views) - len(bad) < min_views:
             break

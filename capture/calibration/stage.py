@@ -180,8 +180,10 @@ class CalibrateStage:
     the calibrated rig, report, OpenCV YAML and picture."""
 
     name = "calibrate"
-    version = "3"
-    """2: the floor (world frame) by a noise-weighted, re-selected refit"""
+    version = "4"
+    """2: the floor (world frame) by a noise-weighted, re-selected refit; 3: close-up
+    lenses refined in the bundle adjustment; 4: a close-up over 3x the median RMS is
+    left out of its lens from 0.5 px (was 1.0 px)"""
 
     def plan(self, cfg: CalibrateConfig) -> list[WorkItem]:
         session = Path(cfg.session)

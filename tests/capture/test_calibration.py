@@ -158,6 +158,38 @@ def test_chessboard_intrinsics_from_synthetic_photos(tmp_path):
     assert res.rms_px < 0.5
 
 
+def test_one_bad_close_up_is_left_out_of_the_lens():
+    """15 views of a 8 x 6-corner board projected through a known lens with 0.1 px
+    corner noise; in one of them 6 corners are 2.5 px off (as in seed 11's steep close-up,
+    0.75 px RMS against a median of 0.13). That view is left out and the principal
+    point stays within 1.5 px; kept (the old 1 px floor) it pulls it 4-5 px away."""
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    from capture.calibration.intrinsics import View, calibrate
+
+    k = np.array([[605.0, 0, 639.5], [0, 605.0, 363.5], [0, 0, 1]])
+    dist = np.array([0.1, -0.25, 0.0005, -0.0003, 0.1])
+    grid = np.stack(np.meshgrid(np.arange(8), np.arange(6)), -1).reshape(-1, 2) * 0.05
+    obj = np.column_stack([grid - grid.mean(axis=0), np.zeros(len(grid))])
+    rng = np.random.default_rng(11)
+    views = []
+    for i in range(15):
+        rot = Rotation.from_rotvec(rng.uniform(-0.6, 0.6, 3) * [1, 1, 0.3]).as_rotvec()
+        t = np.array([rng.uniform(-0.35, 0.35), rng.uniform(-0.2, 0.2), rng.uniform(0.8, 1.4)])
+        img = cv2.projectPoints(obj, rot, t, k, dist)[0].reshape(-1, 2)
+        img += rng.normal(0, 0.1, img.shape)
+        if i == 6:
+            img[[0, 1, 2, 8, 16, 24]] += 2.5 * np.array([0.8, -0.6])
+        views.append(View(f"{i:06d}.png", obj.astype(np.float32), img.astype(np.float32),
+                          np.arange(len(obj))))
+    res = calibrate(views, (1280, 720), rational=False)
+    assert [r["view"] for r in res.rejected] == ["000006.png"]
+    assert "000006.png" not in res.view_rms_px and max(res.view_rms_px.values()) < 0.2
+    assert abs(res.intrinsics.cx - 639.5) < 1.5 and abs(res.intrinsics.cy - 363.5) < 1.5
+    assert res.intrinsics.fx == pytest.approx(605.0, rel=0.002)
+
+
 def test_calibrate_is_a_stage_that_skips_and_resumes(calibrated_session, tmp_path,
                                                      monkeypatch):
     import capture.calibration.stage as stage
