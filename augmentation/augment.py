@@ -188,7 +188,7 @@ def augment_sequence(seq: dict, model: BodyModel, src_mesh: ObjectMesh, shape_ve
     hands = {side: model.skin_points(kin, np.repeat(np.arange(t), len(ids[side])),
                                      np.tile(ids[side], t)).reshape(t, len(ids[side]), 3)
              for side in ("left", "right")}
-    contacts, points, dists = hand_contacts(hands, rot, otr, new_mesh, ContactConfig())
+    contacts, points, dists = hand_contacts(hands, rot, otr, new_mesh, ContactConfig(), fps)
     out["contacts"] = contacts
     out["contact_points"] = points.astype(np.asarray(seq["contact_points"]).dtype)
     out["obj_id"] = np.array(variant.object_name)

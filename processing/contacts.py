@@ -4,7 +4,8 @@ A hand is in contact when its skin comes close to the object's surface:
 the smallest distance from the hand's skin vertices (those skinned mostly to
 the wrist or a finger joint) to the mesh surface. Hysteresis keeps labels
 from flickering: contact starts below ``on_m`` and ends above ``off_m``;
-runs shorter than ``min_frames`` are dropped.
+runs shorter than ``min_s`` seconds are dropped (a duration, so that labels mean
+the same at the release's 60 Hz and at a tracked take's 30, 15 or 5 frames/s).
 
 Defaults (5 cm on, 8 cm off). In the FORCE release, posed with the stand-in
 body, hand skin lies within 0-4 cm of a carried object's surface on 90 % of
@@ -32,8 +33,13 @@ class ContactConfig:
 
     on_m: float = option(0.05, "contact starts when hand skin is this close to the object (m)")
     off_m: float = option(0.08, "contact ends when hand skin is farther than this (m)")
-    min_frames: int = option(6, "shorter contact runs are dropped (frames)")
+    min_s: float = option(0.1, "shorter contact runs are dropped (seconds; 6 frames at "
+                          "the release's 60 Hz)")
     hand_vertices: int = option(160, "hand skin vertices sampled per hand")
+
+    def min_frames(self, fps: float) -> int:
+        """The shortest kept run at ``fps`` (frames, at least 1)."""
+        return max(1, int(round(self.min_s * fps)))
 
 
 def hand_vertex_ids(model: BodyModel, per_hand: int) -> dict[str, np.ndarray]:
@@ -55,9 +61,9 @@ def hysteresis(dist: np.ndarray, on: float, off: float, min_frames: int) -> np.n
 
 
 def hand_contacts(hand_world: dict[str, np.ndarray], obj_rot: np.ndarray,
-                  obj_trans: np.ndarray, mesh: ObjectMesh, cfg: ContactConfig
+                  obj_trans: np.ndarray, mesh: ObjectMesh, cfg: ContactConfig, fps: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Contacts, contact points and distances for both hands.
+    """Contacts, contact points and distances for both hands at ``fps`` frames/s.
 
     hand_world : {'left', 'right'}: (T, N, 3) metres, world hand skin vertices
     obj_rot : (T, 3, 3) object-to-world rotations; obj_trans : (T, 3) metres
@@ -72,7 +78,7 @@ def hand_contacts(hand_world: dict[str, np.ndarray], obj_rot: np.ndarray,
         local = (hand_world[side] - obj_trans[:, None]) @ obj_rot  # R^T (p - t), per frame
         d, pts = _hand_distance(local, mesh, cfg.off_m)
         dists[:, h] = d
-        contacts[:, h] = hysteresis(dists[:, h], cfg.on_m, cfg.off_m, cfg.min_frames)
+        contacts[:, h] = hysteresis(dists[:, h], cfg.on_m, cfg.off_m, cfg.min_frames(fps))
         points[contacts[:, h], h] = pts[contacts[:, h]]
     return contacts, points, dists
 

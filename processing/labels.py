@@ -56,7 +56,8 @@ def label_interaction(hand_world: dict[str, np.ndarray], pelvis: np.ndarray,
     action_class : ``carry`` or ``push_pull``; mass_kg : object + added mass
     """
     t = obj_trans.shape[0]
-    contacts, points, dists = hand_contacts(hand_world, obj_rot, obj_trans, mesh, contact)
+    contacts, points, dists = hand_contacts(hand_world, obj_rot, obj_trans, mesh, contact,
+                                            fps)
     inter = object_interaction(obj_trans, pelvis, contacts, action_class, fps, action)
     labels = hard_labels(inter, pelvis, action_class, fps, action)
     actions = soft_channels(labels, fps, action.transition_s)

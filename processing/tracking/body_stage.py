@@ -33,6 +33,7 @@ import numpy as np
 from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
+from core.body.hand_pose import RELAXED_FLEXION_RAD, relaxed_hand_pose, with_hands
 from core.config import RunOptions, option, run_options
 from core.errors import CaptureError
 from core.provenance import code_version
@@ -209,6 +210,10 @@ class LabelConfig:
     min_fitness: float = option(0.3, "object fitness below this makes a frame invalid")
     max_residual_m: float = option(0.04, "fit residual above this makes a frame invalid")
     moved_m: float = option(0.05, "an object that never moves this far: a failed attempt")
+    finger_flexion_rad: float = option(
+        RELAXED_FLEXION_RAD, "the fingers the rig does not see rest flexed by this much at "
+        "each joint (rad; 0: flat hands); sets the sequences' SMPL-H hand pose and so the "
+        "contacts (core/body/hand_pose.py)")
     run: RunOptions = run_options()
 
 
@@ -233,6 +238,15 @@ def object_row(session: Path, take: Take) -> dict:
     return info
 
 
+def body_poses(poses: np.ndarray, model: BodyModel, finger_flexion_rad: float) -> np.ndarray:
+    """The fused body poses (T, 66) axis-angle radians with the resting hand of
+    :mod:`core.body.hand_pose` appended, (T, 156), for a model with SMPL-H hands; as
+    they are for a model without."""
+    if model.num_joints < 52:
+        return poses
+    return with_hands(poses, relaxed_hand_pose(finger_flexion_rad))
+
+
 def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) -> dict:
     """Labels and quality record of one take (before the failed-attempt force)."""
     fused = _load(take.out / FUSED)
@@ -248,7 +262,8 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
     idx = np.flatnonzero(ok)
     wfo = wfo[idx[np.abs(np.arange(len(f))[:, None] - idx[None]).argmin(axis=1)]]
     obj_rot, obj_trans = wfo[:, :3, :3], wfo[:, :3, 3]
-    out = model.forward(fused["poses"], fused["betas"], fused["trans"])
+    poses = body_poses(fused["poses"], model, cfg.finger_flexion_rad)
+    out = model.forward(poses, fused["betas"], fused["trans"])
     hands = model.hand_vertex_ids(cfg.contact.hand_vertices)
     hand_v = {k: out.vertices[:, v] for k, v in hands.items()}
     added = float(take.doc.get("added_mass_kg", 0.0))
@@ -270,7 +285,7 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
             "added_mass_kg": added,
             "outcome": "failed" if attempt_failed(obj, cfg.moved_m) else "success",
             "hand_mode": hand_mode, "obj_rot": obj_rot, "obj_trans": obj_trans,
-            "joints": out.joints[:, :22], "fcfg": fcfg,
+            "joints": out.joints[:, :22], "poses": poses, "fcfg": fcfg,
             "quality": {"fit_residual_m": fit["residual_m"], "object_fitness": fitness,
                         "imu_orientation_error_deg": fit["imu_error_deg"],
                         "fused_to_fit_m": fused["fit_distance_m"],
@@ -297,7 +312,9 @@ def class_maxima(cfg: LabelConfig) -> dict[str, float]:
 
 class LabelStage:
     name = "label"
-    version = "1"
+    version = "2"
+    """2: the bodies' fingers rest flexed (LabelConfig.finger_flexion_rad), not flat;
+    contact runs shorter than a duration (ContactConfig.min_s), not a frame count"""
 
     def __init__(self, class_max: dict[str, float]):
         self.class_max = class_max
@@ -339,7 +356,7 @@ class LabelStage:
             "schema_version": processed.VERSION, "sequence_id": item.id,
             "fps": np.float64(r["fps"]), "body_model": str(fused["body_model"]),
             "gender": "neutral", "betas": fused["betas"].astype(np.float32),
-            "poses": fused["poses"].astype(np.float32),
+            "poses": r["poses"].astype(np.float32),
             "trans": fused["trans"].astype(np.float32),
             "joints": r["joints"].astype(np.float32), "obj_id": r["info"]["name"],
             "obj_rot": matrix_to_axis_angle(r["obj_rot"]).astype(np.float32),

@@ -305,3 +305,41 @@ def test_validate_recognises_every_export_and_the_dataset_folder(imported_sample
     (tmp_path / "empty").mkdir()
     kind, errors = schemas.validate_path(tmp_path / "empty")
     assert "dataset folder (manifest.json)" in errors[0].expected
+
+
+def test_a_resting_hand_labels_contacts_as_the_release_fingers_do(imported_sample):
+    """Tracked bodies have no measured fingers (core/body/hand_pose.py). On the
+    sample's pushed and pulled sequences (chairs, huge boxes: hands flat on large
+    surfaces, where fingers matter most), the release's bodies posed with the resting
+    hand give contacts closer to those of their real fingers than flat hands do
+    (measured: pooled F1 0.92 flat, 0.98 resting)."""
+    from core.body.hand_pose import relaxed_hand_pose, with_hands
+    from core.body.loaders import load_body_model_by_id
+    from core.mesh import ObjectMesh
+    from core.rotations import axis_angle_to_matrix
+    from processing.contacts import ContactConfig, hand_contacts
+
+    root, cfg = imported_sample["root"], ContactConfig()
+    counts = {"flat": [0, 0], "resting": [0, 0]}
+    seen = 0
+    for p in dataset.sequence_paths(root):
+        with np.load(p) as z:
+            if str(z["obj_id"]) not in ("chair", "huge_box"):
+                continue
+            s = {k: z[k] for k in ("poses", "betas", "trans", "obj_rot", "obj_trans",
+                                    "contacts", "fps", "body_model", "obj_id")}
+        seen += 1
+        model = load_body_model_by_id(str(s["body_model"]))
+        mesh = ObjectMesh.load(next((root / "objects").glob(f"{s['obj_id']}.*")))
+        rot = axis_angle_to_matrix(s["obj_rot"].astype(np.float64))
+        ids = model.hand_vertex_ids(cfg.hand_vertices)
+        for name, hand in (("flat", np.zeros((30, 3))), ("resting", relaxed_hand_pose())):
+            out = model.forward(with_hands(s["poses"][:, :66], hand), s["betas"], s["trans"])
+            c, _, _ = hand_contacts({k: out.vertices[:, v] for k, v in ids.items()}, rot,
+                                    s["obj_trans"].astype(np.float64), mesh, cfg,
+                                    float(s["fps"]))
+            counts[name][0] += int((c & s["contacts"]).sum())
+            counts[name][1] += int((c ^ s["contacts"]).sum())
+    assert seen >= 4
+    f1 = {k: 2 * tp / (2 * tp + wrong) for k, (tp, wrong) in counts.items()}
+    assert f1["resting"] >= 0.97 and f1["resting"] > f1["flat"] + 0.02, f1

@@ -124,11 +124,11 @@ def test_hand_distance_is_exact_near_the_object_and_bounded_far(standin):
     cfg = ContactConfig()
     world = {"left": local, "right": local[::-1].copy()}
     rot, tr = np.broadcast_to(np.eye(3), (t, 3, 3)), np.zeros((t, 3))
-    contacts, _, dists = hand_contacts(world, rot, tr, mesh, cfg)
-    expect = hysteresis(truth, cfg.on_m, cfg.off_m, cfg.min_frames)
+    contacts, _, dists = hand_contacts(world, rot, tr, mesh, cfg, FPS)
+    expect = hysteresis(truth, cfg.on_m, cfg.off_m, cfg.min_frames(FPS))
     np.testing.assert_array_equal(contacts[:, 0], expect)
     np.testing.assert_array_equal(
-        contacts[:, 1], hysteresis(truth[::-1], cfg.on_m, cfg.off_m, cfg.min_frames))
+        contacts[:, 1], hysteresis(truth[::-1], cfg.on_m, cfg.off_m, cfg.min_frames(FPS)))
     close = truth <= cfg.off_m  # exact where a contact could start or hold
     assert close.any()
     np.testing.assert_allclose(dists[close, 0], truth[close], atol=1e-6)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from capture.evaluate import evaluate_capture
+from core.body.hand_pose import relaxed_hand_pose
 from core.config import RunOptions
 from processing.session_pipeline import process_session
 from processing.tracking.body_stage import FitBodiesConfig, FuseConfig, LabelConfig
@@ -80,7 +81,13 @@ def test_processed_sequences_validate_with_a_quality_record(tracked):
         assert q["valid"].mean() > 0.95
         assert np.nanmedian(q["fit_residual_m"]) < 0.025
         assert np.nanmean(q["imu_orientation_error_deg"]) < 3.0
-        assert seq["poses"].shape[1] == 66 and str(seq["outcome"]) == "success"
+        assert str(seq["outcome"]) == "success"
+        # SMPL-H poses: the fused body, then the resting hand the rig cannot see
+        fused = np.load(session / "tracked" / tid / "fused.npz")
+        assert seq["poses"].shape[1] == 156
+        np.testing.assert_allclose(seq["poses"][:, :66], fused["poses"], atol=1e-6)
+        np.testing.assert_allclose(seq["poses"][:, 66:],
+                                   np.tile(relaxed_hand_pose().ravel(), (seq.frames, 1)))
         assert rep["takes"][tid]["frames"] == seq.frames
     push = json.loads((session / "takes" / "take_001" / "take.json").read_text())
     prov = json.loads(str(ProcessedSequence.load(
