@@ -29,6 +29,8 @@ from core.body.skeleton import FINGERS, NUM_BODY_JOINTS
 
 RELAXED_FLEXION_RAD = 0.3
 """Flexion of each of the four fingers' joints in the resting hand (rad)."""
+MAX_FLEXION_RAD = 1.6
+"""About a right angle per joint: a closed fist; more bends fingers through the palm."""
 HAND_JOINTS = 30
 """SMPL-H's finger joints: 15 per hand (index, middle, pinky, ring, thumb; 3 each)."""
 

@@ -33,9 +33,16 @@ import numpy as np
 from capture.readers.mvnx import WORLD_FROM_MVN, read_mvnx
 from core.atomic_io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from core.body import BodyModel, load_body_model
-from core.body.hand_pose import RELAXED_FLEXION_RAD, relaxed_hand_pose, with_hands
+from core.body.hand_pose import (
+    HAND_JOINTS,
+    MAX_FLEXION_RAD,
+    RELAXED_FLEXION_RAD,
+    relaxed_hand_pose,
+    with_hands,
+)
+from core.body.skeleton import NUM_BODY_JOINTS
 from core.config import RunOptions, option, run_options
-from core.errors import CaptureError
+from core.errors import CaptureError, ConfigError
 from core.provenance import code_version
 from core.rotations import matrix_to_axis_angle
 from core.stage import WorkItem
@@ -242,7 +249,7 @@ def body_poses(poses: np.ndarray, model: BodyModel, finger_flexion_rad: float) -
     """The fused body poses (T, 66) axis-angle radians with the resting hand of
     :mod:`core.body.hand_pose` appended, (T, 156), for a model with SMPL-H hands; as
     they are for a model without."""
-    if model.num_joints < 52:
+    if model.num_joints < NUM_BODY_JOINTS + HAND_JOINTS:
         return poses
     return with_hands(poses, relaxed_hand_pose(finger_flexion_rad))
 
@@ -320,6 +327,9 @@ class LabelStage:
         self.class_max = class_max
 
     def plan(self, cfg: LabelConfig) -> list[WorkItem]:
+        if not 0.0 <= cfg.finger_flexion_rad <= MAX_FLEXION_RAD:
+            raise ConfigError(f"--finger-flexion-rad {cfg.finger_flexion_rad}: expected 0 "
+                              f"(flat hands) to {MAX_FLEXION_RAD} rad (a fist) per joint")
         session = Path(cfg.session)
         items = []
         for t in session_takes(session, cfg.tracked):

@@ -170,3 +170,15 @@ def test_an_object_that_never_moves_is_a_failed_attempt_with_the_class_maximum(t
     np.testing.assert_allclose(np.linalg.norm(failed["human_force"][touching], axis=1), peak,
                                rtol=1e-5)
     np.testing.assert_allclose(failed["human_force"][~touching], 0.0)
+
+
+@pytest.mark.parametrize("flexion", [-0.1, 2.0])
+def test_a_finger_flexion_out_of_range_is_refused_before_anything_runs(tracked, tmp_path,
+                                                                        flexion):
+    from core.errors import ConfigError
+
+    session, _ = tracked
+    out = tmp_path / "processed"
+    with pytest.raises(ConfigError, match=r"--finger-flexion-rad .*: expected 0 \(flat hands\)"):
+        run_label(LabelConfig(session=session, out=out, finger_flexion_rad=flexion))
+    assert not out.exists()
