@@ -11,8 +11,9 @@ Non-collision (%) and penetration (cm)
     than ``tolerance_m`` (2 cm): signed distance of the vertex in the object
     frame from a precomputed distance field (:mod:`core.sdf`). Non-collision
     is the share of frames without collision; penetration is the mean over
-    frames of the deepest vertex's depth (0 on frames without penetration).
-    Only skin near the object is posed (see :func:`penetration`).
+    frames of the deepest vertex's depth, counted on colliding frames (0 on
+    the others). Only skin that can reach the object is posed
+    (:mod:`benchmark.collision`).
 Foot slide (cm per step, cm/s)
     See :mod:`benchmark.footslide`: stance detected with hysteresis on height
     and horizontal speed, travel of the planted foot per step and per second.
@@ -44,17 +45,12 @@ CoM-resistance correlation, new
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass
-
 import numpy as np
 
-from core.body import BodyModel
 from core.body.anthropometry import DE_LEVA_MALE
 from core.resample import resample_linear
-from core.sdf import DistanceField
 
-METRICS_VERSION = 3
+METRICS_VERSION = 4
 """Bump when a metric's definition changes (invalidates cached ground-truth values)."""
 CM = 100.0
 PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11
@@ -123,182 +119,6 @@ def hand_contact_counts(wrist_dist: np.ndarray, gt_contacts: np.ndarray,
     pred = np.asarray(wrist_dist) < threshold_m
     gt = np.asarray(gt_contacts, dtype=bool)
     return int((pred & gt).sum()), int((pred & ~gt).sum()), int((~pred & gt).sum())
-
-
-@dataclass
-class Penetration:
-    """Per frame: colliding (T,) bool and deepest penetration (T,) metres (>= 0)."""
-
-    colliding: np.ndarray
-    depth: np.ndarray
-    vertices_tested: int
-
-    @property
-    def non_collision_pct(self) -> float:
-        return float(100.0 * (1.0 - self.colliding.mean())) if self.colliding.size else 100.0
-
-    @property
-    def mean_depth_cm(self) -> float:
-        return float(CM * self.depth.mean()) if self.depth.size else 0.0
-
-
-@dataclass(frozen=True)
-class SkinClusters:
-    """A body model's skin split into clusters (see :class:`CollisionTester`); ragged
-    arrays: cluster c holds ``flat[start[c]:start[c] + count[c]]``, clusters of joint j
-    are ``joint_start[j]`` .. ``+ joint_count[j]``."""
-
-    reach: np.ndarray
-    joint: np.ndarray
-    centre: np.ndarray
-    radius: np.ndarray
-    count: np.ndarray
-    start: np.ndarray
-    flat: np.ndarray
-    joint_count: np.ndarray
-    joint_start: np.ndarray
-
-
-@functools.lru_cache(maxsize=8)
-def skin_clusters(model: BodyModel, cell_m: float) -> SkinClusters:
-    """Cluster the rest skin of ``model`` (cached: once per model and cell size)."""
-    dom = np.argmax(model.weights, axis=1)
-    rest_v = model.v_template
-    rest_j = model.J_regressor @ rest_v
-    carried = [np.flatnonzero(dom == j) for j in range(model.num_joints)]
-    reach = np.array([np.linalg.norm(rest_v[c] - rest_j[j], axis=1).max()
-                      if c.size else 0.0 for j, c in enumerate(carried)])
-    joint, centre, radius, members = [], [], [], []
-    for j, ids in enumerate(carried):
-        if not ids.size:
-            continue
-        cells = np.floor(rest_v[ids] / cell_m).astype(np.int64)
-        _, inverse = np.unique(cells, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        for c in range(inverse.max() + 1):
-            mid = ids[inverse == c]
-            ctr = rest_v[mid].mean(axis=0)
-            joint.append(j)
-            centre.append(ctr)
-            radius.append(np.linalg.norm(rest_v[mid] - ctr, axis=1).max())
-            members.append(mid)
-    joint = np.array(joint)
-    count = np.array([m.size for m in members])
-    joint_count = np.bincount(joint, minlength=model.num_joints)
-    return SkinClusters(reach, joint, np.array(centre), np.array(radius), count,
-                        np.concatenate([[0], np.cumsum(count)[:-1]]), np.concatenate(members),
-                        joint_count, np.concatenate([[0], np.cumsum(joint_count)[:-1]]))
-
-
-def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Concatenated ranges ``[s, s + c)`` for each start / count pair."""
-    total = int(counts.sum())
-    if total == 0:
-        return np.zeros(0, np.int64)
-    offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-    return np.arange(total) + offsets
-
-
-class CollisionTester:
-    """Penetration of a body model's skin into an object, with two levels of culling.
-
-    The skin is split once into clusters (the vertices a joint carries, binned
-    in 4 cm cells of the rest pose), each with a centre and a radius. Per frame,
-    only joints that can reach the object's bounding sphere are kept, then only
-    those whose reach sphere comes near the surface in the distance field; their
-    clusters' centres are moved rigidly with the joint and looked up too, and a
-    cluster is skipped when even its nearest vertex could not be deeper than the
-    tolerance (the field is 1-Lipschitz: skip when a lower bound of
-    ``sdf(centre) >= radius + lbs_margin - tolerance``). The remaining vertices are posed (4
-    largest weights, no pose blend shapes), moved into the object frame and
-    looked up exactly. A naive test poses every vertex on every frame.
-    """
-
-    CELL_M = 0.04
-    LBS_MARGIN_M = 0.02
-
-    def __init__(self, model: BodyModel, field: DistanceField, tolerance_m: float = 0.02):
-        self.model = model
-        self.field = field
-        self.tolerance = tolerance_m
-        c = skin_clusters(model, self.CELL_M)
-        self.reach, self.cl_joint, self.cl_centre, self.cl_radius = (
-            c.reach, c.joint, c.centre, c.radius)
-        self.cl_count, self.cl_start, self.cl_flat = c.count, c.start, c.flat
-        self.jc_count, self.jc_start = c.joint_count, c.joint_start
-        lo, hi = field.bounds
-        self.centre = 0.5 * (lo + hi)
-        self.radius = 0.5 * float(np.linalg.norm(hi - lo))
-
-    def run(self, poses: np.ndarray, betas: np.ndarray | None, trans: np.ndarray,
-            obj_rot: np.ndarray, obj_trans: np.ndarray, chunk: int = 2048) -> Penetration:
-        """poses : (T, P) rad; trans : (T, 3) m; obj_rot : (T, 3, 3) object-to-world;
-        obj_trans : (T, 3) m."""
-        t_count = poses.shape[0]
-        depth = np.zeros(t_count)
-        tested = 0
-        for s in range(0, t_count, chunk):
-            sl = slice(s, min(s + chunk, t_count))
-            kin = self.model.kinematics(poses[sl], betas, trans[sl])
-            joints = kin.transforms[:, :, :3, 3]
-            rot, tr = obj_rot[sl], obj_trans[sl]
-            centre = np.einsum("tij,j->ti", rot, self.centre) + tr
-            near = np.linalg.norm(joints - centre[:, None], axis=-1) < (
-                self.radius + self.reach[None] + self.tolerance)
-            f_idx, j_idx = np.nonzero(near)
-            if not f_idx.size:
-                continue
-            # every skinning transform moved into the object frame once: (t, J, 3, 4)
-            local_skin = np.einsum("tji,tajk->taik", rot, kin.skin)
-            local_skin[..., 3] -= np.einsum("tji,tj->ti", rot, tr)[:, None]
-            # level 1b: the joint's reach sphere against the distance field
-            j_local = local_skin[f_idx, j_idx, :, 3] + np.einsum(
-                "nij,nj->ni", local_skin[f_idx, j_idx, :, :3], kin.rest_joints[f_idx, j_idx])
-            keep_j = self.field.lower_bound(j_local) < (self.reach[j_idx] + self.LBS_MARGIN_M
-                                                        - self.tolerance)
-            f_idx, j_idx = f_idx[keep_j], j_idx[keep_j]
-            if not f_idx.size:
-                continue
-            fr = np.repeat(f_idx, self.jc_count[j_idx])
-            cl = _ragged(self.jc_start[j_idx], self.jc_count[j_idx])
-            a = local_skin[fr, self.cl_joint[cl]]                   # (N, 3, 4)
-            c_local = np.einsum("nij,nj->ni", a[..., :3], self.cl_centre[cl]) + a[..., 3]
-            keep = self.field.lower_bound(c_local) < (self.cl_radius[cl] + self.LBS_MARGIN_M
-                                                      - self.tolerance)
-            if not keep.any():
-                continue
-            fr, cl = fr[keep], cl[keep]
-            vfr = np.repeat(fr, self.cl_count[cl])
-            vid = self.cl_flat[_ragged(self.cl_start[cl], self.cl_count[cl])]
-            tested += vid.size
-            local = self.model.skin_points(kin, vfr, vid, skin=local_skin)
-            lo, hi = self.field.bounds
-            box = np.all((local > lo) & (local < hi), axis=1)
-            if not box.any():
-                continue
-            pen = np.maximum(-self.field.query(local[box]), 0.0)
-            f_hit = vfr[box]  # non-decreasing: pairs were made frame by frame
-            starts = np.flatnonzero(np.r_[True, f_hit[1:] != f_hit[:-1]])
-            depth[s + f_hit[starts]] = np.maximum(depth[s + f_hit[starts]],
-                                                  np.maximum.reduceat(pen, starts))
-        return Penetration(depth > self.tolerance, depth, tested)
-
-
-def naive_penetration(model: BodyModel, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
-                      poses: np.ndarray, betas, trans: np.ndarray, obj_rot: np.ndarray,
-                      obj_trans: np.ndarray, tolerance_m: float = 0.02) -> Penetration:
-    """The reference: every skin vertex of every frame against the mesh with trimesh's
-    signed distance (exact, slow). For benchmarks and tests only."""
-    import trimesh
-
-    mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
-    depth = np.zeros(poses.shape[0])
-    for t in range(poses.shape[0]):
-        v = model.forward(poses[t], betas, trans[t]).vertices
-        local = (v - obj_trans[t]) @ obj_rot[t]
-        sd = trimesh.proximity.signed_distance(mesh, local)  # positive inside
-        depth[t] = max(0.0, float(sd.max()))
-    return Penetration(depth > tolerance_m, depth, poses.shape[0] * model.num_vertices)
 
 
 # ---------------------------------------------------------------- centre of mass

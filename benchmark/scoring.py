@@ -8,13 +8,16 @@ submission and use the dataset's body model; without them they are ``None``.
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from benchmark import bootstrap, metrics, registry
+from benchmark import bootstrap, collision, metrics, registry
 from benchmark.apd import canonical_motion, pair_distances
 from benchmark.checker import check_file
 from benchmark.data import Dataset, TestSequence
@@ -57,8 +60,8 @@ def online_trials(dataset: Dataset) -> TrialSet:
 
 
 def _collision(dataset: Dataset, seq_model_id: str, gender: str, obj: str, poses, betas, trans,
-               obj_rot_m, obj_trans, tolerance) -> metrics.Penetration:
-    tester = metrics.CollisionTester(dataset.body_model(seq_model_id, gender),
+               obj_rot_m, obj_trans, tolerance) -> collision.Penetration:
+    tester = collision.CollisionTester(dataset.body_model(seq_model_id, gender),
                                      dataset.distance_field(obj), tolerance)
     return tester.run(poses, betas, trans, obj_rot_m, obj_trans)
 
@@ -113,59 +116,75 @@ def _motions(joints: list[np.ndarray], actions: list[str]) -> tuple[np.ndarray, 
     return pair_distances(forms), np.array(actions)
 
 
+def _in_threads(fn, items: list, workers: int | None) -> list:
+    """``[fn(x) for x in items]`` on a pool of ``workers`` threads (default: the CPUs
+    this process may use); numpy and the distance-field lookups release the GIL."""
+    workers = workers or len(os.sched_getaffinity(0))
+    if workers <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(min(workers, len(items))) as pool:
+        return list(pool.map(fn, items))
+
+
+def _offline_row(data: dict, dataset: Dataset, seq: TestSequence, tolerance_m: float
+                 ) -> tuple[dict, np.ndarray]:
+    """One test sequence's row, and the best sample's joints (T, 22, 3)."""
+    gt = np.asarray(seq["joints"], dtype=np.float64)
+    pred = _stack(data, f"{seq.name}/joints", 3)
+    best, per = metrics.mpjpe(pred, gt)
+    best_rr, _ = metrics.mpjpe(pred, gt, root_relative=True)
+    k = int(np.argmin(per))
+    obj_rot_m = seq.obj_rot_matrices
+    obj_trans = np.asarray(seq["obj_trans"], dtype=np.float64)
+    model_id, gender = str(seq["body_model"]), str(seq["gender"])
+    betas = np.asarray(seq["betas"], dtype=np.float64)
+    betas = betas if betas.size else None
+    pen = None
+    poses, trans = _stack(data, f"{seq.name}/poses", 2), _stack(data, f"{seq.name}/trans", 2)
+    if poses is not None and trans is not None:
+        pb = data.get(f"{seq.name}/betas")
+        if pb is None:
+            pb = betas
+        else:  # (B,) or (S, B): the first sample's; none given (B = 0) is the mean shape
+            pb = np.asarray(pb, np.float64)
+            pb = pb.reshape(-1, pb.shape[-1])[0] if pb.size else None
+        pens = [_collision(dataset, model_id, gender, str(seq["obj_id"]), poses[i], pb,
+                           trans[i], obj_rot_m, obj_trans, tolerance_m)
+                for i in range(poses.shape[0])]
+        pen = (float(np.mean([p.non_collision_pct for p in pens])),
+               float(np.mean([p.mean_depth_cm for p in pens])))
+    achieved = None
+    obj_pred = _stack(data, f"{seq.name}/obj_trans", 2)
+    if obj_pred is not None:
+        moved = np.linalg.norm(obj_pred - obj_pred[:, :1], axis=-1).max(axis=1) > 0.2
+        achieved = bool(moved[k])
+    return {
+        "sequence": seq.name, "action": seq.action, "object": str(seq["obj_id"]),
+        "added_mass_kg": float(seq["added_mass_kg"]), "outcome": str(seq["outcome"]),
+        "frames": seq.frames, "samples": int(pred.shape[0]),
+        "mpjpe_cm": best, "mpjpe_root_relative_cm": best_rr,
+        **motion_values(pred[k], seq.fps), **_contact_values(dataset, seq, pred[k]),
+        "non_collision_pct": None if pen is None else pen[0],
+        "penetration_cm": None if pen is None else pen[1],
+        "sample_diversity": metrics.diversity(pred),
+        **ground_truth_values(dataset, seq, tolerance_m),
+        "resistance_N": float(seq["resistance"].max()),
+        "com_shift_m": metrics.com_shift(pred[k], seq["obj_trans"], seq.active),
+        "expected_success": str(seq["outcome"]) != "failed", "achieved_success": achieved,
+    }, pred[k]
+
+
 def offline_table(data: dict, dataset: Dataset, seqs: list[TestSequence],
-                  tolerance_m: float = 0.02) -> Table:
-    """One row per test sequence, with the ground truth's own values beside."""
-    rows, pred_best, gt_joints = [], [], []
-    for seq in seqs:
-        gt = np.asarray(seq["joints"], dtype=np.float64)
-        gt_joints.append(gt)
-        pred = _stack(data, f"{seq.name}/joints", 3)
-        best, per = metrics.mpjpe(pred, gt)
-        best_rr, _ = metrics.mpjpe(pred, gt, root_relative=True)
-        k = int(np.argmin(per))
-        pred_best.append(pred[k])
-        obj_rot_m = seq.obj_rot_matrices
-        obj_trans = np.asarray(seq["obj_trans"], dtype=np.float64)
-        model_id, gender = str(seq["body_model"]), str(seq["gender"])
-        betas = np.asarray(seq["betas"], dtype=np.float64)
-        betas = betas if betas.size else None
-        pen = None
-        poses, trans = _stack(data, f"{seq.name}/poses", 2), _stack(data, f"{seq.name}/trans", 2)
-        if poses is not None and trans is not None:
-            pb = data.get(f"{seq.name}/betas")
-            if pb is None:
-                pb = betas
-            else:  # (B,) or (S, B): the first sample's; none given (B = 0) is the mean shape
-                pb = np.asarray(pb, np.float64)
-                pb = pb.reshape(-1, pb.shape[-1])[0] if pb.size else None
-            pens = [_collision(dataset, model_id, gender, str(seq["obj_id"]), poses[i], pb,
-                               trans[i], obj_rot_m, obj_trans, tolerance_m)
-                    for i in range(poses.shape[0])]
-            pen = (float(np.mean([p.non_collision_pct for p in pens])),
-                   float(np.mean([p.mean_depth_cm for p in pens])))
-        achieved = None
-        obj_pred = _stack(data, f"{seq.name}/obj_trans", 2)
-        if obj_pred is not None:
-            moved = np.linalg.norm(obj_pred - obj_pred[:, :1], axis=-1).max(axis=1) > 0.2
-            achieved = bool(moved[k])
-        rows.append({
-            "sequence": seq.name, "action": seq.action, "object": str(seq["obj_id"]),
-            "added_mass_kg": float(seq["added_mass_kg"]), "outcome": str(seq["outcome"]),
-            "frames": seq.frames, "samples": int(pred.shape[0]),
-            "mpjpe_cm": best, "mpjpe_root_relative_cm": best_rr,
-            **motion_values(pred[k], seq.fps), **_contact_values(dataset, seq, pred[k]),
-            "non_collision_pct": None if pen is None else pen[0],
-            "penetration_cm": None if pen is None else pen[1],
-            "sample_diversity": metrics.diversity(pred),
-            **ground_truth_values(dataset, seq, tolerance_m),
-            "resistance_N": float(seq["resistance"].max()),
-            "com_shift_m": metrics.com_shift(pred[k], seq["obj_trans"], seq.active),
-            "expected_success": str(seq["outcome"]) != "failed", "achieved_success": achieved,
-        })
+                  tolerance_m: float = 0.02, workers: int | None = None) -> Table:
+    """One row per test sequence, with the ground truth's own values beside (the
+    sequences scored on ``workers`` threads, default one per CPU)."""
+    out = _in_threads(lambda seq: _offline_row(data, dataset, seq, tolerance_m), seqs,
+                      workers)
+    rows = [r for r, _ in out]
     actions = [r["action"] for r in rows]
-    return Table(rows, {"pred": _motions(pred_best, actions),
-                        "data": _motions(gt_joints, actions)})
+    return Table(rows, {"pred": _motions([p for _, p in out], actions),
+                        "data": _motions([np.asarray(s["joints"], np.float64) for s in seqs],
+                                         actions)})
 
 
 def data_motions(dataset: Dataset, split: str = "train") -> tuple[np.ndarray, np.ndarray]:
@@ -190,45 +209,51 @@ def data_motions(dataset: Dataset, split: str = "train") -> tuple[np.ndarray, np
     return dist, groups
 
 
-def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02
-                 ) -> Table:
-    """One row per online trial."""
-    rows, joints = [], []
-    model = None  # the dataset's body model, read once when a trial submits poses
-    for trial in trials.trials:
-        pred = _stack(data, f"{trial.trial_id}/joints", 3)[0]
-        joints.append(pred)
-        frames = pred.shape[0]
-        yaw = np.array([0.0, trial.object_yaw, 0.0])
-        obj = _stack(data, f"{trial.trial_id}/obj_trans", 2)
-        obj_trans = obj[0] if obj is not None else np.tile(trial.object_position, (frames, 1))
-        if obj is None:
-            obj_trans = obj_trans.astype(np.float64)
-            obj_trans[:, 1] = _rest_height(dataset, trial.object)
-        rot = _stack(data, f"{trial.trial_id}/obj_rot", 2)
-        obj_rot_m = axis_angle_to_matrix(rot[0] if rot is not None else np.tile(yaw, (frames, 1)))
-        wrist_dist = metrics.wrist_distances(pred, dataset.object_mesh(trial.object),
-                                             obj_rot_m, obj_trans)
-        t_success = metrics.success_time(trial.fps, trial.hands, wrist_dist,
-                                         None if obj is None else obj[0], trial.action,
-                                         trial.time_limit_s)
-        pen = None
-        poses, trans = (_stack(data, f"{trial.trial_id}/poses", 2),
-                        _stack(data, f"{trial.trial_id}/trans", 2))
-        if poses is not None and trans is not None:
-            model = model or dataset.body_model(*_any_model(dataset))
-            p = metrics.CollisionTester(model, dataset.distance_field(trial.object),
-                                        tolerance_m).run(poses[0], None, trans[0], obj_rot_m,
-                                                         obj_trans)
-            pen = (p.non_collision_pct, p.mean_depth_cm)
-        rows.append({"trial": trial.trial_id, "action": trial.action, "hands": trial.hands,
-                     "object": trial.object, "added_mass_kg": trial.added_mass_kg,
-                     "success": t_success is not None, "execution_time_s": t_success,
-                     "expected_success": trial.feasible, "achieved_success": t_success is not None,
-                     **motion_values(pred, trial.fps),
-                     "non_collision_pct": None if pen is None else pen[0],
-                     "penetration_cm": None if pen is None else pen[1]})
-    return Table(rows, {"pred": _motions(joints, [r["action"] for r in rows]),
+def _online_row(data: dict, dataset: Dataset, trial, tolerance_m: float, model
+                ) -> tuple[dict, np.ndarray]:
+    """One online trial's row and its joints (T, 22, 3); ``model`` gives the dataset's
+    body model (called only when the trial submits poses)."""
+    pred = _stack(data, f"{trial.trial_id}/joints", 3)[0]
+    frames = pred.shape[0]
+    yaw = np.array([0.0, trial.object_yaw, 0.0])
+    obj = _stack(data, f"{trial.trial_id}/obj_trans", 2)
+    obj_trans = obj[0] if obj is not None else np.tile(trial.object_position, (frames, 1))
+    if obj is None:
+        obj_trans = obj_trans.astype(np.float64)
+        obj_trans[:, 1] = _rest_height(dataset, trial.object)
+    rot = _stack(data, f"{trial.trial_id}/obj_rot", 2)
+    obj_rot_m = axis_angle_to_matrix(rot[0] if rot is not None else np.tile(yaw, (frames, 1)))
+    wrist_dist = metrics.wrist_distances(pred, dataset.object_mesh(trial.object),
+                                         obj_rot_m, obj_trans)
+    t_success = metrics.success_time(trial.fps, trial.hands, wrist_dist,
+                                     None if obj is None else obj[0], trial.action,
+                                     trial.time_limit_s)
+    pen = None
+    poses, trans = (_stack(data, f"{trial.trial_id}/poses", 2),
+                    _stack(data, f"{trial.trial_id}/trans", 2))
+    if poses is not None and trans is not None:
+        p = collision.CollisionTester(model(), dataset.distance_field(trial.object),
+                                      tolerance_m).run(poses[0], None, trans[0], obj_rot_m,
+                                                       obj_trans)
+        pen = (p.non_collision_pct, p.mean_depth_cm)
+    return {"trial": trial.trial_id, "action": trial.action, "hands": trial.hands,
+            "object": trial.object, "added_mass_kg": trial.added_mass_kg,
+            "success": t_success is not None, "execution_time_s": t_success,
+            "expected_success": trial.feasible, "achieved_success": t_success is not None,
+            **motion_values(pred, trial.fps),
+            "non_collision_pct": None if pen is None else pen[0],
+            "penetration_cm": None if pen is None else pen[1]}, pred
+
+
+def online_table(data: dict, dataset: Dataset, trials: TrialSet, tolerance_m: float = 0.02,
+                 workers: int | None = None) -> Table:
+    """One row per online trial (scored on ``workers`` threads, default one per CPU)."""
+    model = functools.lru_cache(maxsize=1)(  # read once, when a trial submits poses
+        lambda: dataset.body_model(*_any_model(dataset)))
+    out = _in_threads(lambda trial: _online_row(data, dataset, trial, tolerance_m, model),
+                      trials.trials, workers)
+    rows = [r for r, _ in out]
+    return Table(rows, {"pred": _motions([j for _, j in out], [r["action"] for r in rows]),
                         "data": data_motions(dataset)})
 
 
@@ -298,9 +323,10 @@ def protocol_targets(dataset: Dataset, protocol: str, split: str = "test"
 
 
 def score_table(path: str | Path, data_root: str | Path, split: str = "test",
-                tolerance_m: float = 0.02) -> tuple[dict, Table]:
+                tolerance_m: float = 0.02, workers: int | None = None) -> tuple[dict, Table]:
     """Check and score a submission: (the scores, the scoring rows as a Table); raises
-    the first SchemaError of an invalid one."""
+    the first SchemaError of an invalid one. ``workers``: threads scoring the sequences
+    or trials (default: one per CPU this process may use)."""
     start = time.perf_counter()
     dataset = Dataset(data_root)
     betas = dataset_num_betas(dataset)
@@ -316,10 +342,10 @@ def score_table(path: str | Path, data_root: str | Path, split: str = "test",
     protocol = str(data["meta/protocol"])
     targets, _ = protocol_targets(dataset, protocol, split)
     if protocol == "offline":
-        table = offline_table(data, dataset, targets, tolerance_m)
+        table = offline_table(data, dataset, targets, tolerance_m, workers)
         res = summarise(table, protocol)
     else:
-        table = online_table(data, dataset, targets, tolerance_m)
+        table = online_table(data, dataset, targets, tolerance_m, workers)
         res = summarise(table, protocol)
         res["trials_seed"] = targets.seed
     meta = {k[5:]: str(v) for k, v in data.items() if k.startswith("meta/")}
@@ -330,9 +356,9 @@ def score_table(path: str | Path, data_root: str | Path, split: str = "test",
 
 
 def score(path: str | Path, data_root: str | Path, split: str = "test",
-          tolerance_m: float = 0.02) -> dict:
+          tolerance_m: float = 0.02, workers: int | None = None) -> dict:
     """Check and score a submission; raises the first SchemaError of an invalid one."""
-    return score_table(path, data_root, split, tolerance_m)[0]
+    return score_table(path, data_root, split, tolerance_m, workers)[0]
 
 
 def compare(path_a: str | Path, path_b: str | Path, data_root: str | Path,

@@ -28,26 +28,42 @@ class DistanceField:
     voxel: float
     sdf: np.ndarray
 
+    def _grid(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) metres -> (3, N) float64 grid coordinates (voxel units)."""
+        p = np.asarray(points).reshape(-1, 3)
+        out = np.empty((3, p.shape[0]))
+        for i in range(3):
+            np.subtract(p[:, i], self.origin[i], out=out[i])
+        out /= self.voxel
+        return out
+
     def query(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) points in the mesh frame -> (...,) signed distance, metres."""
         from scipy.ndimage import map_coordinates
 
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        idx = ((p - self.origin) / self.voxel).T
-        out = map_coordinates(self.sdf, idx, order=1, mode="nearest")
+        out = map_coordinates(self.sdf, self._grid(points), order=1, mode="nearest")
         return out.reshape(np.shape(points)[:-1])
 
     def lower_bound(self, points: np.ndarray) -> np.ndarray:
-        """(..., 3) -> (...,) a value never above the true signed distance (for culling):
-        inside the grid the interpolated value less one voxel, outside it the
-        distance to the grid's box (the mesh lies inside the box)."""
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        lo, hi = self.bounds
-        outside = np.linalg.norm(np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0), axis=1)
-        out = outside.copy()
-        inside = outside == 0.0
-        if inside.any():
-            out[inside] = self.query(p[inside]) - self.voxel
+        """(..., 3) -> (...,) metres: a value ``b(p)`` with ``query(x) >= b(p) - |x - p|``
+        for every x in the grid (for culling). Trilinear interpolation of a
+        1-Lipschitz distance is within half a cell diagonal (``sqrt(3) / 2`` voxels)
+        of it, so ``b`` is the interpolated value less a cell diagonal (the error at
+        p and at x); a point beyond the grid reads its nearest border point q (which
+        is nearer every grid point), or, where larger, its distance to the grid's box
+        (the mesh lies inside) less half a diagonal."""
+        from scipy.ndimage import map_coordinates
+
+        half = 0.5 * np.sqrt(3.0) * self.voxel
+        g = self._grid(points)
+        out = map_coordinates(self.sdf, g, order=1, mode="nearest").astype(np.float64)
+        out -= 2 * half
+        top = np.array(self.sdf.shape, dtype=np.float64)[:, None] - 1
+        beyond = np.flatnonzero(((g < 0) | (g > top)).any(axis=0))
+        if beyond.size:
+            gap = self.voxel * np.linalg.norm(g[:, beyond] - np.clip(g[:, beyond], 0, top),
+                                              axis=0)
+            out[beyond] = np.maximum(out[beyond], gap - half)
         return out.reshape(np.shape(points)[:-1])
 
     @property

@@ -58,10 +58,13 @@ class ScoreConfig:
     json: Path | None = option(None, "write the scores as JSON here")
     report: Path | None = option(None, "write report.md / report.html / report.png here")
     tolerance_m: float = option(0.02, "penetration tolerance (m)")
+    workers: int = option(0, "threads scoring the sequences or trials (0: one per CPU)")
 
 
 def run_score(cfg: ScoreConfig) -> int:
-    res = score(cfg.file, cfg.data, cfg.split, cfg.tolerance_m)
+    if cfg.workers < 0:
+        raise ConfigError(f"--workers {cfg.workers}: expected 0 (one per CPU) or more")
+    res = score(cfg.file, cfg.data, cfg.split, cfg.tolerance_m, cfg.workers or None)
     if cfg.json is not None:
         atomic_write_json(cfg.json, res)
     if cfg.report is not None:

@@ -135,8 +135,8 @@ def test_augmented_hands_meet_the_new_surface_and_legs_stay(augmented):
 
 
 def test_penetration_does_not_grow(augmented):
+    from benchmark.collision import CollisionTester
     from benchmark.data import Dataset
-    from benchmark.metrics import CollisionTester
     from schemas.processed import ProcessedSequence
 
     cfg, res, root, seq = augmented

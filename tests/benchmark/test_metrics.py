@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from benchmark import metrics
+from benchmark import collision, metrics
 from benchmark.table import correlation
 from core.mesh import ObjectMesh
 from core.sdf import build_distance_field
@@ -64,13 +64,13 @@ def test_known_penetration_depth(standin, tmp_path):
     poses, trans = np.zeros((3, 156)), np.zeros((3, 3))
     rot = np.tile(np.eye(3), (3, 1, 1))
     obj = np.stack([centre, centre + [0.05, 0, 0], centre + [1.0, 0, 0]])  # 3, -2, far
-    tester = metrics.CollisionTester(standin, field, tolerance_m=0.01)
+    tester = collision.CollisionTester(standin, field, tolerance_m=0.01)
     pen = tester.run(poses, None, trans, rot, obj)
     np.testing.assert_allclose(pen.depth, [0.03, 0.0, 0.0], atol=0.003)
     assert pen.colliding.tolist() == [True, False, False]
     assert pen.non_collision_pct == pytest.approx(100 * 2 / 3)
     assert pen.mean_depth_cm == pytest.approx(1.0, abs=0.1)
-    naive = metrics.naive_penetration(standin, mesh.vertices, mesh.faces, poses[:2], None,
+    naive = collision.naive_penetration(standin, mesh.vertices, mesh.faces, poses[:2], None,
                                       trans[:2], rot[:2], obj[:2], 0.01)
     np.testing.assert_allclose(naive.depth, pen.depth[:2], atol=0.003)
     assert pen.vertices_tested < 0.2 * 3 * standin.num_vertices  # the culling works

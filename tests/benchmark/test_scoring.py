@@ -53,6 +53,15 @@ def test_ground_truth_scores_like_the_data(dataset, tmp_path):
     assert set(res["per_action"]) == {"carry"}
 
 
+def test_threads_do_not_change_a_figure(dataset, tmp_path):
+    """Sequences and trials scored on threads give the figures of one thread, in order."""
+    for protocol, ctl in (("offline", GroundTruthReplay(dataset)), ("online", ConstantVelocity())):
+        path = _submit(tmp_path, ctl, dataset, protocol, f"{protocol}.npz")
+        one, many = score(path, dataset.root, workers=1), score(path, dataset.root, workers=3)
+        one.pop("seconds"), many.pop("seconds")
+        assert json.dumps(one, sort_keys=True) == json.dumps(many, sort_keys=True), protocol
+
+
 def test_constant_velocity_is_exact_on_a_constant_velocity_glide(dataset, tmp_path):
     """The synthetic person glides rigidly at 0.5 m/s: constant velocity matches it."""
     path = _submit(tmp_path, ConstantVelocity(), dataset)
@@ -157,6 +166,7 @@ def test_reports_and_cli(dataset, tmp_path):
                  "--out", str(tmp_path / "cv.npz")]) == 0
     assert main(["check-submission", str(tmp_path / "cv.npz"), "--data",
                  str(dataset.root)]) == 0
+    assert main(["score", str(sub), "--data", str(dataset.root), "--workers", "-1"]) == 2
 
 
 def test_data_motions_are_cached_by_content(dataset):

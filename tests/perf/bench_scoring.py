@@ -2,8 +2,9 @@
 collision metric runs), cut evenly from every sample sequence (a representative
 mix of walking and interaction) and, separately, from six contact-heavy ones;
 and the same collision metric done naively (every vertex, every frame, trimesh
-signed distance) on a few frames, as a per-frame ratio. Target: under 10 s on
-one core."""
+signed distance) on a few frames, as a per-frame ratio. Targets (2 cores): the
+contact-heavy submission under 3 s warm and 10 s cold; scored on one thread too,
+in the same run, for the threads' share."""
 
 import json
 import os
@@ -62,7 +63,7 @@ def _crop_dataset(src: Path, dst: Path, only: list[str] | None = None) -> list[s
 
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
-    from benchmark import metrics
+    from benchmark import collision
     from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
     from benchmark.data import Dataset
     from benchmark.scoring import score
@@ -86,22 +87,25 @@ def run():
         cold = time.perf_counter() - t
         t = time.perf_counter()
         res = score(path, tmp / label)  # warm: ground-truth figures cached, as on a server
-        timings[label] = (time.perf_counter() - t, cold)
+        warm = time.perf_counter() - t
+        t = time.perf_counter()
+        score(path, tmp / label, workers=1)
+        timings[label] = (warm, cold, time.perf_counter() - t)
     # the collision metric alone, culled, on every frame of the prediction
     seq = ds.sequence(names[0])
     model = ds.body_model(str(seq["body_model"]), str(seq["gender"]))
     field = ds.distance_field(str(seq["obj_id"]))
-    tester = metrics.CollisionTester(model, field)
+    tester = collision.CollisionTester(model, field)
     poses = sub[f"{names[0]}/poses"].astype(np.float64)
     trans = sub[f"{names[0]}/trans"].astype(np.float64)
     rot, obj = seq.obj_rot_matrices, seq["obj_trans"].astype(np.float64)
     t = time.perf_counter()
-    tester.run(poses, None, trans, rot, obj)
+    tested = tester.run(poses, None, trans, rot, obj).vertices_tested
     culled = (time.perf_counter() - t) / FRAMES
     mesh = ds.object_mesh(str(seq["obj_id"]))
     frames = np.linspace(0, FRAMES - 1, NAIVE_FRAMES).astype(int)
     t = time.perf_counter()
-    metrics.naive_penetration(model, mesh.vertices, mesh.faces, poses[frames], None,
+    collision.naive_penetration(model, mesh.vertices, mesh.faces, poses[frames], None,
                               trans[frames], rot[frames], obj[frames])
     naive = (time.perf_counter() - t) / NAIVE_FRAMES
     t = time.perf_counter()
@@ -119,9 +123,13 @@ def run():
         {"figure": f"score {SEQS} x {FRAMES} frames cut from 6 contact-heavy sequences "
                    "(warm / cold)", "value": f"{timings['heavy'][0]:.2f} / "
                                               f"{timings['heavy'][1]:.2f}", "unit": "s",
-         "target": "< 10 s"},
+         "target": "< 3 s / < 10 s"},
+        {"figure": "the same, warm, on one thread (every sample sequence / contact-heavy)",
+         "value": f"{timings['all'][2]:.2f} / {timings['heavy'][2]:.2f}", "unit": "s"},
         {"figure": "collision metric, culled + distance field", "value": round(1e3 * culled, 3),
          "unit": "ms/frame"},
+        {"figure": "  skin vertices looked up per frame (of the model's)",
+         "value": f"{tested / FRAMES:.0f} of {model.num_vertices}", "unit": ""},
         {"figure": f"collision metric, naive trimesh (all vertices, {NAIVE_FRAMES} frames)",
          "value": round(1e3 * naive, 1), "unit": "ms/frame"},
         {"figure": "naive / culled per-frame ratio", "value": round(naive / culled, 1),
