@@ -34,7 +34,7 @@ help:
 	@echo "make body-info [JSON=1] [MODEL=auto|smplh|smpl|standin]"
 	@echo "make body-mesh MESH=out.ply | body-pose MOTION=file-or-dir OUT=dir [WORKERS=n]"
 	@echo "make import-force [RELEASE=dir] DATA=dir [WORKERS=n] [OBJECTS=table.json]"
-	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|bvh DATA=dir"
+	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|gltf|bvh DATA=dir"
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
@@ -76,7 +76,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(MAKE) system-deps
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade "pip==26.3"
-	$(BIN)/python -m pip install -q -c constraints.txt -e ".[ray,server,dev]"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[ray,server,dev,view]"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -126,7 +126,7 @@ splits: setup
 	$(FK) splits --data $(DATA) --seed $(SEED)
 
 export: setup
-	@test -n "$(FORMAT)" || { echo "usage: make export FORMAT=amass|usd|bvh DATA=dir" >&2; exit 2; }
+	@test -n "$(FORMAT)" || { echo "usage: make export FORMAT=amass|usd|gltf|bvh DATA=dir" >&2; exit 2; }
 	$(FK) export $(FORMAT) --data $(DATA) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),)
 
 plot: setup

@@ -1,4 +1,4 @@
-"""Stage ``export``: processed sequences to AMASS NPZ, USD or BVH, one file each."""
+"""Stage ``export``: processed sequences to AMASS NPZ, USD, glTF or BVH, one file each."""
 
 from __future__ import annotations
 
@@ -11,14 +11,14 @@ from core.errors import ConfigError
 from core.stage import WorkItem
 from processing import dataset
 
-SUFFIX = {"amass": ".amass.npz", "usd": ".usdc", "bvh": ".bvh"}
+SUFFIX = {"amass": ".amass.npz", "usd": ".usdc", "gltf": ".glb", "bvh": ".bvh"}
 
 
 @dataclass
 class ExportConfig:
     """Configuration of ``forcekit export``."""
 
-    format: Literal["amass", "usd", "bvh"] = option(help="target format", positional=True)
+    format: Literal["amass", "usd", "gltf", "bvh"] = option(help="target format", positional=True)
     data: Path = option(help="processed dataset folder, or one processed sequence .npz")
     out: Path | None = option(None, "output folder (default: <data>/exports/<format>)")
     only: list[str] | None = option(None, "export only these sequences")
@@ -34,6 +34,10 @@ def export_one(fmt: str, src: Path, out: Path) -> Path:
         from processing.export_usd import export_usd
 
         return export_usd(src, out)
+    if fmt == "gltf":
+        from processing.export_gltf import export_gltf
+
+        return export_gltf(src, out)
     from processing.export_bvh import export_bvh
 
     return export_bvh(src, out)
@@ -60,7 +64,7 @@ class ExportStage:
             if cfg.format == "amass":
                 outputs.append(out / f"{p.stem}.amass.json")
             inputs = [p]
-            if cfg.format == "usd":
+            if cfg.format in ("usd", "gltf"):
                 inputs.append(root / dataset.OBJECTS / "objects.json")
             items.append(WorkItem(f"{cfg.format}-{p.stem}", inputs, outputs))
         return items

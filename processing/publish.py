@@ -14,7 +14,7 @@ from core.runner import run_stage
 
 def publish_dataset(data: Path, render_dir: Path, *, test_fraction: float = 0.25,
                     val_fraction: float = 0.25, formats: tuple[str, ...] = ("amass", "usd",
-                                                                              "bvh"),
+                                                                              "gltf", "bvh"),
                     render_stride: int = 4, render_size: tuple[int, int] = (320, 240)) -> dict:
     """Split ``data`` (a processed dataset folder), export its first sequence in
     ``formats``, plot and render it (``render_size`` width x height, every

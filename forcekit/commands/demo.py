@@ -305,10 +305,10 @@ def _dataset_steps(data: Path, render_dir: Path, steps: list[tuple[str, str]],
     if publish:
         from processing.publish import publish_dataset
 
-        with _Ticker(f"{label}: splits, exports (AMASS, USD, BVH), plots, video"):
+        with _Ticker(f"{label}: splits, exports (AMASS, USD, glTF, BVH), plots, video"):
             res = publish_dataset(data, render_dir)
         sp = res["splits"]
-        written = [(f"{label}: exports (AMASS, USD, BVH)", str(res["exports"])),
+        written = [(f"{label}: exports (AMASS, USD, glTF, BVH)", str(res["exports"])),
                    (f"{label}: plots", str(res["plots"])),
                    (f"{label}: video", str(res["video"])),
                    (f"{label}: contact sheet", str(res["contact_sheet"]))]

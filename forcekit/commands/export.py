@@ -1,4 +1,4 @@
-"""``forcekit export amass|usd|bvh``."""
+"""``forcekit export amass|usd|gltf|bvh``."""
 
 from __future__ import annotations
 
@@ -17,4 +17,4 @@ def run(cfg: ExportConfig) -> int:
 
 
 COMMANDS = [Command(("export",), ExportConfig, run,
-                    "export processed sequences as AMASS NPZ, USD (UsdSkel) or BVH")]
+                    "export processed sequences as AMASS NPZ, USD (UsdSkel), glTF (.glb) or BVH")]
