@@ -21,7 +21,7 @@ PROTOCOL ?= offline
 SCORES ?= scores
 PYTEST_ARGS ?=
 
-.PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose \
+.PHONY: setup system-deps test demo lint perf validate body-info body-mesh body-pose view \
         import-force splits export plot render check-submission score compare trials reference inputs sim \
         inspect calibrate calibrate-intrinsics sync evaluate-capture record-oak track-objects \
         fit-bodies fuse-imu label track train predict online baselines \
@@ -35,6 +35,7 @@ help:
 	@echo "make body-mesh MESH=out.ply | body-pose MOTION=file-or-dir OUT=dir [WORKERS=n]"
 	@echo "make import-force [RELEASE=dir] DATA=dir [WORKERS=n] [OBJECTS=table.json]"
 	@echo "make splits DATA=dir [SEED=0] | export FORMAT=amass|usd|gltf|bvh DATA=dir"
+	@echo "make view DATA=dir|seq.npz|sub.npz [COMPARE=dir] [SEQUENCE=name] [VIEW_PORT=8080]"
 	@echo "make plot DATA=dir-or-seq.npz | render SEQ=seq.npz VIDEO=out.mp4"
 	@echo "make check-submission FILE=sub.npz DATA=dir | score FILE=sub.npz DATA=dir [SPLIT=test]"
 	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
@@ -128,6 +129,12 @@ splits: setup
 export: setup
 	@test -n "$(FORMAT)" || { echo "usage: make export FORMAT=amass|usd|gltf|bvh DATA=dir" >&2; exit 2; }
 	$(FK) export $(FORMAT) --data $(DATA) --workers $(WORKERS) $(if $(EXECUTOR),--executor $(EXECUTOR),)
+
+# A web viewer (viser) on a processed sequence, dataset or (COMPARE=dir) a submission.
+VIEW_PORT ?= 8080
+view: setup
+	@test -n "$(DATA)" || { echo "usage: make view DATA=dir|seq.npz|sub.npz [COMPARE=dir] [SEQUENCE=name] [VIEW_PORT=8080]" >&2; exit 2; }
+	$(FK) view $(DATA) $(if $(COMPARE),--compare $(COMPARE),) $(if $(SEQUENCE),--sequence $(SEQUENCE),) --port $(VIEW_PORT)
 
 plot: setup
 	$(FK) plot $(DATA)

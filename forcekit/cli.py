@@ -80,13 +80,14 @@ def all_commands() -> list[Command]:
         sim,
         track,
         validate,
+        view,
     )
 
     return [*body.COMMANDS, *import_force.COMMANDS, *dataset.COMMANDS, *export.COMMANDS,
             *plot_render.COMMANDS, *benchmark.COMMANDS, *baselines.COMMANDS, *sim.COMMANDS,
             *inspect.COMMANDS, *capture.COMMANDS, *track.COMMANDS,
             *validate.COMMANDS, *augment.COMMANDS, *server.COMMANDS,
-            *demo.COMMANDS]
+            *view.COMMANDS, *demo.COMMANDS]
 
 
 def build_parser(commands: Sequence[Command] | None = None) -> argparse.ArgumentParser:

@@ -1,0 +1,1 @@
+"""``forcekit view``: processed sequences, datasets and submissions in the browser."""
