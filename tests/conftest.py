@@ -296,3 +296,99 @@ def calibrated_session(rig_session):
 
     run_calibration(CalibrateConfig(session=rig_session))
     return rig_session
+
+
+# ---------------------------------------------------------------- the viewer in a browser
+class ViewerPage:
+    """A chromium page (Playwright, Debian's chromium) on a ``forcekit view`` server at
+    ``url``; ``alive()`` says whether the server can still come up (for a background
+    process). Pictures are checked by colour with :meth:`masks`."""
+
+    def __init__(self, url: str, alive=lambda: True, log: str = ""):
+        self.url, self.alive, self.log = url, alive, log
+
+    def __enter__(self):
+        import time
+
+        from playwright.sync_api import sync_playwright
+
+        self.pw = sync_playwright().start()
+        self.browser = self.pw.chromium.launch(executable_path="/usr/bin/chromium", args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader"])
+        self.page = self.browser.new_page(viewport={"width": 1200, "height": 800})
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                self.page.goto(self.url)
+                break
+            except Exception:
+                if not self.alive() or time.monotonic() > deadline:
+                    self.__exit__()
+                    raise AssertionError(f"the viewer did not come up at {self.url}\n"
+                                         f"{self.log}") from None
+                time.sleep(0.5)
+        self.page.get_by_text("Frame").first.wait_for(timeout=60_000)
+        self.page.get_by_text("frame 0 /").wait_for(timeout=60_000)
+        toast = self.page.locator(".mantine-Notification-closeButton")
+        if toast.count():
+            toast.first.click()
+        return self
+
+    def scrub(self, frame: int) -> None:
+        """Type a frame into the timeline's box and wait for the scene to follow."""
+        import time
+
+        box = self.page.locator("input.mantine-NumberInput-input").first
+        box.fill(str(frame))
+        box.press("Enter")
+        self.page.get_by_text(f"frame {frame} /").wait_for(timeout=30_000)
+        time.sleep(2.0)  # the bones' and clouds' updates reach the client and it redraws
+
+    def shot(self, path: Path) -> np.ndarray:
+        """A screenshot (kept at ``path``, and under ``$FORCEKIT_SCREENSHOTS`` when set)
+        as (H, W, 3) int RGB."""
+        import shutil
+
+        from PIL import Image
+
+        self.page.screenshot(path=str(path))
+        if os.environ.get("FORCEKIT_SCREENSHOTS"):
+            keep = Path(os.environ["FORCEKIT_SCREENSHOTS"])
+            keep.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, keep / path.name)
+        from numpy import asarray
+
+        return asarray(Image.open(path).convert("RGB")).astype(int)
+
+    @staticmethod
+    def masks(img: np.ndarray) -> dict[str, np.ndarray]:
+        """Pixels of the 3D view (left of the panel) by the colour they are drawn in:
+        the body blue, the object orange, a reference body grey, a depth cloud
+        grey-lavender, the rig's cameras near-black."""
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        view = np.zeros(r.shape, bool)
+        view[:, :850] = True                       # the panel sits on the right
+        return {"body": view & (b > r + 50) & (b > g + 10),
+                "object": view & (r > b + 70) & (r > g + 20) & (g > b),
+                "grey": view & (abs(r - g) < 8) & (abs(g - b) < 8) & (r > 120) & (r < 200),
+                "cloud": view & (abs(r - g) < 10) & (b > r + 8) & (b < r + 40) & (r > 110),
+                "camera": view & (r < 70) & (g < 70) & (b < 70)}
+
+    @staticmethod
+    def touching(a: np.ndarray, b: np.ndarray, reach: int = 3) -> int:
+        """Pixels of mask ``a`` within ``reach`` pixels of mask ``b``."""
+        from scipy.ndimage import binary_dilation
+
+        return int((a & binary_dilation(b, iterations=reach)).sum())
+
+    def __exit__(self, *exc):
+        self.browser.close()
+        self.pw.stop()
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -18,8 +18,9 @@ ROW_FIGURES = ("mpjpe_cm", "mpjpe_root_relative_cm", "foot_slide_cm", "non_colli
 class ViewConfig:
     """Configuration of ``forcekit view``."""
 
-    path: Path = option(help="a processed sequence .npz, a processed dataset folder, or "
-                             "(with --compare) a submission .npz", positional=True)
+    path: Path = option(help="a processed sequence .npz, a processed dataset folder, a "
+                             "captured session folder (tracked: its takes), or (with "
+                             "--compare) a submission .npz", positional=True)
     compare: Path | None = option(None, "processed dataset to compare a submission with "
                                         "(its ground truth)")
     split: str = option("test", "the split the submission was made for (--compare: its "
@@ -41,12 +42,15 @@ def _scores(cfg: ViewConfig) -> dict[str, dict]:
 
 def run(cfg: ViewConfig) -> int:
     from processing.viewer.app import Viewer
+    from processing.viewer.session import session_source
     from processing.viewer.sources import comparison_source, sequence_source
 
     if not 0 < cfg.port < 65536:
         raise ConfigError(f"--port {cfg.port}: expected 1 to 65535")
     if cfg.compare is not None:
         names, load = comparison_source(cfg.path, cfg.compare, _scores(cfg))
+    elif (Path(cfg.path) / "session.json").is_file():
+        names, load = session_source(cfg.path)
     else:
         names, load = sequence_source(cfg.path)
     if cfg.sequence is not None:

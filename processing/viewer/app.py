@@ -2,13 +2,17 @@
 that plays :class:`~processing.viewer.scene.Scene` objects.
 
 The scene: the skinned body (blue; in a comparison the submission's body, and the
-ground truth's in grey), the object (orange), each wrist's contact marker (red
+ground truth's in grey; in a captured take the body fit), the object (orange;
+in a captured take the tracked object, hidden on frames without a valid fit), the
+rig's cameras and the fused depth cloud of the frame (a captured take), each
+wrist's contact marker (red
 while the labels say the hand touches, grey otherwise), the human-force arrow at
 the wrists' midpoint (1 m per ``FORCE_SCALE_N``), the centre of mass (yellow) with
 its floor projection, and the floor grid. In a comparison, the submission's
 joints are spheres coloured by their error (green 0 cm, red ``ERROR_RED_M`` and
-beyond). The panel: a sequence picker (for a folder), play / pause, a frame
-slider, the speed, what the sequence is, and the live frame's figures.
+beyond). The panel: a sequence (or take) picker, play / pause, a frame slider,
+the speed, what the sequence is, the live frame's figures, and for a captured take
+the tracking's per-frame quality as a chart.
 """
 
 from __future__ import annotations
@@ -27,7 +31,17 @@ ERROR_RED_M = 0.10
 BODY_RGB, REFERENCE_RGB, OBJECT_RGB = (90, 170, 240), (170, 170, 170), (240, 150, 60)
 CONTACT_RGB, FREE_RGB, COM_RGB, FORCE_RGB = (230, 40, 40), (120, 120, 120), (240, 210, 40), \
     (200, 30, 160)
+CAMERA_RGB, CLOUD_RGB = (40, 40, 40), (150, 150, 170)
+QUALITY_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 SPEEDS = ("0.25x", "0.5x", "1x", "2x")
+MAX_CLOUD_POINTS = 40_000
+
+
+def _cloud(points: np.ndarray) -> np.ndarray:
+    """A frame's cloud as float32, every k-th point beyond MAX_CLOUD_POINTS."""
+    step = max(1, int(np.ceil(len(points) / MAX_CLOUD_POINTS)))
+    out = np.asarray(points[::step], np.float32)
+    return out if len(out) else np.zeros((1, 3), np.float32)
 
 
 def error_colours(error_m: np.ndarray) -> np.ndarray:
@@ -54,6 +68,7 @@ class Viewer:
         self.frame = 0
         self._lock = threading.RLock()
         self._handles: dict = {}
+        self._gui_extra: list = []
         self._stop = threading.Event()
         gui = self.server.gui
         self.picker = gui.add_dropdown("Sequence", names, initial_value=names[0])
@@ -103,6 +118,25 @@ class Viewer:
                                                   scale=(1.0, 0.15, 1.0))
                 h["com_line"] = sc.add_line_segments("/com/line", np.zeros((1, 2, 3),
                                                      np.float32), COM_RGB, thickness=0.006)
+            for cam in scene.cameras:
+                h[f"camera_{cam.name}"] = sc.add_camera_frustum(
+                    f"/rig/{cam.name}", fov=cam.fov, aspect=cam.aspect, scale=0.25,
+                    color=CAMERA_RGB, wxyz=cam.wxyz, position=cam.position)
+            if scene.clouds is not None:
+                h["cloud"] = sc.add_point_cloud("/fused_depth", _cloud(scene.clouds[0]),
+                                                CLOUD_RGB, point_size=0.007)
+            for g in self._gui_extra:
+                g.remove()
+            self._gui_extra = []
+            if scene.quality:
+                x = np.arange(scene.frames, dtype=np.float64)
+                names = list(scene.quality)
+                self._gui_extra.append(self.server.gui.add_uplot(
+                    (x, *[np.asarray(scene.quality[n], np.float64) for n in names]),
+                    ({"label": "frame"}, *[{"label": n, "width": 1.5, "stroke": QUALITY_COLOURS[
+                        i % len(QUALITY_COLOURS)]} for i, n in enumerate(names)]),
+                    title="tracking quality per frame", aspect=1.6,
+                    scales={"x": {"time": False}}))
             if scene.pred_joints is not None:
                 h["pred_joints"] = sc.add_point_cloud(
                     "/prediction/joints", scene.pred_joints[0], error_colours(
@@ -114,9 +148,10 @@ class Viewer:
                 self.about.content += "\n\n**Scores of this sequence**\n\n" + "\n".join(
                     f"- {k}: {_fmt(v)}" for k, v in scene.metrics.items())
             # look at where the hands meet the object, from beside the person
-            joints = (scene.body or scene.reference).joints
+            body = scene.body or scene.reference
             touching = scene.contacts.any(axis=1)
-            at = (joints[touching, 0] if touching.any() else joints[:, 0]).mean(axis=0)
+            at = scene.obj_trans.mean(axis=0) if body is None else (
+                body.joints[touching, 0] if touching.any() else body.joints[:, 0]).mean(axis=0)
             facing = (scene.obj_trans[touching] if touching.any() else scene.obj_trans
                       ).mean(axis=0) - at
             facing[1] = 0.0
@@ -151,15 +186,27 @@ class Viewer:
                         self._pose(h[key], body, t)
                 h["object"].position = s.obj_trans[t]
                 h["object"].wxyz = s.obj_wxyz[t]
-                joints = s.body.joints if s.body is not None else s.reference.joints
-                wrists = joints[t, list(WRISTS)]
+                if s.object_visible is not None:
+                    h["object"].visible = bool(s.object_visible[t])
+                if s.body_visible is not None and "body" in h:
+                    h["body"].visible = bool(s.body_visible[t])
+                if s.clouds is not None:
+                    h["cloud"].points = _cloud(s.clouds[t])
+                    h["cloud"].colors = np.tile(np.array(CLOUD_RGB, np.uint8),
+                                                (len(h["cloud"].points), 1))
+                body = s.body if s.body is not None else s.reference
+                wrists = None if body is None else body.joints[t, list(WRISTS)]
                 for k in range(2):
-                    h[f"hand_{k}"].position = wrists[k]
-                    h[f"hand_{k}"].color = CONTACT_RGB if s.contacts[t, k] else FREE_RGB
+                    h[f"hand_{k}"].visible = wrists is not None
+                    if wrists is not None:
+                        h[f"hand_{k}"].position = wrists[k]
+                        h[f"hand_{k}"].color = CONTACT_RGB if s.contacts[t, k] else FREE_RGB
                 f = s.human_force[t]
-                start = wrists.mean(axis=0)
-                h["force"].points = np.array([[start, start + f / FORCE_SCALE_N]], np.float32)
-                h["force"].visible = bool(np.linalg.norm(f) > 1.0)
+                if wrists is not None:
+                    start = wrists.mean(axis=0)
+                    h["force"].points = np.array([[start, start + f / FORCE_SCALE_N]],
+                                                 np.float32)
+                h["force"].visible = bool(wrists is not None and np.linalg.norm(f) > 1.0)
                 if s.com is not None:
                     c = s.com[t]
                     ground = np.array([c[0], 0.0, c[2]])
@@ -168,11 +215,15 @@ class Viewer:
                 if s.pred_joints is not None:
                     h["pred_joints"].points = s.pred_joints[t]
                     h["pred_joints"].colors = error_colours(s.joint_error[t])
-            lines = [f"**frame** {t} / {s.frames - 1} ({t / s.fps:.2f} s)",
-                     f"**contact** left {'yes' if s.contacts[t, 0] else 'no'}, "
-                     f"right {'yes' if s.contacts[t, 1] else 'no'}",
-                     f"**human force** {np.linalg.norm(s.human_force[t]):.0f} N, "
-                     f"**resistance** {float(s.resistance[t]):.0f} N"]
+            lines = [f"**frame** {t} / {s.frames - 1} ({t / s.fps:.2f} s)"]
+            if s.labelled:
+                lines += [f"**contact** left {'yes' if s.contacts[t, 0] else 'no'}, "
+                          f"right {'yes' if s.contacts[t, 1] else 'no'}",
+                          f"**human force** {np.linalg.norm(s.human_force[t]):.0f} N, "
+                          f"**resistance** {float(s.resistance[t]):.0f} N"]
+            for name, series in s.quality.items():
+                v = float(series[t])
+                lines.append(f"**{name}** {'-' if np.isnan(v) else f'{v:.2f}'}")
             if s.joint_error is not None:
                 lines.append(f"**joint error** {100 * s.joint_error[t].mean():.1f} cm "
                              f"(worst {100 * s.joint_error[t].max():.1f} cm)")

@@ -40,7 +40,10 @@ class Scene:
     pose; ``contacts`` (T, 2) bool (left, right hand); ``human_force`` (T, 3) N;
     ``resistance`` (T,) N; ``com`` (T, 3) m or None; ``info``: what the side panel
     lists. A comparison adds ``reference`` (the ground truth's body), ``pred_joints``
-    (T, 22, 3) m and ``joint_error`` (T, 22) m, and ``metrics``."""
+    (T, 22, 3) m and ``joint_error`` (T, 22) m, and ``metrics``. A captured take adds
+    ``cameras``, ``clouds`` (T arrays (N_t, 3) m, the fused depth), ``quality`` (name
+    -> (T,) per-frame figures) and ``body_visible`` / ``object_visible`` (T,) bool
+    (frames with a fit); it is not ``labelled`` (no contacts or forces yet)."""
 
     name: str
     fps: float
@@ -58,6 +61,25 @@ class Scene:
     pred_joints: np.ndarray | None = None
     joint_error: np.ndarray | None = None
     metrics: dict = field(default_factory=dict)
+    cameras: list[Camera] = field(default_factory=list)
+    clouds: list[np.ndarray] | None = None
+    quality: dict[str, np.ndarray] = field(default_factory=dict)
+    body_visible: np.ndarray | None = None
+    object_visible: np.ndarray | None = None
+    labelled: bool = True
+
+
+@dataclass
+class Camera:
+    """A rig camera: its serial, pose (``wxyz`` (4,), ``position`` (3,) m, world from
+    camera, OpenCV axes: x right, y down, z forward) and vertical field of view (rad)
+    and aspect (width / height) of its colour image."""
+
+    name: str
+    wxyz: np.ndarray
+    position: np.ndarray
+    fov: float
+    aspect: float
 
 
 def pose_body(model: BodyModel, poses: np.ndarray, betas: np.ndarray | None,
