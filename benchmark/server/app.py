@@ -17,6 +17,7 @@ with uvicorn beside scoring workers. Routes (``/docs`` shows the schema):
 
 
 import dataclasses
+import html
 import json
 import threading
 from contextlib import contextmanager
@@ -24,7 +25,7 @@ from pathlib import Path
 from typing import Annotated
 
 from benchmark.client import FILENAME_HEADER
-from benchmark.server import leaderboard, queue, views
+from benchmark.server import leaderboard, player, queue, views
 from benchmark.server.auth import AuthError, authenticate
 from benchmark.server.db import Database
 from benchmark.server.downloads import resolve, split_files
@@ -403,6 +404,42 @@ def create_app(settings: ServerSettings, db: Database | None = None, warm: bool 
         entry = next(f for f in files if f["path"] == path)
         return FileResponse(target, filename=Path(path).name,
                             headers={"X-Checksum-SHA256": entry["sha256"]})
+
+    # -------------------------------------------------- the sequence player pages
+    @app.get("/splits", response_class=HTMLResponse, include_in_schema=False)
+    def splits_page():
+        with db.read() as s:
+            names = [r.name for r in s.scalars(select(DownloadSplit).order_by(DownloadSplit.id))]
+        hidden = hidden_splits()
+        items = "".join(f'<li><a href="/splits/{html.escape(n)}">{html.escape(n)}</a></li>'
+                        for n in names if n not in hidden)
+        return HTMLResponse('<!doctype html><html lang="en"><head><meta charset="utf-8">'
+                            "<title>forcekit: public splits</title></head><body><h1>Public "
+                            f'splits</h1><ul id="splits">{items}</ul><p><a href="/leaderboard">'
+                            "Leaderboard</a></p></body></html>")
+
+    @app.get("/splits/{name}", response_class=HTMLResponse, include_in_schema=False)
+    def split_page(name: str):
+        _, files = offered(name)
+        return HTMLResponse(player.index_page(name, player.playable(files)))
+
+    @app.get("/splits/{name}/sequences/{seq}", response_class=HTMLResponse,
+             include_in_schema=False)
+    def sequence_page(name: str, seq: str):
+        _, files = offered(name)
+        if seq not in player.playable(files):
+            raise HTTPException(404, f"split {name!r} offers no sequence {seq[:100]!r}")
+        return HTMLResponse(player.player_page(name, seq))
+
+    @app.get("/api/splits/{name}/sequences/{seq}/player")
+    def sequence_player(name: str, seq: str,
+                        user: Annotated[User, Depends(auth("download"))]) -> dict:
+        row, files = offered(name)
+        need_license(user, row)
+        data = player.player_data(settings.data, files, seq)
+        if data is None:
+            raise HTTPException(404, f"split {name!r} offers no sequence {seq[:100]!r}")
+        return data
 
     def warm_up() -> None:
         import logging

@@ -245,7 +245,8 @@ def render_page(phase: Phase, phases: list[Phase], protocol: str, rows: list[dic
     return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
 <title>forcekit leaderboard: {e(phase.name)} ({protocol})</title><style>{STYLE}</style></head>
 <body><h1>forcekit benchmark: {e(phase.name)} phase, {protocol} protocol</h1>
-<nav>{nav}</nav><p>Split <code>{e(phase.split)}</code> ({hidden}). {len(rows)} entries, sorted by
+<nav>{nav} <a href="/splits">data: play the public splits' sequences</a></nav>
+<p>Split <code>{e(phase.split)}</code> ({hidden}). {len(rows)} entries, sorted by
 {e(metric.header)}. Scores rounded to {DISPLAY_DECIMALS} decimals; the JSON API
 (<a href="/api/leaderboard?{urlencode({"phase": phase.name, "protocol": protocol})}">here</a>)
 has full precision.</p>
