@@ -105,8 +105,9 @@ class Viewer:
                 h["reference"] = self._add_body("/reference", scene.reference, REFERENCE_RGB,
                                                 opacity=0.45)
             mesh = scene.object_mesh
-            h["object"] = sc.add_mesh_simple("/object", mesh.vertices.astype(np.float32),
-                                             mesh.faces.astype(np.int32), color=OBJECT_RGB)
+            if mesh is not None:
+                h["object"] = sc.add_mesh_simple("/object", mesh.vertices.astype(np.float32),
+                                                 mesh.faces.astype(np.int32), color=OBJECT_RGB)
             for k, side in enumerate(("left", "right")):
                 h[f"hand_{k}"] = sc.add_icosphere(f"/contacts/{side}", radius=0.045,
                                                   color=FREE_RGB, opacity=0.8)
@@ -150,8 +151,13 @@ class Viewer:
             # look at where the hands meet the object, from beside the person
             body = scene.body or scene.reference
             touching = scene.contacts.any(axis=1)
-            at = scene.obj_trans.mean(axis=0) if body is None else (
-                body.joints[touching, 0] if touching.any() else body.joints[:, 0]).mean(axis=0)
+            if body is not None:
+                at = (body.joints[touching, 0] if touching.any() else body.joints[:, 0]
+                      ).mean(axis=0)
+            elif scene.object_mesh is None and scene.clouds and len(scene.clouds[0]) > 1:
+                at = np.median(scene.clouds[0], axis=0)
+            else:
+                at = scene.obj_trans.mean(axis=0)
             facing = (scene.obj_trans[touching] if touching.any() else scene.obj_trans
                       ).mean(axis=0) - at
             facing[1] = 0.0
@@ -184,9 +190,10 @@ class Viewer:
                 for key, body in (("body", s.body), ("reference", s.reference)):
                     if body is not None:
                         self._pose(h[key], body, t)
-                h["object"].position = s.obj_trans[t]
-                h["object"].wxyz = s.obj_wxyz[t]
-                if s.object_visible is not None:
+                if "object" in h:
+                    h["object"].position = s.obj_trans[t]
+                    h["object"].wxyz = s.obj_wxyz[t]
+                if s.object_visible is not None and "object" in h:
                     h["object"].visible = bool(s.object_visible[t])
                 if s.body_visible is not None and "body" in h:
                     h["body"].visible = bool(s.body_visible[t])

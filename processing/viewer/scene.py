@@ -49,7 +49,7 @@ class Scene:
     fps: float
     frames: int
     body: Body | None
-    object_mesh: ObjectMesh
+    object_mesh: ObjectMesh | None
     obj_wxyz: np.ndarray
     obj_trans: np.ndarray
     contacts: np.ndarray

@@ -4,7 +4,8 @@ clouds of every frame, the tracked object and the body fit (after IMU fusion whe
 RMSE and fitness, and the labelled sequence's quality record where ``label`` ran).
 
 Frames are the object track's (the cameras' frame times); the body fit, on its own
-frames, is placed by device time and hidden where the take has none.
+frames, is placed by device time and hidden where the take has none. A calibrated
+take that is not tracked yet shows the cameras and its fused foreground depth.
 """
 
 from __future__ import annotations
@@ -57,13 +58,38 @@ def _nearest(times: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return i, np.abs(times[i] - at) <= 0.5 * step
 
 
+def raw_take_scene(session: Path, take) -> Scene:
+    """A calibrated take that is not tracked yet: the rig's cameras and every frame's
+    foreground depth of all cameras fused in the world (as tracking segments it, on
+    every second pixel, 2 cm voxels)."""
+    from processing.tracking.segment import fused_clouds, load_rig
+
+    rig = load_rig(session)               # raises: calibrate first
+    doc = json.loads((session / "session.json").read_text())
+    background = session / doc.get("background", "background")
+    clouds, times = [], []
+    for _, t_us, pts in fused_clouds(take.dir, rig, background, voxel_m=0.02, stride=2):
+        clouds.append(np.asarray(pts, np.float32))
+        times.append(t_us)
+    t_count = len(clouds)
+    times = np.asarray(times, np.int64)
+    return Scene(
+        name=take.id, fps=float(1e6 / np.median(np.diff(times))) if t_count > 1 else 30.0,
+        frames=t_count, body=None, object_mesh=None,
+        obj_wxyz=np.tile(np.float32([1, 0, 0, 0]), (t_count, 1)),
+        obj_trans=np.zeros((t_count, 3), np.float32), contacts=np.zeros((t_count, 2), bool),
+        human_force=np.zeros((t_count, 3), np.float32), resistance=np.zeros(t_count, np.float32),
+        com=None, info={"take": take.id, "frames": f"{t_count}",
+                        "tracked": f"no (forcekit track --session {session})"},
+        cameras=rig_cameras(session), clouds=clouds, labelled=False)
+
+
 def take_scene(session: Path, take) -> Scene:
-    """One tracked take as a :class:`Scene`."""
+    """One take as a :class:`Scene`: tracked, or (see :func:`raw_take_scene`) not yet."""
     tdir = take.out
     track_path = tdir / OBJECT_TRACK
     if not track_path.is_file():
-        raise ConfigError(f"{tdir}: the take is not tracked (no {OBJECT_TRACK}); run "
-                          f"forcekit track --session {session}")
+        return raw_take_scene(session, take)
     with np.load(track_path, allow_pickle=False) as z:
         times = z["device_time_us"].astype(np.int64)
         world_from_object = z["world_from_object"]
@@ -121,7 +147,8 @@ def _quality_record(session: Path, take_id: str, frames: int) -> dict[str, np.nd
 
 
 def session_source(session: str | Path) -> Source:
-    """A raw session folder, tracked (``forcekit track``): one entry per take."""
+    """A raw session folder, calibrated (``forcekit calibrate``), tracked or not: one
+    entry per take."""
     session = Path(session)
     takes = {t.id: t for t in session_takes(session)}
     if not takes:

@@ -96,6 +96,27 @@ def test_a_submission_beside_its_ground_truth(viewable, tmp_path):
         assert m["body"].sum() > 2000 and m["grey"].sum() > 2000
 
 
+def test_a_tracked_session_opens_take_by_take(calibrated_session, tmp_path):
+    """``forcekit view SESSION``: the rig, the fused depth, the box and the body fit."""
+    need("chromium")
+    pytest.importorskip("viser")
+    from processing.session_pipeline import process_session
+
+    process_session(calibrated_session)     # up to date when the tracking tests ran first
+    with _View([str(calibrated_session)], tmp_path) as v:
+        page = v.page
+        assert page.get_by_text("take: take_000").count() == 1
+        assert page.get_by_text("tracking quality per frame").count() == 1
+        v.scrub(40)
+        assert page.get_by_text("object ICP RMSE (cm)").count() >= 1
+        m = ViewerPage.masks(v.shot(tmp_path / "view_session.png"))
+        assert m["cloud"].sum() > 2000       # the fused depth of the frame
+        assert m["object"].sum() > 300       # the tracked box
+        assert m["body"].sum() > 200         # the body fit (inside the cloud)
+        assert m["camera"].sum() > 300       # the rig's frusta
+        assert ViewerPage.touching(m["cloud"], m["object"]) > 100
+
+
 def test_bad_paths_and_names_are_clear_errors(tmp_path, capsys):
     from forcekit.cli import main
 

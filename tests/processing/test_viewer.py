@@ -1,5 +1,5 @@
-"""The viewer's session view: a tracked simulated session, its scene against the
-tracking's own files, and the page in Debian's chromium."""
+"""The viewer's session view: a tracked simulated session's scene against the
+tracking's own files (the page in chromium: tests/forcekit/test_view.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,6 @@ import json
 
 import numpy as np
 import pytest
-
-from tests.conftest import ViewerPage, free_port, need
 
 
 @pytest.fixture(scope="module")
@@ -44,27 +42,26 @@ def test_a_take_scene_holds_the_rig_the_clouds_and_the_fits(tracked_session):
     assert not scene.labelled
 
 
-def test_a_session_in_the_browser(tracked_session, tmp_path):
-    need("chromium")
-    pytest.importorskip("viser")
-    from processing.viewer.app import Viewer
+def test_an_untracked_take_shows_the_rig_and_its_fused_depth(tracked_session, tmp_path):
+    """A calibrated take before tracking: the cameras and each frame's foreground
+    depth, which lies on the tracking's own fused cloud of that frame."""
+    import os
+    import shutil
+
+    from scipy.spatial import cKDTree
+
+    from processing.tracking.stage import read_clouds
     from processing.viewer.session import session_source
 
-    names, load = session_source(tracked_session)
-    port = free_port()
-    viewer = Viewer(names, load, port=port)
-    try:
-        with ViewerPage(f"http://127.0.0.1:{port}") as v:
-            page = v.page
-            assert page.get_by_text("take: take_000").count() == 1
-            assert page.get_by_text("tracking quality per frame").count() == 1
-            assert page.get_by_text("object ICP RMSE (cm)").count() >= 1
-            v.scrub(40)
-            m = ViewerPage.masks(v.shot(tmp_path / "view_session.png"))
-            assert m["cloud"].sum() > 2000       # the fused depth of the frame
-            assert m["object"].sum() > 300       # the tracked box
-            assert m["body"].sum() > 200         # the body fit (inside the cloud)
-            assert m["camera"].sum() > 300       # the rig's frusta
-            assert ViewerPage.touching(m["cloud"], m["object"]) > 100
-    finally:
-        viewer.close()
+    raw = tmp_path / "raw"
+    shutil.copytree(tracked_session, raw, copy_function=os.link,
+                    ignore=shutil.ignore_patterns("tracked", "processed"))
+    names, load = session_source(raw)
+    scene = load(names[0])
+    assert scene.body is None and scene.object_mesh is None and not scene.labelled
+    assert len(scene.cameras) == 4 and "no (forcekit track" in scene.info["tracked"]
+    tracked = read_clouds(tracked_session / "tracked" / names[0] / "clouds.npz")
+    assert scene.frames == len(tracked)
+    for t in (0, scene.frames // 2, scene.frames - 1):
+        d, _ = cKDTree(tracked[t]).query(scene.clouds[t])
+        assert len(scene.clouds[t]) > 500 and np.percentile(d, 95) < 0.03, t
