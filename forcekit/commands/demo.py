@@ -137,6 +137,11 @@ def run_demo(cfg: DemoConfig) -> int:
         print(f"      {what:<40} {where}")
     print("      Host the benchmark with make serve (the data make baselines used when it "
           "is there, else the FORCE sample; the reference methods as its bounds).")
+    looks = [where for what, where in steps if what in ("simulated processed dataset",
+                                                         "FORCE: processed dataset")]
+    if looks:
+        print(f"      Look at the data in a browser: forcekit view {looks[-1]} "
+              "(docs/looking-at-the-data.md)")
     return 0 if ok else 1
 
 
