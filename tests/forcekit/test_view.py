@@ -45,7 +45,7 @@ class _View(ViewerPage):
 @pytest.fixture(scope="module")
 def viewable(imported_sample):
     need("chromium")
-    pytest.importorskip("viser")
+    import viser  # noqa: F401  (the view extra: make setup installs it)
     return imported_sample["root"]
 
 
@@ -99,7 +99,8 @@ def test_a_submission_beside_its_ground_truth(viewable, tmp_path):
 def test_a_tracked_session_opens_take_by_take(calibrated_session, tmp_path):
     """``forcekit view SESSION``: the rig, the fused depth, the box and the body fit."""
     need("chromium")
-    pytest.importorskip("viser")
+    import viser  # noqa: F401  (the view extra: make setup installs it)
+
     from processing.session_pipeline import process_session
 
     process_session(calibrated_session)     # up to date when the tracking tests ran first

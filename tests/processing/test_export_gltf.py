@@ -1,7 +1,6 @@
 """glTF export read back with pygltflib and trimesh (readers this project did not write)."""
 
 import numpy as np
-import pytest
 
 from processing.export_gltf import export_gltf
 from processing.sequence import body_model_for, load_sequence
@@ -54,7 +53,7 @@ def _world_transforms(gltf, frame: int) -> dict[int, np.ndarray]:
 
 
 def test_gltf_export_reads_back_joints_skin_and_object(imported_sample, tmp_path):
-    pygltflib = pytest.importorskip("pygltflib")
+    import pygltflib
     import trimesh
 
     src = imported_sample["root"] / "sequences" / "0630_19-1.npz"
