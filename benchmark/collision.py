@@ -282,7 +282,7 @@ def _rigid(skin: np.ndarray, level: _Level, fr: np.ndarray, g: np.ndarray) -> np
             + a[:, 2::4] * c[:, 2:3])
 
 
-_GEOMETRY: dict[tuple, _Geometry] = {}   # the skin measured per hierarchy and rest shape
+_GEOMETRY: dict[tuple, _Geometry] = {}   # the skin measured per model, cells and rest shape
 _GEOMETRY_LOCK = threading.Lock()
 
 
@@ -316,7 +316,8 @@ class CollisionTester:
         if not (rest_v.shape[0] == 1 or rest_v.strides[0] == 0):
             grow = float(np.linalg.norm(rest_v - v0, axis=-1).max()
                          + np.linalg.norm(rest_j - j0, axis=-1).max())
-        key = (id(self.h), hashlib.sha1(v0.tobytes()).hexdigest(), grow)
+        key = (self.model.id, self.PATCH_M, self.CLUSTER_M,
+               hashlib.sha1(v0.tobytes()).hexdigest(), grow)
         with _GEOMETRY_LOCK:
             geo = _GEOMETRY.get(key)
         if geo is None:

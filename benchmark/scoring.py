@@ -119,7 +119,8 @@ def _motions(joints: list[np.ndarray], actions: list[str]) -> tuple[np.ndarray, 
 def _in_threads(fn, items: list, workers: int | None) -> list:
     """``[fn(x) for x in items]`` on a pool of ``workers`` threads (default: the CPUs
     this process may use); numpy and the distance-field lookups release the GIL."""
-    workers = workers or len(os.sched_getaffinity(0))
+    workers = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else os.cpu_count() or 1)
     if workers <= 1 or len(items) <= 1:
         return [fn(x) for x in items]
     with ThreadPoolExecutor(min(workers, len(items))) as pool:
