@@ -15,6 +15,7 @@ from sqlalchemy import func, select
 
 from benchmark.server.models import Job, Score, Submission
 from core.atomic_io import atomic_save_npz
+from schemas.submission import MAX_SAMPLES
 from tests.benchmark.server.conftest import variant
 
 
@@ -58,11 +59,12 @@ def test_fifty_concurrent_uploads_are_stored_and_scored_once(live, reference_sub
 
 @pytest.mark.slow
 def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submission, tmp_path):
-    # a slow submission: 32 samples with body-model poses (mesh metrics per sample)
+    # a slow submission: the most samples a submission may hold (64), each with
+    # body-model poses (mesh metrics per sample): about 4 s of scoring on 2 cores
     data = {}
     for k, v in reference_submission.items():
         v = np.asarray(v)
-        data[k] = np.repeat(v[None], 32, axis=0) if k.rsplit("/", 1)[-1] in (
+        data[k] = np.repeat(v[None], MAX_SAMPLES, axis=0) if k.rsplit("/", 1)[-1] in (
             "joints", "poses", "trans") else v
     slow = atomic_save_npz(tmp_path / "slow.npz", data)
     r = httpx.post(f"{live.url}/api/submissions", params={"phase": "test"},
