@@ -31,10 +31,9 @@ import numpy as np
 
 from core.atomic_io import atomic_write_bytes
 from core.rotations import axis_angle_to_matrix, matrix_to_quat
-from processing.export_usd import object_mesh_for
-from processing.sequence import Sequence, body_model_for, load_sequence
+from processing.export_usd import INFLUENCES, skeleton_motion
+from processing.sequence import Sequence, body_model_for, load_sequence, object_mesh_for
 
-INFLUENCES = 4  # glTF's JOINTS_0 / WEIGHTS_0: four per vertex
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY, _ELEMENTS = 34962, 34963
 
@@ -86,16 +85,9 @@ def _glb(doc: dict, binary: bytes) -> bytes:
 def gltf_bytes(seq: Sequence) -> bytes:
     """The sequence as a binary glTF (see the module text)."""
     model = body_model_for(seq)
-    betas = np.asarray(seq["betas"], dtype=np.float64)
-    rest_v, rest_j = model.shaped(betas[None] if betas.size else np.zeros((1, 0)))
-    rest_v, rest_j = rest_v[0], rest_j[0]
-    poses = np.asarray(seq["poses"], dtype=np.float64)
-    t_count, jn = poses.shape[0], model.num_joints
-    pose_j = min(poses.shape[1] // 3, jn)
-    rot = np.tile(np.eye(3), (t_count, jn, 1, 1))
-    rot[:, :pose_j] = axis_angle_to_matrix(poses.reshape(t_count, -1, 3)[:, :pose_j])
+    rest_v, rest_j, rot, rel = skeleton_motion(model, seq)
+    t_count, jn = rot.shape[:2]
     parents = np.asarray(model.parents)
-    rel = rest_j - np.where(parents[:, None] >= 0, rest_j[np.maximum(parents, 0)], 0.0)
     trans = np.asarray(seq["trans"], dtype=np.float64)
     buf = _Buffer()
     times = buf.add(np.arange(t_count, dtype=np.float64)[:, None] / seq.fps, "SCALAR",

@@ -27,8 +27,7 @@ import numpy as np
 from core.atomic_io import atomic_path
 from core.optional import require
 from core.rotations import axis_angle_to_matrix, matrix_to_quat
-from processing.objects import ObjectMesh
-from processing.sequence import Sequence, body_model_for, load_sequence
+from processing.sequence import Sequence, body_model_for, load_sequence, object_mesh_for
 
 INFLUENCES = 4
 
@@ -55,29 +54,33 @@ def _matrix(gf, rot: np.ndarray, trans: np.ndarray):
     return gf.Matrix4d(*m.ravel().tolist())
 
 
-def object_mesh_for(seq: Sequence) -> ObjectMesh:
-    """The sequence's object mesh from its dataset's ``objects/`` folder."""
-    path = seq.path.parent.parent / "objects" / f"{seq['obj_id']}.ply"
-    return ObjectMesh.load(path, str(seq["obj_id"]))
+def skeleton_motion(model, seq: Sequence
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What a skeletal export needs of a sequence posed on ``model``: the shaped rest
+    mesh (V, 3) and joints (J, 3) m, every joint's local rotation per frame (T, J, 3, 3;
+    joints the poses do not give stay unrotated) and each joint's rest offset from its
+    parent (J, 3) m (the root's: its rest position)."""
+    betas = np.asarray(seq["betas"], dtype=np.float64)
+    rest_v, rest_j = model.shaped(betas[None] if betas.size else np.zeros((1, 0)))
+    rest_v, rest_j = rest_v[0], rest_j[0]
+    poses = np.asarray(seq["poses"], dtype=np.float64)
+    t_count, jn = poses.shape[0], model.num_joints
+    pose_j = min(poses.shape[1] // 3, jn)
+    rot = np.tile(np.eye(3), (t_count, jn, 1, 1))
+    rot[:, :pose_j] = axis_angle_to_matrix(poses.reshape(t_count, -1, 3)[:, :pose_j])
+    parents = np.asarray(model.parents)
+    rel = rest_j - np.where(parents[:, None] >= 0, rest_j[np.maximum(parents, 0)], 0.0)
+    return rest_v, rest_j, rot, rel
 
 
 def write_usd(seq: Sequence, out: Path) -> Path:
     require("pxr", "USD export", "usd-core")
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
     model = body_model_for(seq)
-    betas = np.asarray(seq["betas"], dtype=np.float64)
-    rest_v, rest_j = model.shaped(betas[None] if betas.size else np.zeros((1, 0)))
-    rest_v, rest_j = rest_v[0], rest_j[0]
-    poses = np.asarray(seq["poses"], dtype=np.float64)
-    t_count = poses.shape[0]
-    pose_j = poses.shape[1] // 3
-    jn = model.num_joints
-    rot = np.tile(np.eye(3), (t_count, jn, 1, 1))
-    rot[:, : min(pose_j, jn)] = axis_angle_to_matrix(
-        poses.reshape(t_count, pose_j, 3)[:, : min(pose_j, jn)])
+    rest_v, rest_j, rot, rel = skeleton_motion(model, seq)
+    t_count, jn = rot.shape[:2]
     quats = matrix_to_quat(rot)  # (T, J, 4) w x y z
     parents = model.parents
-    rel = rest_j - np.where(parents[:, None] >= 0, rest_j[np.maximum(parents, 0)], 0.0)
     trans = np.asarray(seq["trans"], dtype=np.float64)
 
     with atomic_path(out) as tmp:

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.server.downloads import resolve
+from core.body.skeleton import BODY_PARENTS
 from core.mesh import ObjectMesh
 from core.rotations import axis_angle_to_matrix
 from schemas.processed import ProcessedSequence
 
-PARENTS_22 = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19)
 MAX_EDGES = 3000
 
 
@@ -55,7 +55,7 @@ def player_data(root: str | Path, files: list[dict], name: str) -> dict | None:
     return {
         "sequence": seq.name, "fps": seq.fps, "frames": seq.frames,
         "object": str(seq["obj_id"]), "outcome": str(seq["outcome"]),
-        "parents": list(PARENTS_22),
+        "parents": list(BODY_PARENTS),
         "joints": r3(np.asarray(seq["joints"])[:, :22]),
         "obj_rot": r3(rot.reshape(-1, 9), 4), "obj_trans": r3(seq["obj_trans"]),
         "contacts": np.asarray(seq["contacts"], bool).astype(int).tolist(),

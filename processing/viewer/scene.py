@@ -7,14 +7,13 @@ Everything is in the dataset's world frame (metres, y up, floor y = 0).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from core.body import BodyModel
 from core.rotations import axis_angle_to_matrix, matrix_to_quat
 from processing.objects import ObjectMesh
-from processing.sequence import Sequence, body_model_for
+from processing.sequence import Sequence, body_model_for, object_mesh_for
 
 WRISTS = (20, 21)
 INFLUENCES = 4
@@ -99,11 +98,6 @@ def pose_body(model: BodyModel, poses: np.ndarray, betas: np.ndarray | None,
                 g[..., :3, 3].astype(np.float32))
 
 
-def _object_mesh(seq: Sequence) -> ObjectMesh:
-    path = Path(seq.path).parent.parent / "objects" / f"{seq['obj_id']}.ply"
-    return ObjectMesh.load(path, str(seq["obj_id"]))
-
-
 def sequence_scene(seq: Sequence) -> Scene:
     """A processed sequence as a :class:`Scene`."""
     betas = np.asarray(seq["betas"], dtype=np.float64)
@@ -112,7 +106,7 @@ def sequence_scene(seq: Sequence) -> Scene:
     com = np.asarray(seq.data["extra/com"], np.float64) if "extra/com" in seq.data else None
     return Scene(
         name=seq.name, fps=float(seq.fps), frames=int(seq.frames), body=body,
-        object_mesh=_object_mesh(seq), obj_wxyz=matrix_to_quat(rot).astype(np.float32),
+        object_mesh=object_mesh_for(seq), obj_wxyz=matrix_to_quat(rot).astype(np.float32),
         obj_trans=np.asarray(seq["obj_trans"], np.float32),
         contacts=np.asarray(seq["contacts"], bool),
         human_force=np.asarray(seq["human_force"], np.float32),

@@ -10,7 +10,6 @@ take that is not tracked yet shows the cameras and its fused foreground depth.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -19,24 +18,19 @@ from core.body.loaders import load_body_model_by_id
 from core.errors import ConfigError
 from core.rotations import matrix_to_quat
 from processing.objects import ObjectMesh
+from processing.tracking.segment import fused_clouds, load_rig
 from processing.tracking.stage import CLOUDS, OBJECT_TRACK, read_clouds
-from processing.tracking.takes import object_mesh_path, session_takes
+from processing.tracking.takes import object_mesh_path, session_doc, session_takes
 from processing.viewer.scene import Camera, Scene, pose_body
 from processing.viewer.sources import Source
 
 BODY_FILES = ("fused.npz", "body_fit.npz")  # after IMU fusion where it ran, else the fit
 
 
-def rig_cameras(session: Path) -> list[Camera]:
-    """The calibrated rig's cameras (``calibrated/rig.json``, else the raw ``rig.json``)."""
-    for path in (session / "calibrated" / "rig.json", session / "rig.json"):
-        if path.is_file():
-            doc = json.loads(path.read_text())
-            break
-    else:
-        return []
+def rig_cameras(rig: dict) -> list[Camera]:
+    """The cameras of a calibrated rig (``calibrated/rig.json``, as ``load_rig`` reads it)."""
     out = []
-    for cam in doc.get("cameras", []):
+    for cam in rig.get("cameras", []):
         pose = cam.get("world_from_camera")
         if pose is None:
             continue
@@ -50,23 +44,19 @@ def rig_cameras(session: Path) -> list[Camera]:
 def _nearest(times: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index of the nearest of ``times`` to each of ``at`` and whether it lies within
     half a frame (both int64 microseconds)."""
-    i = np.clip(np.searchsorted(times, at), 1, len(times) - 1) if len(times) > 1 else \
-        np.zeros(len(at), int)
-    if len(times) > 1:
-        i = np.where(np.abs(times[i - 1] - at) <= np.abs(times[i] - at), i - 1, i)
-    step = np.median(np.diff(times)) if len(times) > 1 else 1e12
-    return i, np.abs(times[i] - at) <= 0.5 * step
+    if len(times) < 2:
+        return np.zeros(len(at), np.int64), np.ones(len(at), bool)
+    i = np.clip(np.searchsorted(times, at), 1, len(times) - 1)
+    i = np.where(np.abs(times[i - 1] - at) <= np.abs(times[i] - at), i - 1, i)
+    return i, np.abs(times[i] - at) <= 0.5 * np.median(np.diff(times))
 
 
 def raw_take_scene(session: Path, take) -> Scene:
     """A calibrated take that is not tracked yet: the rig's cameras and every frame's
     foreground depth of all cameras fused in the world (as tracking segments it, on
     every second pixel, 2 cm voxels)."""
-    from processing.tracking.segment import fused_clouds, load_rig
-
     rig = load_rig(session)               # raises: calibrate first
-    doc = json.loads((session / "session.json").read_text())
-    background = session / doc.get("background", "background")
+    background = session / session_doc(session).get("background", "background")
     clouds, times = [], []
     for _, t_us, pts in fused_clouds(take.dir, rig, background, voxel_m=0.02, stride=2):
         clouds.append(np.asarray(pts, np.float32))
@@ -81,7 +71,7 @@ def raw_take_scene(session: Path, take) -> Scene:
         human_force=np.zeros((t_count, 3), np.float32), resistance=np.zeros(t_count, np.float32),
         com=None, info={"take": take.id, "frames": f"{t_count}",
                         "tracked": f"no (forcekit track --session {session})"},
-        cameras=rig_cameras(session), clouds=clouds, labelled=False)
+        cameras=rig_cameras(rig), clouds=clouds, labelled=False)
 
 
 def take_scene(session: Path, take) -> Scene:
@@ -105,7 +95,7 @@ def take_scene(session: Path, take) -> Scene:
         contacts=np.zeros((t_count, 2), bool), human_force=np.zeros((t_count, 3), np.float32),
         resistance=np.zeros(t_count, np.float32), com=None,
         info={"take": take.id, "object": obj_id, "frames": f"{t_count}"},
-        cameras=rig_cameras(session), object_visible=valid.astype(bool),
+        cameras=rig_cameras(load_rig(session)), object_visible=valid.astype(bool),
         quality={"object ICP RMSE (cm)": 100 * rmse, "object fitness": fitness},
         labelled=False)
     clouds = tdir / CLOUDS

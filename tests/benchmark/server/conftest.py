@@ -17,7 +17,7 @@ import pytest
 from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
 from benchmark.data import Dataset
 from core.atomic_io import atomic_save_npz
-from tests.conftest import PG_URL, _have_postgres, need
+from tests.conftest import PG_URL, _have_postgres, free_port, need
 
 PG_SERVER = PG_URL
 LICENSE = "FORCE sample license: research use only.\n"
@@ -160,14 +160,6 @@ def variant(reference: dict, tmp_path: Path, i: int, method: str | None = None) 
             data[k] = np.asarray(data[k]) + 0.001 * i
     data["meta/method"] = np.array(method or f"method-{i}")
     return atomic_save_npz(tmp_path / f"sub_{i}.npz", data)
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def forcekit_process(*args: str, log: Path | None = None):
