@@ -13,8 +13,18 @@ frame rate or on frame-to-frame jitter):
 - it **lifts** (hysteresis) when it rises above ``lift_height_m`` (13 cm) or moves
   faster than ``lift_speed_m_s`` (0.30 m/s: swing feet reach 1.3-3 m/s in the
   release, planted feet drift at a few cm/s);
-- stances separated by at most ``merge_gap_s`` (0.1 s) are one step; stances
-  shorter than ``min_step_s`` (0.1 s) are touches in swing, not steps.
+- stances separated by at most ``merge_gap_s`` (0.1 s) are one stance; stances
+  shorter than ``min_step_s`` (0.1 s) are touches in swing, not steps;
+- a stance is one step when it lasts up to ``max_step_s`` (1 s: a walking stance
+  lasts 0.5-0.8 s); a longer one is standing, and counts as as many steps as a
+  walker would take in that time (it is cut into equal pieces of at most 1 s).
+  Without this cut a person standing still for ten seconds makes one "step"
+  carrying ten seconds of weight shifting and turning on the spot: on the FORCE
+  sample 76 stances over 2 s carry 15-30 cm each, and they alone lift the ground
+  truth from 4.1 to 7.5 cm per step, pooled (per sequence from 3.0-7.8 cm to
+  4.8-14.7 cm; the paper's best method scores 4.46 cm).
+  A foot gliding without ever lifting still shows: its glide per second is its
+  figure.
 
 The travelled distance of a step is the horizontal path of the unsmoothed foot,
 sampled every ``travel_dt_s`` (0.1 s) over the step, so that per-frame jitter of
@@ -49,6 +59,7 @@ class FootSlideConfig:
     merge_gap_s: float = 0.1
     min_step_s: float = 0.1
     travel_dt_s: float = 0.1
+    max_step_s: float = 1.0
 
 
 DEFAULT = FootSlideConfig()
@@ -135,6 +146,11 @@ def foot_slide_steps(joints: np.ndarray, fps: float, cfg: FootSlideConfig = DEFA
     travel, stance = [], 0.0
     for k in range(2):
         for s, e in true_runs(mask[:, k]):
-            travel.append(_travel(feet[s:e, k][:, [0, 2]], fps, cfg.travel_dt_s))
             stance += (e - s) / fps
+            pieces = max(1, int(np.ceil((e - s) / (cfg.max_step_s * fps) - 1e-9)))
+            edges = np.linspace(s, e, pieces + 1).round().astype(int)
+            for a, b in zip(edges[:-1], edges[1:], strict=True):
+                # pieces share their boundary frame, so their paths add up to the stance's
+                xz = feet[a:min(b + 1, e), k][:, [0, 2]]
+                travel.append(_travel(xz, fps, cfg.travel_dt_s))
     return FootSlide(np.asarray(travel, dtype=np.float64), stance, mask)

@@ -50,7 +50,7 @@ import numpy as np
 from core.body.anthropometry import DE_LEVA_MALE
 from core.resample import resample_linear
 
-METRICS_VERSION = 4
+METRICS_VERSION = 5
 """Bump when a metric's definition changes (invalidates cached ground-truth values)."""
 CM = 100.0
 PELVIS, LEFT_FOOT, RIGHT_FOOT = 0, 10, 11

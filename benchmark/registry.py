@@ -142,7 +142,8 @@ METRICS: tuple[Metric, ...] = (
            "seconds until success, over the successful trials"),
     Metric("foot_slide_cm", "Foot slide", "cm/step", "lower", BOTH,
            _pooled("foot_travel_m", "foot_steps", 100.0),
-           "horizontal travel of the planted foot per step (benchmark.footslide), pooled: "
+           "horizontal travel of the planted foot per step (benchmark.footslide: a stance, "
+           "standing cut into 1 s steps), pooled: "
            "all steps' travel over the number of steps",
            data_aggregate=_pooled("gt_foot_travel_m", "gt_foot_steps", 100.0)),
     Metric("foot_slide_cm_s", "Planted-foot motion", "cm/s", "lower", BOTH,

@@ -31,13 +31,13 @@ def test_ground_truth_foot_slide_is_small_and_stable(sample):
         half = foot_slide_steps(j[::2], s.fps / 2)
         blur = foot_slide_steps(gaussian_filter1d(j, 2, axis=0, mode="nearest"), s.fps)
         assert base.steps >= 5, s.name
-        # measured: 4.8-14.7 cm per step (the release's planted feet drift ~6 cm/s)
-        assert 1.0 < base.cm_per_step < 20.0, (s.name, base.cm_per_step)
+        # a few cm per step (the paper's best method: 4.46 cm); measured 3.0-7.8 cm
+        assert 1.0 < base.cm_per_step < 10.0, (s.name, base.cm_per_step)
         assert half.cm_per_step == pytest.approx(base.cm_per_step, rel=0.2), s.name
         assert blur.cm_per_step == pytest.approx(base.cm_per_step, rel=0.2), s.name
         travel += base.travel_m.sum()
         steps += base.steps
-    assert 100 * travel / steps < 12.0
+    assert 100 * travel / steps < 6.0     # measured: 4.1 cm per step, pooled
 
 
 def test_success_detector_agrees_with_the_release(sample):

@@ -52,6 +52,23 @@ def test_a_glide_during_one_stance_counts_for_that_step():
     assert glided.cm_per_step == pytest.approx(10.0 / glided.steps, abs=0.05)
 
 
+def test_standing_counts_one_step_per_second():
+    fps, seconds = FPS, 5.0
+    t = np.arange(int(seconds * fps)) / fps
+    j = np.zeros((t.size, 22, 3))
+    j[:, :, 1] = 1.0
+    j[:, [10, 11], 1] = 0.04
+    j[:, 11, 0] = 0.2
+    j[:, 10, 2] = 0.01 * t               # the left foot drifts 1 cm/s while standing
+    fs = foot_slide_steps(j, fps)
+    assert fs.steps == 10                # two feet x five 1 s pieces
+    left = fs.travel_m[:5]
+    assert 100 * left == pytest.approx(np.ones(5), abs=0.05)
+    assert 100 * fs.travel_m[:5].sum() == pytest.approx(100 * j[-1, 10, 2], abs=1e-6)
+    assert fs.stance_s == pytest.approx(2 * seconds, abs=0.05)
+    assert fs.cm_per_s == pytest.approx(0.5, rel=0.02)   # 5 cm over 10 s of stance
+
+
 def test_jitter_scores_worse_than_the_same_motion_smoothed():
     rng = np.random.default_rng(0)
     j = walk(glide_m=0.05)
