@@ -61,9 +61,11 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "3"
-    """3: online rollout with object-relative interaction, observed contacts and
-    reachable contact points (checkpoints of version 2 are reused: same training)"""
+    version = "4"
+    """4: online, the network feels the resistance only while a hand touches the object
+    (as in the data) and the planner's interaction holds the trial's hands' future
+    contacts; 3: object-relative interaction, observed contacts and reachable contact
+    points (checkpoints of versions 2 and 3 are reused: same training)"""
 
     def __init__(self, trials: Path):
         self.trials = Path(trials)

@@ -20,7 +20,13 @@ network, and writes frame t+1:
   object and moves on only while the object passed the object-motion test. The
   object moves by the same rule as above, else stays (or falls back to rest). The
   hand contacts the network sees for the current frame are the observed ones (wrist
-  within ``TOUCH_M`` of the surface); its predicted future contacts stay ahead.
+  within ``TOUCH_M`` of the surface); its predicted future contacts stay ahead, and
+  during the interaction the plan holds those of the trial's hands at 1 (the task is to
+  take hold with them). The resistance it sees is the trial's while a hand touches the
+  object and 0 before, as in the data (where resistance is set on contact frames only;
+  a resistance felt from the first frame on kept FORCE's hands off the object: on 24
+  trials of the full release the object moved 20 cm in 29 % of trials, 46 % with both
+  changes); the object-motion test always uses the trial's resistance.
 
 FORCE's contact network samples the hand contact points once the person nears the
 object, and arm IK makes the wrists meet them (online, a point beyond the arm's reach
@@ -265,7 +271,9 @@ class Rollout:
                 pos[1] = e.rest_h
                 tr.obj_trans[i, :] = pos
                 tr.obj_rot[i, :] = yaw_matrix(np.array(trial.object_yaw))
-                tr.resistance[i, :] = trial.resistance_N
+                # the network sees the resistance only while a hand touches the object,
+                # as in the data (processing.forces: resistance on contact frames only)
+                tr.resistance[i, :] = 0.0
                 sub_trans[i], sub_rot[i] = tr.obj_trans[i], tr.obj_rot[i]
         return tr, sub_trans, sub_rot
 
@@ -327,8 +335,8 @@ class Rollout:
         rot, trans = tr.obj_rot[i, t1], tr.obj_trans[i, t1]
         if e.contact_points is None:
             local_j = (joints - trans) @ rot
-            state = np.concatenate([[tr.resistance[i, t1] / 100.0], local_j.reshape(-1),
-                                    tr.actions[i, t1]])
+            state = np.concatenate([[self._resistance(tr, i, e, t1) / 100.0],
+                                    local_j.reshape(-1), tr.actions[i, t1]])
             st = self.b.cnet_stats["state"].norm(state[None]).astype(np.float32)
             occ = tr.geometry[i].occupancy[None].astype(np.float32)
             z = e.rng.standard_normal((1, self.b.cnet.latent)).astype(np.float32)
@@ -451,6 +459,8 @@ class Rollout:
                 if has_contacts(self.spec.physics) and online[i]:
                     tr.contacts[i, t1] = cp[n, 0] > 0.5
                     tr.contacts[i, future_f] = cp[n, 1:] > 0.5
+                    if e.mode == "interact":  # the plan: the trial's hands take hold
+                        tr.contacts[i][np.ix_(future_f, list(e.hands))] = 1.0
                 j = joints[n]
                 if self.ik:
                     w = self._ik_weights(tr, i, e, t1)
@@ -478,6 +488,8 @@ class Rollout:
             # the character knows whether its hands touch: the current contacts it sees
             # next are the observed ones (its predicted future contacts stay ahead)
             tr.contacts[i, t1] = (dist < TOUCH_M).astype(float)
+        if online:  # and feels the object's resistance only while it touches it
+            tr.resistance[i, t1] = e.ep.trial.resistance_N if (dist < TOUCH_M).any() else 0.0
         if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
@@ -485,7 +497,7 @@ class Rollout:
             f = tr.force[i, max(0, t1 + 1 - w):t1 + 1]
             mag = np.linalg.norm(f, axis=1, keepdims=True)
             f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
-            gate = can_move_now(driving_force(f, e.action), tr.resistance[i, t1])
+            gate = can_move_now(driving_force(f, e.action), self._resistance(tr, i, e, t1))
         new = cur_t.copy()
         e.held = gate
         if gate:
@@ -501,6 +513,12 @@ class Rollout:
         sub_trans[i, t1], sub_rot[i, t1] = new, cur_r
         if online:
             tr.obj_trans[i, t1], tr.obj_rot[i, t1] = new, cur_r
+
+    @staticmethod
+    def _resistance(tr, i: int, e: _Episode, t: int) -> float:
+        """N: the object's resistance at frame t (online: the trial's, whether or not
+        the hands touch yet; offline: the given control signal)."""
+        return float(e.ep.trial.resistance_N) if e.ctrl is None else float(tr.resistance[i, t])
 
     def _output(self, tr, sub_trans, sub_rot, i, e: _Episode) -> dict[str, np.ndarray]:
         """Per episode: joints (T, 22, 3) m world; poses (T, 66) axis-angle (the 22 body

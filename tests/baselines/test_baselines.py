@@ -382,6 +382,24 @@ def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bu
         6.0 - roll._stop(e))
 
 
+def test_online_resistance_is_felt_only_on_touch_and_the_plan_holds_the_hands(ds, force_bundle):
+    """In the data the resistance is non-zero on contact frames only: online the network
+    must see it the same way (the object-motion test still uses the trial's)."""
+    roll = Rollout(force_bundle, ds)
+    trial = next(t for t in online_trials(ds).trials if t.hands == "right")
+    e = roll._episode(online_episode(trial))
+    tr, sub_t, sub_r = roll._tracks([e])
+    assert not tr.resistance.any()          # nothing felt before the hands touch
+    wrists = [ARMS[0][2], ARMS[1][2]]
+    tr.joints[0, 1, wrists] = sub_t[0, 0] + np.array([0.0, 3.0, 0.0])   # far above it
+    roll._move_object(tr, sub_t, sub_r, 0, e, 0, True, sub_t[0, 0], True, 0.0)
+    assert tr.resistance[0, 1] == 0.0 and not e.held
+    tr.joints[0, 2, wrists] = sub_t[0, 1]    # both wrists at the object's centre
+    roll._move_object(tr, sub_t, sub_r, 0, e, 1, True, sub_t[0, 1], True, 0.0)
+    assert tr.resistance[0, 2] == pytest.approx(trial.resistance_N)
+    assert roll._resistance(tr, 0, e, 0) == pytest.approx(trial.resistance_N)
+
+
 def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch,
                                                     few_trials):
     out = tmp_path / "bl"
