@@ -37,6 +37,7 @@ from baselines.common.features import (
     Tracks,
     build_inputs,
     build_outputs,
+    has_force,
     input_layout,
     output_layout,
     root_rotations,
@@ -358,6 +359,23 @@ def rest_rotations(tracks: Tracks) -> np.ndarray:
     return matrix_to_rot6d(rot6d_to_matrix(first.mean(axis=0)))
 
 
+def jitter_force_inputs(xa: np.ndarray, physics: str, share: float, seed: int) -> None:
+    """Scale the human-force input window of a ``share`` of the samples (in place) by a
+    factor drawn from [0, 1.5] per sample, seeded.
+
+    xa : (N, Din) float, un-normalised inputs (force in N, root frame). Online a method
+    is fed its own force estimate, which starts from zero; trained only on the data's
+    force, the network learns to copy its input and its estimate never grows (FORCE's
+    carries stayed below the object's weight). With the input scaled, it must take the
+    force's size from the resistance, the contacts and the pose."""
+    if share <= 0 or not has_force(physics):
+        return
+    sl = input_layout(physics)["force"]
+    rng = np.random.default_rng(seed + 11)
+    pick = rng.random(len(xa)) < share
+    xa[pick, sl] *= rng.uniform(0.0, 1.5, size=(int(pick.sum()), 1)).astype(xa.dtype)
+
+
 def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
           cfg: TrainConfig | None = None, progress: bool = False,
           pae: PeriodicAutoencoder | None = None) -> Bundle:
@@ -381,6 +399,7 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     ep, t = sample_index(tracks)
     xa, ya = features(tracks, ep, t, spec.physics)
     xs, ys = Stats.of(xa), Stats.of(ya)
+    jitter_force_inputs(xa, spec.physics, cfg.force_input_jitter, cfg.seed)
     x = torch.from_numpy(xs.norm(xa).astype(np.float32)).to(device)
     y = torch.from_numpy(ys.norm(ya).astype(np.float32)).to(device)
     del xa, ya

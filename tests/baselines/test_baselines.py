@@ -126,6 +126,31 @@ def test_arm_ik_reaches_and_keeps_bone_lengths(ds):
     np.testing.assert_allclose(reach(j, 1, target, np.zeros(4)), j, atol=1e-9)
 
 
+def test_force_input_jitter_scales_only_the_force_window_of_a_share():
+    from baselines.common.trainer import jitter_force_inputs
+
+    lin = input_layout("full")
+    width = lin.size
+    xa = np.ones((4000, width), np.float32)
+    before = xa.copy()
+    jitter_force_inputs(xa, "full", 0.5, seed=3)
+    f = lin["force"]
+    rest = np.ones(width, bool)
+    rest[f] = False
+    assert np.array_equal(xa[:, rest], before[:, rest])        # nothing else moves
+    scaled = ~np.all(xa[:, f] == 1.0, axis=1)
+    assert 0.45 < scaled.mean() < 0.55
+    k = xa[scaled, f][:, 0]
+    assert np.allclose(xa[scaled, f], k[:, None])               # one factor per window
+    assert k.min() >= 0.0 and k.max() <= 1.5
+    again = before.copy()
+    jitter_force_inputs(again, "full", 0.5, seed=3)
+    assert np.array_equal(again, xa)                            # seeded
+    none = before.copy()
+    jitter_force_inputs(none, "resistance-contacts", 0.5, seed=3)   # no force input
+    assert np.array_equal(none, before)
+
+
 def test_phase_autoencoder_reconstructs(ds):
     _, _, tracks = training_tracks(ds, "train")
     pae, history = train_pae(tracks, dataclasses.replace(TINY, pae_epochs=4))
