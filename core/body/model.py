@@ -32,6 +32,16 @@ from core.rotations import axis_angle_to_matrix
 from core.transforms import make_transform
 
 
+def _broadcast_rows(a) -> bool:
+    """Whether the rows of a (B, S) array are one row broadcast (stride 0), as a single
+    shape given for a batch is: then the shape is computed once."""
+    try:
+        st = a.stride(0) if is_torch_array(a) else a.strides[0]
+    except (AttributeError, TypeError):
+        return False
+    return st == 0
+
+
 @dataclass
 class BodyOutput:
     """Result of posing a body model (batch size B; numpy or torch).
@@ -261,8 +271,8 @@ class BodyModel:
         """
         pose, betas, trans, _, xp = self._prepare(pose, betas, trans)
         b, j = pose.shape[0], self.num_joints
-        shared = betas.shape[-1] == 0 or (not is_torch_array(betas) and bool(
-            np.all(betas == betas[:1])))
+        shared = betas.shape[-1] == 0 or b == 1 or _broadcast_rows(betas) or (
+            not is_torch_array(betas) and bool(np.all(betas == betas[:1])))
         # one shape for the whole batch (the usual case): shape it once, broadcast
         v_shaped, rest_j = self.shaped(betas[:1] if shared else betas, like=pose)
         if v_shaped.shape[0] != b:

@@ -107,6 +107,26 @@ def test_torch_gradients_match_finite_differences(tiny_model):
     torch.autograd.gradcheck(lambda p, b: tiny_model.forward(p, b).vertices, (pose, betas))
 
 
+def test_one_shape_for_a_batch_is_shaped_once_and_stays_differentiable(standin, monkeypatch):
+    rng = np.random.default_rng(4)
+    b = 5
+    pose = torch.tensor(rng.normal(scale=0.3, size=(b, 22 * 3)), dtype=torch.float64)
+    betas = torch.tensor(rng.normal(size=standin.num_betas), dtype=torch.float64,
+                         requires_grad=True)
+    rows = []
+    real = type(standin).shaped
+    monkeypatch.setattr(type(standin), "shaped", lambda self, bt, like=None: (
+        rows.append(bt.shape[0]), real(self, bt, like))[1])
+    one = standin.forward(pose, betas).vertices
+    assert rows == [1]                       # the one shape, not b copies of it
+    full = standin.forward(pose, betas.detach()[None].repeat(b, 1).contiguous()).vertices
+    assert rows == [1, b]                    # distinct rows are shaped row by row
+    torch.testing.assert_close(one.detach(), full, rtol=0, atol=1e-9)
+    one.sum().backward()
+    assert betas.grad is not None and torch.isfinite(betas.grad).all()
+    assert betas.grad.abs().sum() > 0
+
+
 def test_partial_and_unbatched_poses(standin):
     body = _poses(1, 22)
     full = np.concatenate([body, np.zeros((1, 90))], axis=1)
