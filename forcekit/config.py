@@ -59,9 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "",
             f.default_factory() if f.default_factory is not _MISSING else None)
         if defaults is not None:
             default = getattr(defaults, f.name)
-        kwargs: dict[str, Any] = {"help": help_text + (f" (default: {default})"
-                                                       if has_default and default not in
-                                                       (None, "", []) else "")}
+        text = help_text + (f" (default: {default})" if has_default and default not in
+                            (None, "", []) else "")
+        kwargs: dict[str, Any] = {"help": text.replace("%", "%%")}  # argparse %-formats
         if get_origin(tp) is Literal:
             kwargs["choices"] = list(get_args(tp))
             kwargs["type"] = type(get_args(tp)[0])

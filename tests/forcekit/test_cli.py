@@ -87,6 +87,22 @@ def test_help_lists_commands():
         assert word in res.stdout
 
 
+def test_every_command_help_renders():
+    """argparse %-formats help texts: a '%' in an option's help must not break --help."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.choices and isinstance(a.choices, dict))
+    stack = list(sub.choices.values())
+    seen = 0
+    while stack:
+        p = stack.pop()
+        p.format_help()
+        seen += 1
+        for a in p._actions:
+            if a.choices and isinstance(a.choices, dict):
+                stack.extend(a.choices.values())
+    assert seen > 20
+
+
 @dataclass
 class _Inner:
     """inner options"""
