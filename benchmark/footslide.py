@@ -150,7 +150,7 @@ def foot_slide_steps(joints: np.ndarray, fps: float, cfg: FootSlideConfig = DEFA
             pieces = max(1, int(np.ceil((e - s) / (cfg.max_step_s * fps) - 1e-9)))
             edges = np.linspace(s, e, pieces + 1).round().astype(int)
             for a, b in zip(edges[:-1], edges[1:], strict=True):
-                # pieces share their boundary frame, so their paths add up to the stance's
+                # pieces share their boundary frame: no motion between two pieces is lost
                 xz = feet[a:min(b + 1, e), k][:, [0, 2]]
                 travel.append(_travel(xz, fps, cfg.travel_dt_s))
     return FootSlide(np.asarray(travel, dtype=np.float64), stance, mask)
