@@ -271,9 +271,8 @@ class Rollout:
                 pos[1] = e.rest_h
                 tr.obj_trans[i, :] = pos
                 tr.obj_rot[i, :] = yaw_matrix(np.array(trial.object_yaw))
-                # the network sees the resistance only while a hand touches the object,
+                # tr.resistance stays 0 until a hand touches the object (_move_object),
                 # as in the data (processing.forces: resistance on contact frames only)
-                tr.resistance[i, :] = 0.0
                 sub_trans[i], sub_rot[i] = tr.obj_trans[i], tr.obj_rot[i]
         return tr, sub_trans, sub_rot
 
@@ -483,13 +482,14 @@ class Rollout:
         wrists = tr.joints[i, t1, [ARMS[0][2], ARMS[1][2]]]
         dist = surface_distance(e.field, (wrists - cur_t) @ cur_r)
         hands = e.hands if online else tuple(h for h in (0, 1) if tr.contacts[i, t1, h] > 0.5)
-        gate = bool(hands) and all(dist[h] < TOUCH_M for h in hands)
+        touching = dist < TOUCH_M
+        gate = bool(hands) and all(touching[h] for h in hands)
         if online and contact is not None:
             # the character knows whether its hands touch: the current contacts it sees
             # next are the observed ones (its predicted future contacts stay ahead)
-            tr.contacts[i, t1] = (dist < TOUCH_M).astype(float)
+            tr.contacts[i, t1] = touching.astype(float)
         if online:  # and feels the object's resistance only while it touches it
-            tr.resistance[i, t1] = e.ep.trial.resistance_N if (dist < TOUCH_M).any() else 0.0
+            tr.resistance[i, t1] = e.ep.trial.resistance_N if touching.any() else 0.0
         if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))

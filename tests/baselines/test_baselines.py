@@ -407,7 +407,7 @@ def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bu
         6.0 - roll._stop(e))
 
 
-def test_online_resistance_is_felt_only_on_touch_and_the_plan_holds_the_hands(ds, force_bundle):
+def test_online_resistance_is_felt_only_on_touch(ds, force_bundle):
     """In the data the resistance is non-zero on contact frames only: online the network
     must see it the same way (the object-motion test still uses the trial's)."""
     roll = Rollout(force_bundle, ds)
