@@ -61,11 +61,13 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "4"
-    """4: online, the network feels the resistance only while a hand touches the object
-    (as in the data) and the planner's interaction holds the trial's hands' future
-    contacts; 3: object-relative interaction, observed contacts and reachable contact
-    points (checkpoints of versions 2 and 3 are reused: same training)"""
+    version = "5"
+    """5: online, the approach stops with the pelvis STOP_M from the object's surface (was:
+    from its half-width, so a long box's broad side was out of reach); 4: online, the
+    network feels the resistance only while a hand touches the object (as in the data)
+    and the planner's interaction holds the trial's hands' future contacts; 3:
+    object-relative interaction, observed contacts and reachable contact points
+    (checkpoints of versions 2 to 4 are reused: same training)"""
 
     def __init__(self, trials: Path):
         self.trials = Path(trials)

@@ -17,8 +17,10 @@ network, and writes frame t+1:
   moves by the predicted root update blended half and half with the planned path (as
   NSM blends the user's control), and by the plan alone near the stopping point and
   during the interaction, where the plan keeps the pelvis at its spot behind the
-  object and moves on only while the object passed the object-motion test. The
-  object moves by the same rule as above, else stays (or falls back to rest). The
+  object (the approach ends with the pelvis ``STOP_M`` from the object's surface, as the
+  data's people stand at first touch) and moves on only while the object passed the
+  object-motion test. The object moves by the same rule as above, else stays (or
+  falls back to rest). The
   hand contacts the network sees for the current frame are the observed ones (wrist
   within ``TOUCH_M`` of the surface); its predicted future contacts stay ahead, and
   during the interaction the plan holds those of the trial's hands at 1 (the task is to
@@ -84,12 +86,18 @@ TOUCH_M = 0.15
 PALM_M = 0.07
 """wrist target: the contact point moved this far towards the shoulder"""
 NEAR_M = 1.2
-"""contacts are sampled and IK engages within this distance of the object's box"""
+"""online: contacts are sampled and IK engages with the pelvis this close (m, horizontally)
+to the object's surface"""
 STOP_M = 0.35
-"""online: the approach stops with the pelvis this far (m) beyond the object's half-width"""
+"""online: the approach stops with the pelvis this far (m, horizontally) from the object's
+surface. Measured on the full release's train split, the pelvis stands 0.34 (carry), 0.47
+(push) and 0.37 m (pull) from the surface at first touch (medians over 276 sequences).
+Until stage version 5 this was measured from the object's half-width (half its largest
+horizontal extent), so a long box approached from its broad side was stopped at up to
+0.6 m from its surface, beyond the arms' reach"""
 FULL_REACH_M = 0.6
-"""online: IK reaches the contact points fully within this distance (pelvis to the
-object's half-width; the approach stops at STOP_M)"""
+"""online: IK reaches the contact points fully with the pelvis this close (m) to the
+surface (the approach stops at STOP_M)"""
 MAX_OBJ_SPEED = 2.0
 FALL_M_S = 2.0
 INPUT_CLIP = 5.0
@@ -115,7 +123,6 @@ class _Episode:
     hands: tuple[int, ...]
     action: str
     rest_h: float
-    half: float
     field: object
     rng: np.random.Generator
     ctrl: dict | None = None
@@ -124,6 +131,9 @@ class _Episode:
     mode: str = "approach"
     remaining: float = np.inf
     """online: distance (m) left to the approach's stopping point"""
+    stand: float = 0.0
+    """online: where the pelvis stands during the interaction, m from the object's centre
+    (horizontally; fixed when the approach ends)"""
     held: bool = False
     """online: the object passed the object-motion test at the last step"""
     interact_yaw: float = 0.0
@@ -209,8 +219,7 @@ class Rollout:
             goal = np.zeros(len(GOALS))
             goal[GOALS.index(tr.action)] = 1.0
             return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
-                            0.5 * max(ext[0], ext[2]), self.ds.distance_field(ep.object), rng,
-                            goal=goal)
+                            self.ds.distance_field(ep.object), rng, goal=goal)
         times = resample_times(ep.frames, ep.fps)
         c = ep.control
         ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
@@ -221,7 +230,7 @@ class Rollout:
         ctrl["yaw"] = interp(orient_yaw(c["root_orient"], ep.fps), ep.fps, times)
         goal = goal_of(c["actions"])
         action = GOALS[int(np.argmax(goal))]
-        return _Episode(ep, len(times), (0, 1), action, 0.5 * ext[1], 0.5 * max(ext[0], ext[2]),
+        return _Episode(ep, len(times), (0, 1), action, 0.5 * ext[1],
                         self.ds.distance_field(ep.object), rng, ctrl, goal)
 
     def _tracks(self, eps: list[_Episode]) -> tuple[Tracks, np.ndarray, np.ndarray]:
@@ -285,20 +294,20 @@ class Rollout:
         obj = tr.obj_trans[i, t]
         to_obj = (obj - o)[[0, 2]]
         dist = float(np.linalg.norm(to_obj))
-        stop = self._stop(e)
-        e.remaining = dist - stop
-        if e.mode == "approach" and dist <= stop + 0.1:
+        e.remaining = self._gap(tr, i, e, t) - STOP_M
+        if e.mode == "approach" and e.remaining <= 0.1:
             e.mode, e.interact_yaw, e.interact_t = "interact", float(
                 np.arctan2(to_obj[0], to_obj[1])), t
+            e.stand = max(dist - max(e.remaining, 0.0), 0.0)
         last = e.frames - 1
         for k in np.r_[0, FUTURE]:
             f = min(t + int(k), last)
             dt = k / MODEL_FPS
             if e.mode == "approach":
                 heading = np.arctan2(to_obj[0], to_obj[1])
-                step = min(self.approach_speed * dt, max(dist - stop, 0.0))
+                step = min(self.approach_speed * dt, max(e.remaining, 0.0))
                 d = np.array([np.sin(heading), 0.0, np.cos(heading)])
-                act = WALK if dist - stop > 0.05 else IDLE
+                act = WALK if e.remaining > 0.05 else IDLE
             else:
                 # object-relative: the pelvis keeps its spot at the stopping distance
                 # behind the object, and moves on with it only while the person has it
@@ -309,7 +318,7 @@ class Rollout:
                 goes = e.held and (e.action != "carry" or lift > 0)
                 speed = {"push": self.speed[PUSH], "pull": -self.speed[PULL]}.get(
                     e.action, self.speed[CARRY]) if goes else 0.0
-                spot = obj - stop * fwd
+                spot = obj - e.stand * fwd
                 spot[1] = 0.0
                 step, d = 1.0, spot + speed * dt * fwd - o
                 act = ACTION_INDEX[e.action]
@@ -323,9 +332,12 @@ class Rollout:
             tr.actions[i, f, act] = 1.0
 
     @staticmethod
-    def _stop(e: _Episode) -> float:
-        """Where the approach stops: the pelvis this far (m) from the object's centre."""
-        return e.half + STOP_M
+    def _gap(tr: Tracks, i: int, e: _Episode, t: int) -> float:
+        """Online: the root's horizontal distance (m) at frame t to the object's surface
+        (at the height of the object's centre)."""
+        local = (tr.origin[i, t] - tr.obj_trans[i, t]) @ tr.obj_rot[i, t]
+        local[1] = 0.0
+        return float(surface_distance(e.field, local[None])[0])
 
     # ------------------------------------------------------------------ contacts
     def _contact_targets(self, tr: Tracks, i: int, e: _Episode, t1: int,
@@ -364,7 +376,7 @@ class Rollout:
             for h in (0, 1):
                 w[h] = float(c[:, h].mean()) if len(c) else 0.0
             return w
-        gap = np.linalg.norm((tr.obj_trans[i, t1] - tr.origin[i, t1])[[0, 2]]) - e.half
+        gap = self._gap(tr, i, e, t1)
         ramp = float(np.clip((NEAR_M - gap) / (NEAR_M - FULL_REACH_M), 0.0, 1.0))
         for h in e.hands:
             w[h] = ramp

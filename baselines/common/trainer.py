@@ -383,6 +383,9 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     phase autoencoder already trained on this split with ``cfg``'s settings (methods
     share it: it does not depend on the method), else one is trained."""
     cfg = cfg or TrainConfig()
+    if not 0.0 <= cfg.force_input_jitter <= 1.0:
+        raise ConfigError(f"force_input_jitter: expected a share of the training samples in "
+                          f"[0, 1], got {cfg.force_input_jitter}")
     device = resolve_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

@@ -12,10 +12,16 @@ import pytest
 import torch
 
 from baselines.common import checkpoint
-from baselines.common.features import build_inputs, build_outputs, input_layout, output_layout
+from baselines.common.features import (
+    FUTURE,
+    build_inputs,
+    build_outputs,
+    input_layout,
+    output_layout,
+)
 from baselines.common.ik import ARMS, reach
 from baselines.common.moe import ExpertLinear, MixtureOfExperts
-from baselines.common.rollout import BaselineController, Rollout, rollout_arrays
+from baselines.common.rollout import STOP_M, BaselineController, Rollout, rollout_arrays
 from baselines.common.trainer import (
     TrainConfig,
     fill_phases,
@@ -400,11 +406,39 @@ def test_online_planner_walks_briskly_and_stops_short_of_the_object(ds, force_bu
     roll._plan(tr, 0, e, 0)
     ahead = tr.origin[0, 30]  # the plan one second ahead: straight at the object
     assert ahead[2] == pytest.approx(roll.approach_speed, rel=1e-6) and abs(ahead[0]) < 1e-9
-    # near the stopping point the plan halts there and takes over the root entirely
-    tr.origin[0, 1] = np.array([0.0, 0.0, 6.0 - roll._stop(e) - 0.2])
+    # near the stopping point the plan halts there (STOP_M from the surface, never
+    # closer) and takes over the root entirely
+    half_z = 0.5 * ds.object_mesh(trial.object).extent[2]
+    tr.origin[0, 1] = np.array([0.0, 0.0, 6.0 - half_z - STOP_M - 0.2])
+    gap = roll._gap(tr, 0, e, 1)
     roll._plan(tr, 0, e, 1)
-    assert e.remaining == pytest.approx(0.2) and tr.origin[0, 31][2] == pytest.approx(
-        6.0 - roll._stop(e))
+    assert e.remaining == pytest.approx(gap - STOP_M) and 0.1 < e.remaining < roll.approach_speed
+    assert tr.origin[0, 31][2] == pytest.approx(tr.origin[0, 1][2] + e.remaining)
+    assert roll._gap(tr, 0, e, 31) >= STOP_M - 1e-6
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2, 0.7])
+def test_online_approach_stands_the_pelvis_stop_m_from_the_surface(ds, force_bundle, yaw):
+    """Whichever side of the object the person comes to (a long box's broad side
+    included), the approach ends with the pelvis STOP_M from the object's surface (as the
+    data's people stand at first touch), not from its half-width."""
+    roll = Rollout(force_bundle, ds)
+    trial = dataclasses.replace(online_trials(ds).trials[0], object_position=(0.0, 0.0, 4.0),
+                                object_yaw=yaw, start_root=(0.0, 0.0, 0.0))
+    e = roll._episode(online_episode(trial))
+    tr, _, _ = roll._tracks([e])
+    k = int(FUTURE[0])
+    for t in range(e.frames - 1):  # follow the plan frame by frame
+        roll._plan(tr, 0, e, t)
+        if e.mode == "interact":
+            break
+        tr.origin[0, t + 1] = tr.origin[0, t] + (tr.origin[0, t + k] - tr.origin[0, t]) / k
+    assert e.mode == "interact"
+    assert STOP_M - 0.02 <= roll._gap(tr, 0, e, t) <= STOP_M + 0.1
+    stand = np.array([0.0, 0.0, 4.0]) - e.stand * np.array([np.sin(e.interact_yaw), 0.0,
+                                                            np.cos(e.interact_yaw)])
+    tr.origin[0, t] = stand
+    assert roll._gap(tr, 0, e, t) == pytest.approx(STOP_M, abs=0.02)
 
 
 def test_online_resistance_is_felt_only_on_touch(ds, force_bundle):
@@ -552,3 +586,13 @@ def test_a_toy_baseline_trains_rolls_out_and_is_listed(ds, toy_method, tmp_path,
     assert doc["toy"]["about"]["url"] == "https://example.org/toy"
     with pytest.raises(Exception, match="unknown method family 'nope'"):
         checkpoint.build_motion_net(dataclasses.replace(method("toy"), family="nope"))
+
+
+@pytest.mark.parametrize("share", [-0.1, 1.5])
+def test_a_force_input_jitter_outside_0_1_is_refused_before_training(bench_data, tmp_path,
+                                                                     capsys, share):
+    assert main(["train", "force", "--data", str(bench_data), "--out", str(tmp_path / "x.pt"),
+                 "--train-force-input-jitter", str(share), "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "force_input_jitter" in err and str(share) in err
+    assert not (tmp_path / "x.pt").exists()
