@@ -130,7 +130,8 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str]) 
 
 def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                trials=None, contact_m: float = 0.10) -> dict[str, tuple]:
-    """Figure 5's series: label -> (resistance N, CoM shift m) per sequence / trial.
+    """Figure 5's series: label -> (resistance N, CoM shift m, action) per sequence /
+    trial, three (N,) arrays.
 
     data: every sequence of the dataset (its own motion); offline: the submission's
     test-split motions (resistance of the sequence); online: the submission's
@@ -142,19 +143,21 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
     from core.rotations import axis_angle_to_matrix
 
     out = {}
-    res, shift = [], []
+    res, shift, acts = [], [], []
     names = sorted(p.stem for p in (Path(dataset.root) / "sequences").glob("*.npz"))
     for n in names:
         seq = dataset.sequence(n)
         c = metrics.com_shift(seq["joints"], seq["obj_trans"], seq.active)
         res.append(float(np.max(seq["resistance"])))
         shift.append(np.nan if c is None else c)
-    out["data"] = (np.array(res), np.array(shift))
+        acts.append(seq.action)
+    out["data"] = (np.array(res), np.array(shift), np.array(acts))
     if offline_sub is not None:
         _, table = score_table(offline_sub, dataset.root)
-        out["offline"] = (table.col("resistance_N"), table.col("com_shift_m"))
+        out["offline"] = (table.col("resistance_N"), table.col("com_shift_m"),
+                          np.array([r["action"] for r in table.rows]))
     if online_sub is not None and trials is not None:
-        res, shift = [], []
+        res, shift, acts = [], [], []
         with np.load(online_sub, allow_pickle=False) as z:
             for tr in trials:
                 j = z[f"{tr.trial_id}/joints"].astype(np.float64)
@@ -166,7 +169,8 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                 c = metrics.com_shift(j, ot, active)
                 res.append(tr.resistance_N)
                 shift.append(np.nan if c is None else c)
-        out["online"] = (np.array(res), np.array(shift))
+                acts.append(tr.action)
+        out["online"] = (np.array(res), np.array(shift), np.array(acts))
     return out
 
 
@@ -236,11 +240,15 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
         labelled = {"data (all sequences)": series["data"],
                     "FORCE, test split (offline)": series["offline"],
                     "FORCE, online trials": series["online"]}
-        fig5 = plot_com_resistance(labelled, out / "figure5_com_resistance.png")
-        for label, (r, c) in labelled.items():
+        fig5 = plot_com_resistance({k: v[:2] for k, v in labelled.items()},
+                                   out / "figure5_com_resistance.png")
+        for label, (r, c, a) in labelled.items():
             rr = pearson(r, c)
+            per = ", ".join(f"{act} {_numstr(pearson(r[a == act], c[a == act]), 2)} "
+                            f"(n={int(np.sum(a == act))})" for act in sorted(set(a)))
             notes.append(f"CoM shift against resistance, {label}: Pearson r = "
-                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises)")
+                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises); "
+                         f"per action: {per}")
     paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
                           out / "report")
     dest = Path(cfg.results) if cfg.results is not None else out

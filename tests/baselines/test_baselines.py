@@ -485,6 +485,8 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert "| force |" in md and "FORCE paper" in md and "[" in md
     assert (out / "figure5_com_resistance.png").stat().st_size > 0
     assert any("FORCE vs nsm, offline mpjpe_cm" in n for n in results["findings"])
+    com = [n for n in results["findings"] if n.startswith("CoM shift against resistance")]
+    assert len(com) == 3 and all("per action: " in n and "(n=" in n for n in com)
     # a second run retrains nothing; a method whose outputs went missing reruns alone
     stamp = (out / "checkpoints" / "force.pt").stat().st_mtime_ns
     assert main(args) == 0
