@@ -4,6 +4,7 @@ for the paper's Figure 5 (centre-of-mass shift against resistance)."""
 
 from __future__ import annotations
 
+import inspect
 import json
 from pathlib import Path
 
@@ -88,9 +89,10 @@ def _reference_row(scores: dict[str, dict], proto: str, keys: list[str]) -> str 
     return "| data (ground truth) | " + " | ".join(_fmt(ref.get(k)) for k in keys) + " |"
 
 
-def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str]) -> str:
+def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str],
+                     outcomes: dict | None = None) -> str:
     """RESULTS.md: settings, the offline and online tables (95 % intervals in brackets),
-    the paper's figures, the training record and ``notes``."""
+    the paper's figures, the online trials' outcomes, the training record and ``notes``."""
     doc = results_doc(scores)
     lines = ["# Baseline results", "",
              "Produced by `make baselines RESULTS=baselines` (`forcekit baselines`): every "
@@ -112,6 +114,7 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str]) 
         lines.append("| FORCE paper | " + " | ".join(PAPER[proto].get(k, "") for k in keys)
                      + " |")
         lines.append("")
+    lines += outcomes_markdown(outcomes or {})
     lines += ["## Training", "", "| method | frames | frames/s | seconds | final train loss "
               "| final val loss | rollout s | scoring s |", "|---" * 8 + "|"]
     for name, entry in doc.items():
@@ -172,6 +175,74 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                 acts.append(tr.action)
         out["online"] = (np.array(res), np.array(shift), np.array(acts))
     return out
+
+
+OUTCOMES = ("success", "never touched", "touched, not moved", "moved too little or late")
+"""Online trial outcomes, in the order the results table shows them."""
+
+
+def trial_outcome(trial, wrist_dist: np.ndarray, obj_trans: np.ndarray,
+                  moved_m: float = 0.05) -> str:
+    """Why an online trial succeeded or failed, one of ``OUTCOMES``.
+
+    trial : :class:`benchmark.protocols.Trial`; wrist_dist : (T, 2) m, [left, right]
+    wrist to the object's surface; obj_trans : (T, 3) m, world. A trial that is no
+    success either never had its required hands on the object (within the success
+    test's touch distance), or had them on it while the object stayed within
+    ``moved_m`` of its start (for a method with the physics encoding: its force did not
+    pass the object-motion test), or moved the object too little or too late.
+    """
+    from benchmark import metrics
+
+    if metrics.success_time(trial.fps, trial.hands, wrist_dist, obj_trans, trial.action,
+                            trial.time_limit_s) is not None:
+        return OUTCOMES[0]
+    touch_m = inspect.signature(metrics.success_time).parameters["wrist_contact_m"].default
+    need = {"both": [0, 1], "left": [0], "right": [1]}[trial.hands]
+    if not (np.asarray(wrist_dist)[:, need] < touch_m).all(axis=1).any():
+        return OUTCOMES[1]
+    o = np.asarray(obj_trans, dtype=np.float64)
+    if np.linalg.norm(o - o[0], axis=1).max() < moved_m:
+        return OUTCOMES[2]
+    return OUTCOMES[3]
+
+
+def online_outcomes(dataset, online_sub: Path, trials) -> dict[str, dict[str, int]]:
+    """Counts of ``OUTCOMES`` over a method's online submission: ``{"all": {...},
+    "<action>/<hands>": {...}}`` (hands: both or one)."""
+    from benchmark import metrics
+    from core.rotations import axis_angle_to_matrix
+
+    out: dict[str, dict[str, int]] = {"all": dict.fromkeys(OUTCOMES, 0)}
+    with np.load(online_sub, allow_pickle=False) as z:
+        for tr in trials:
+            j = z[f"{tr.trial_id}/joints"].astype(np.float64)
+            ot = z[f"{tr.trial_id}/obj_trans"].astype(np.float64)
+            rot = axis_angle_to_matrix(z[f"{tr.trial_id}/obj_rot"].astype(np.float64))
+            wd = metrics.wrist_distances(j, dataset.object_mesh(tr.object), rot, ot)
+            k = trial_outcome(tr, wd, ot)
+            group = f"{tr.action}/{'both' if tr.hands == 'both' else 'one'}"
+            out["all"][k] += 1
+            out.setdefault(group, dict.fromkeys(OUTCOMES, 0))[k] += 1
+    return out
+
+
+def outcomes_markdown(outcomes: dict[str, dict[str, dict[str, int]]]) -> list[str]:
+    """RESULTS.md's table of online outcomes per method (all trials; per kind below)."""
+    if not outcomes:
+        return []
+    lines = ["## Why online trials fail", "",
+             "Each online trial's outcome (`baselines/report.py: trial_outcome`): its required "
+             "hands never reached the object (within the success test's 12 cm), reached it "
+             "but the object did not move (for methods with the physics encoding: their "
+             "force did not pass the object-motion test), or moved it too little or too "
+             "late.", "", "| method | kind | " + " | ".join(OUTCOMES) + " |",
+             "|---" * (len(OUTCOMES) + 2) + "|"]
+    for name, per in outcomes.items():
+        for kind, counts in per.items():
+            lines.append(f"| {name} | {kind} | " + " | ".join(str(counts[k]) for k in OUTCOMES)
+                         + " |")
+    return lines + [""]
 
 
 CLAIMS = (("offline", "mpjpe_cm"), ("offline", "non_collision_pct"),
@@ -249,6 +320,8 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
             notes.append(f"CoM shift against resistance, {label}: Pearson r = "
                          f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises); "
                          f"per action: {per}")
+    outcomes = {n: online_outcomes(ds, p, trials.trials) for n in scores
+                if (p := out / "submissions" / f"{slug(n)}_online.npz").exists()}
     paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
                           out / "report")
     dest = Path(cfg.results) if cfg.results is not None else out
@@ -260,7 +333,7 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
                     s["training"]["seconds"] + s.get("rollout_seconds", 0)
                     + s.get("scoring_seconds", 0) for s in scores.values()), 1)}
     doc = {"settings": settings, "methods": results_doc(scores), "paired": pairs,
-           "findings": notes}
+           "findings": notes, "online_outcomes": outcomes}
     if dest.resolve() != out.resolve():  # the figures travel with the results
         from core.atomic_io import atomic_write_bytes
 
@@ -269,7 +342,7 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
             if f.exists():
                 atomic_write_bytes(dest / "figures" / f.name, f.read_bytes())
     atomic_write_json(dest / "results.json", doc)
-    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes))
+    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes, outcomes))
     return {"results": dest / "results.json", "markdown": dest / "RESULTS.md",
             "report": paths["markdown"], "figure5": fig5}
 

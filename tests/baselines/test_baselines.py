@@ -487,6 +487,11 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert any("FORCE vs nsm, offline mpjpe_cm" in n for n in results["findings"])
     com = [n for n in results["findings"] if n.startswith("CoM shift against resistance")]
     assert len(com) == 3 and all("per action: " in n and "(n=" in n for n in com)
+    outcomes = results["online_outcomes"]
+    assert set(outcomes) == {"nsm", "force"}
+    n_trials = 3 * 4  # few_trials: 3 per kind
+    assert all(sum(o["all"].values()) == n_trials for o in outcomes.values())
+    assert "## Why online trials fail" in md and "| force | all |" in md
     # a second run retrains nothing; a method whose outputs went missing reruns alone
     stamp = (out / "checkpoints" / "force.pt").stat().st_mtime_ns
     assert main(args) == 0
@@ -598,3 +603,24 @@ def test_a_force_input_jitter_outside_0_1_is_refused_before_training(bench_data,
     err = capsys.readouterr().err
     assert "force_input_jitter" in err and str(share) in err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_online_trial_outcomes_say_why_a_trial_failed(ds):
+    from baselines.report import OUTCOMES, trial_outcome
+
+    trial = dataclasses.replace(next(t for t in online_trials(ds).trials
+                                     if t.action == "push"), hands="both")
+    t = trial.frames
+    still = np.zeros((t, 3))
+    slid = np.zeros((t, 3))
+    slid[:, 2] = np.linspace(0.0, 0.5, t)     # 50 cm over the trial
+    nudged = np.zeros((t, 3))
+    nudged[:, 2] = np.linspace(0.0, 0.1, t)   # 10 cm: moved, but under the 20 cm
+    far, near = np.full((t, 2), 0.5), np.full((t, 2), 0.05)
+    one_hand = near.copy()
+    one_hand[:, 1] = 0.5                       # the right hand never arrives
+    assert trial_outcome(trial, near, slid) == OUTCOMES[0]
+    assert trial_outcome(trial, far, slid) == OUTCOMES[1]
+    assert trial_outcome(trial, one_hand, slid) == OUTCOMES[1]
+    assert trial_outcome(trial, near, still) == OUTCOMES[2]
+    assert trial_outcome(trial, near, nudged) == OUTCOMES[3]
