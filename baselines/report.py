@@ -143,7 +143,6 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
     """
     from benchmark import metrics
     from benchmark.scoring import score_table
-    from core.rotations import axis_angle_to_matrix
 
     out = {}
     res, shift, acts = [], [], []
@@ -161,18 +160,13 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                           np.array([r["action"] for r in table.rows]))
     if online_sub is not None and trials is not None:
         res, shift, acts = [], [], []
-        with np.load(online_sub, allow_pickle=False) as z:
-            for tr in trials:
-                j = z[f"{tr.trial_id}/joints"].astype(np.float64)
-                ot = z[f"{tr.trial_id}/obj_trans"].astype(np.float64)
-                rot = axis_angle_to_matrix(z[f"{tr.trial_id}/obj_rot"].astype(np.float64))
-                wd = metrics.wrist_distances(j, dataset.object_mesh(tr.object), rot, ot)
-                need = {"both": [0, 1], "left": [0], "right": [1]}[tr.hands]
-                active = (wd[:, need] < contact_m).all(axis=1)
-                c = metrics.com_shift(j, ot, active)
-                res.append(tr.resistance_N)
-                shift.append(np.nan if c is None else c)
-                acts.append(tr.action)
+        for tr, j, ot, wd in trial_motions(dataset, online_sub, trials):
+            need = {"both": [0, 1], "left": [0], "right": [1]}[tr.hands]
+            active = (wd[:, need] < contact_m).all(axis=1)
+            c = metrics.com_shift(j, ot, active)
+            res.append(tr.resistance_N)
+            shift.append(np.nan if c is None else c)
+            acts.append(tr.action)
         out["online"] = (np.array(res), np.array(shift), np.array(acts))
     return out
 
@@ -210,21 +204,27 @@ def trial_outcome(trial, wrist_dist: np.ndarray, obj_trans: np.ndarray,
 def online_outcomes(dataset, online_sub: Path, trials) -> dict[str, dict[str, int]]:
     """Counts of ``OUTCOMES`` over a method's online submission: ``{"all": {...},
     "<action>/<hands>": {...}}`` (hands: both or one)."""
+    out: dict[str, dict[str, int]] = {"all": dict.fromkeys(OUTCOMES, 0)}
+    for tr, _, ot, wd in trial_motions(dataset, online_sub, trials):
+        k = trial_outcome(tr, wd, ot)
+        group = f"{tr.action}/{'both' if tr.hands == 'both' else 'one'}"
+        out["all"][k] += 1
+        out.setdefault(group, dict.fromkeys(OUTCOMES, 0))[k] += 1
+    return out
+
+
+def trial_motions(dataset, online_sub: Path, trials):
+    """Per trial of an online submission: (trial, joints (T, 22, 3) m world, obj_trans
+    (T, 3) m world, wrist distances (T, 2) m to the object's surface), float64."""
     from benchmark import metrics
     from core.rotations import axis_angle_to_matrix
 
-    out: dict[str, dict[str, int]] = {"all": dict.fromkeys(OUTCOMES, 0)}
     with np.load(online_sub, allow_pickle=False) as z:
         for tr in trials:
             j = z[f"{tr.trial_id}/joints"].astype(np.float64)
             ot = z[f"{tr.trial_id}/obj_trans"].astype(np.float64)
             rot = axis_angle_to_matrix(z[f"{tr.trial_id}/obj_rot"].astype(np.float64))
-            wd = metrics.wrist_distances(j, dataset.object_mesh(tr.object), rot, ot)
-            k = trial_outcome(tr, wd, ot)
-            group = f"{tr.action}/{'both' if tr.hands == 'both' else 'one'}"
-            out["all"][k] += 1
-            out.setdefault(group, dict.fromkeys(OUTCOMES, 0))[k] += 1
-    return out
+            yield tr, j, ot, metrics.wrist_distances(j, dataset.object_mesh(tr.object), rot, ot)
 
 
 def outcomes_markdown(outcomes: dict[str, dict[str, dict[str, int]]]) -> list[str]:
