@@ -27,10 +27,11 @@ class TrainConfig:
     val_samples: int = option(2048, "validation samples the loss is measured on")
     curve_points: int = option(20, "points of the recorded learning curve")
     force_input_jitter: float = option(
-        0.0, "share of training samples whose human-force input window is scaled by a "
+        0.0, "share (0 to 1) of training samples whose human-force input window is scaled by a "
         "factor drawn from [0, 1.5] (targets unchanged), so that a method fed its own "
         "force estimate online does not just copy it (methods with a force input only; "
-        "0.5 measured on the full release: FORCE's online success 34.2 -> 44.2 %, "
+        "0.5 measured on the full release (rollout stage v4): FORCE's online success "
+        "34.2 -> 44.2 %, "
         "paired difference +10.0 [0.0, 19.2], jerk 84 -> 127 m/s^3, so not the default)")
     device: str = option("cpu", "torch device: cpu | cuda (a GPU where one exists)")
     threads: int = option(0, "torch CPU threads (0: torch's default)", affects_output=False)
