@@ -26,17 +26,21 @@ COMMITTED_RESULTS = Path(__file__).resolve().parents[3] / "baselines" / "results
 
 def results_for(data: Path, out: Path) -> Path:
     """The committed baselines results as if computed on ``data``: their training hash
-    set to ``data``'s train split (what :func:`benchmark.server.admin.seed_baselines`
-    checks), so that pages and loads can show seeded entries on the tests' small data.
-    The refusal of the committed file itself is tested on its own."""
+    set to ``data``'s train split and the ground truth they were scored on to ``data``'s
+    test phase (what :func:`benchmark.server.admin.seed_baselines` checks), so that pages
+    and loads can show seeded entries on the tests' small data. The refusal of the
+    committed file itself is tested on its own."""
     import json
 
     from benchmark.data import split_hash
+    from benchmark.scoring import targets_sha256
 
     doc = json.loads(COMMITTED_RESULTS.read_text())
     served = split_hash(Dataset(data), "train")
+    scored_on = {p: targets_sha256(data, p, "test") for p in ("offline", "online")}
     for entry in doc["methods"].values():
         entry["training"]["data_hash"] = served
+        entry["scored_on"] = scored_on
     out.write_text(json.dumps(doc))
     return out
 """The local PostgreSQL the database cases use ($FORCEKIT_TEST_POSTGRES)."""
