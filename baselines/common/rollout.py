@@ -20,12 +20,12 @@ network, and writes frame t+1:
   object (the approach ends with the pelvis ``STOP_M`` from the object's surface, as the
   data's people stand at first touch) and moves on only while the object passed the
   object-motion test. The object moves by the same rule as above, else stays (or
-  falls back to rest). The
-  hand contacts the network sees for the current frame are the observed ones (wrist
-  within ``TOUCH_M`` of the surface); its predicted future contacts stay ahead, and
-  during the interaction the plan holds those of the trial's hands at 1 (the task is to
-  take hold with them). The resistance it sees is the trial's while a hand touches the
-  object and 0 before, as in the data (where resistance is set on contact frames only;
+  falls back to rest). The hand contacts the network sees for the current frame are
+  the observed ones (wrist within ``TOUCH_M`` of the surface); its predicted future
+  contacts stay ahead, and during the interaction the plan holds those of the trial's
+  hands at 1 (the task is to take hold with them). The resistance it sees is the
+  trial's while a hand touches the object and 0 before, as in the data (where
+  resistance is set on contact frames only;
   a resistance felt from the first frame on kept FORCE's hands off the object: on 24
   trials of the full release the object moved 20 cm in 29 % of trials, 46 % with both
   changes); the object-motion test always uses the trial's resistance.
