@@ -131,6 +131,10 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str],
     return "\n".join(lines)
 
 
+REQUIRED_HANDS = {"both": [0, 1], "left": [0], "right": [1]}
+"""A trial's ``hands`` -> the wrist columns ([left, right]) it requires."""
+
+
 def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
                trials=None, contact_m: float = 0.10) -> dict[str, tuple]:
     """Figure 5's series: label -> (resistance N, CoM shift m, action) per sequence /
@@ -161,7 +165,7 @@ def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
     if online_sub is not None and trials is not None:
         res, shift, acts = [], [], []
         for tr, j, ot, wd in trial_motions(dataset, online_sub, trials):
-            need = {"both": [0, 1], "left": [0], "right": [1]}[tr.hands]
+            need = REQUIRED_HANDS[tr.hands]
             active = (wd[:, need] < contact_m).all(axis=1)
             c = metrics.com_shift(j, ot, active)
             res.append(tr.resistance_N)
@@ -192,7 +196,7 @@ def trial_outcome(trial, wrist_dist: np.ndarray, obj_trans: np.ndarray,
                             trial.time_limit_s) is not None:
         return OUTCOMES[0]
     touch_m = inspect.signature(metrics.success_time).parameters["wrist_contact_m"].default
-    need = {"both": [0, 1], "left": [0], "right": [1]}[trial.hands]
+    need = REQUIRED_HANDS[trial.hands]
     if not (np.asarray(wrist_dist)[:, need] < touch_m).all(axis=1).any():
         return OUTCOMES[1]
     o = np.asarray(obj_trans, dtype=np.float64)
