@@ -40,7 +40,13 @@ class MethodSpec:
     diffusion_steps: int = 50
     sample_steps: int = 10
     scheduled_clip: int = 8
+    """frames of a scheduled-sampling clip (SAMP; the mixtures of experts with ``scheduled``)"""
     scheduled_max: float = 0.5
+    """largest probability of feeding back the network's own prediction (reached at two
+    thirds of training)"""
+    scheduled: bool = False
+    """mixture of experts: train over clips through its own predictions (scheduled
+    sampling) instead of one step ahead from the data"""
     description: str = ""
     paper: str = ""
     """the citation the leaderboard shows"""

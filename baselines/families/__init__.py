@@ -62,6 +62,27 @@ class Family:
         return net(xn)
 
 
+def fed_back(spec: Any, x: Any, nxt: Any, pred: Any, p: float, gen: Any, convert: Any) -> Any:
+    """The next inputs of a scheduled-sampling clip: ``x[nxt]`` (B, Din) with, in each
+    row and with probability ``p``, the pose, joint rotations and phase replaced by the
+    network's own normalised prediction ``pred`` (B, Dout). Inputs and outputs share
+    those parts' definitions (the next frame in its own root frame), so the prediction
+    drops in; ``convert`` (:class:`baselines.common.checkpoint.OutputsToInputs`) maps
+    output normalisation to input normalisation. Gradients flow through the fed-back
+    prediction."""
+    import torch
+
+    from baselines.common.features import input_layout, output_layout
+
+    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+    out = x[nxt].clone()
+    use = (torch.rand((len(nxt), 1), generator=gen) < p).float().to(x.device)
+    for k in ("pose", "rotations", "phase"):
+        own = convert.convert(pred, lin[k], lout[k])
+        out[:, lin[k]] = use * own + (1 - use) * out[:, lin[k]]
+    return out
+
+
 _FAMILIES: dict[str, Family] = {}
 _DISCOVERED = False
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.families import Family, register
+from baselines.families import Family, fed_back, register
 
 
 class CvaeFamily(Family):
@@ -25,15 +25,11 @@ class CvaeFamily(Family):
     def loss(self, spec, net, x, y, idx, gen, p, convert):
         """SAMP's scheduled sampling over a clip: with probability ``p`` the next input's
         pose, rotations and phase are the network's own prediction instead of the ground
-        truth. Inputs and outputs share their definitions, so the prediction drops in;
-        ``convert`` turns the normalised outputs into normalised inputs."""
+        truth (:func:`baselines.families.fed_back`)."""
         import torch
 
-        from baselines.common.features import input_layout, output_layout
         from baselines.networks import kl_normal
 
-        lin, lout = input_layout(spec.physics), output_layout(spec.physics)
-        pairs = [(lin[k], lout[k]) for k in ("pose", "rotations", "phase")]
         clip = self.clip_length(spec)
         cur = x[idx]
         loss = 0.0
@@ -43,12 +39,7 @@ class CvaeFamily(Family):
             loss = loss + ((pred - y[idx + k]) ** 2).mean() + 0.1 * kl_normal(mu, logvar)
             if k == clip - 1:
                 break
-            nxt = x[idx + k + 1].clone()
-            use = (torch.rand((len(idx), 1), generator=gen) < p).float().to(x.device)
-            for sl_in, sl_out in pairs:
-                own = convert.convert(pred, sl_in, sl_out)
-                nxt[:, sl_in] = use * own + (1 - use) * nxt[:, sl_in]
-            cur = nxt
+            cur = fed_back(spec, x, idx + k + 1, pred, p, gen, convert)
         return loss / clip
 
     def predict(self, spec, net, xn, rngs):

@@ -1,8 +1,11 @@
-"""Mixture of experts gated by the phase (FORCE's MNet, NSM): a plain MSE regression."""
+"""Mixture of experts gated by the phase (FORCE's MNet, NSM): an MSE regression, one
+step ahead from the data's own state, or (``MethodSpec.scheduled``) over clips of
+``scheduled_clip`` frames through the network's own predictions, with scheduled
+sampling as SAMP's."""
 
 from __future__ import annotations
 
-from baselines.families import Family, register
+from baselines.families import Family, fed_back, register
 
 
 class MixtureFamily(Family):
@@ -13,6 +16,27 @@ class MixtureFamily(Family):
         from baselines.common.moe import MixtureOfExperts
 
         return MixtureOfExperts(n_in, n_out, gate, spec.experts, spec.hidden, spec.gate_hidden)
+
+    def clip_length(self, spec) -> int:
+        return spec.scheduled_clip if spec.scheduled else 1
+
+    def frames_per_sample(self, spec) -> int:
+        return self.clip_length(spec)
+
+    def loss(self, spec, net, x, y, idx, gen, p, convert):
+        """MSE of the next frame's outputs; with ``spec.scheduled``, averaged over a clip
+        whose next input is, with probability ``p``, the network's own prediction
+        (:func:`baselines.families.fed_back`)."""
+        clip = self.clip_length(spec)
+        cur = x[idx]
+        loss = 0.0
+        for k in range(clip):
+            pred = net(cur)
+            loss = loss + ((pred - y[idx + k]) ** 2).mean()
+            if k == clip - 1:
+                break
+            cur = fed_back(spec, x, idx + k + 1, pred, p, gen, convert)
+        return loss / clip
 
 
 register(MixtureFamily())

@@ -624,3 +624,92 @@ def test_online_trial_outcomes_say_why_a_trial_failed(ds):
     assert trial_outcome(trial, one_hand, slid) == OUTCOMES[1]
     assert trial_outcome(trial, near, still) == OUTCOMES[2]
     assert trial_outcome(trial, near, nudged) == OUTCOMES[3]
+
+
+def _normalised_samples(ds, physics):
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    x = build_inputs(tracks, ep, t, physics)
+    y = build_outputs(tracks, ep, t, physics)
+    xs, ys = checkpoint.Stats.of(x), checkpoint.Stats.of(y)
+    return (torch.from_numpy(xs.norm(x).astype(np.float32)),
+            torch.from_numpy(ys.norm(y).astype(np.float32)), ep, t,
+            checkpoint.OutputsToInputs(xs, ys))
+
+
+def test_fed_back_inputs_are_the_prediction_in_input_units(ds):
+    """Scheduled sampling's next input: with p = 1 its pose, rotations and phase are the
+    prediction converted to input normalisation (here the targets, which equal the next
+    frame's inputs: the conversion round-trips), everything else is the data's; with
+    p = 0 it is the data's next input."""
+    from baselines.families import fed_back
+
+    spec = method("force")
+    x, y, ep, t, conv = _normalised_samples(ds, spec.physics)
+    same = np.flatnonzero((ep[1:] == ep[:-1]) & (t[1:] == t[:-1] + 1))[:64]
+    cur, nxt = torch.from_numpy(same), torch.from_numpy(same + 1)
+    gen = torch.Generator().manual_seed(0)
+    lin = input_layout(spec.physics)
+    pred = y[cur] + 0.3  # a prediction off the data by 0.3 output standard deviations
+    own = fed_back(spec, x, nxt, pred, 1.0, gen, conv)
+    data = fed_back(spec, x, nxt, pred, 0.0, gen, conv)
+    torch.testing.assert_close(data, x[nxt])
+    for k in ("pose", "rotations", "phase"):
+        torch.testing.assert_close(own[:, lin[k]], conv.convert(pred, lin[k],
+                                                                output_layout(spec.physics)[k]))
+    for k in ("pose", "rotations"):  # (the synthetic set's phases are all 0: constant)
+        assert not torch.allclose(own[:, lin[k]], x[nxt][:, lin[k]], atol=1e-3)
+    exact = fed_back(spec, x, nxt, y[cur], 1.0, gen, conv)
+    torch.testing.assert_close(exact[:, lin["pose"]], x[nxt][:, lin["pose"]], atol=2e-3,
+                               rtol=0)
+    rest = np.ones(lin.size, bool)
+    for k in ("pose", "rotations", "phase"):
+        rest[lin[k]] = False
+    torch.testing.assert_close(own[:, rest], x[nxt][:, rest])
+
+
+def test_a_scheduled_mixture_of_experts_trains_through_its_own_predictions(ds):
+    """``scheduled``: the mixture's loss is the mean over a clip of ``scheduled_clip``
+    frames; with p = 0 that is the one-step MSE averaged over the clip's frames; with
+    p = 1 the later frames see the network's own outputs (a different loss, with
+    gradients through them). Unscheduled, the clip is one frame. A clip counts its
+    frames against the training budget."""
+    from baselines.families import family
+
+    plain = method("force")
+    sched = dataclasses.replace(plain, name="force-ss", scheduled=True, scheduled_clip=4)
+    fam = family("moe")
+    assert fam.clip_length(plain) == 1 and fam.frames_per_sample(plain) == 1
+    assert fam.clip_length(sched) == 4 and fam.frames_per_sample(sched) == 4
+    x, y, ep, t, conv = _normalised_samples(ds, plain.physics)
+    from baselines.common.trainer import clip_starts
+
+    idx = torch.from_numpy(clip_starts(ep, t, 4)[:32])
+    torch.manual_seed(0)
+    net = checkpoint.build_motion_net(sched)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        one = fam.loss(plain, net, x, y, idx, gen, 0.0, conv)
+        assert torch.isclose(one, ((net(x[idx]) - y[idx]) ** 2).mean())
+        teacher = fam.loss(sched, net, x, y, idx, gen, 0.0, conv)
+        mean = sum(((net(x[idx + k]) - y[idx + k]) ** 2).mean() for k in range(4)) / 4
+        assert torch.isclose(teacher, mean, rtol=1e-5)
+    free = fam.loss(sched, net, x, y, idx, gen, 1.0, conv)
+    lin, lout = input_layout(plain.physics), output_layout(plain.physics)
+    with torch.no_grad():  # the free-running clip, unrolled by hand
+        cur, manual = x[idx], 0.0
+        for k in range(4):
+            pred = net(cur)
+            manual = manual + ((pred - y[idx + k]) ** 2).mean() / 4
+            if k == 3:
+                break
+            cur = x[idx + k + 1].clone()
+            for part in ("pose", "rotations", "phase"):
+                cur[:, lin[part]] = conv.convert(pred, lin[part], lout[part])
+    assert torch.isclose(free, manual, rtol=1e-5)
+    assert not torch.isclose(free, teacher, rtol=1e-5)
+    free.backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in net.parameters()
+               if p.requires_grad)
+    bundle = train(sched, ds, cfg=dataclasses.replace(TINY, budget_frames=32 * 4 * 3))
+    assert bundle.info["curve"]["frames"][-1] == 32 * 4 * 3

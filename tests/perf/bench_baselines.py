@@ -49,6 +49,7 @@ def _training_throughput(ds) -> list[dict]:
         sample_index,
         training_tracks,
     )
+    from baselines.families import family
     from baselines.methods import METHODS
 
     _, _, tracks = training_tracks(ds, "train")
@@ -64,7 +65,7 @@ def _training_throughput(ds) -> list[dict]:
         starts = clip_starts(ep, t, clip_length(spec))
         gen = torch.Generator().manual_seed(0)
         conv = OutputsToInputs(xs, ys)
-        frames_per = clip_length(spec) if spec.family == "cvae" else 1
+        frames_per = family(spec.family).frames_per_sample(spec)
         for bs in (32, 256):
             idx = torch.from_numpy(np.resize(starts, bs))
             t_step = _step_seconds(spec, net, opt, x, y, idx, gen, conv)
