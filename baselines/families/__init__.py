@@ -62,24 +62,37 @@ class Family:
         return net(xn)
 
 
+def fed_back_slices(spec: Any) -> list[tuple[slice, slice]]:
+    """(input slice, output slice) pairs that scheduled sampling feeds back: the pose,
+    joint rotations and phase, and for methods with a force input the force window's
+    current and future samples (offsets 0 to 30), which the next frame's outputs are
+    (the rollout writes them there online)."""
+    from baselines.common.features import FUTURE, OFFSETS, has_force, input_layout, output_layout
+
+    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+    pairs = [(lin[k], lout[k]) for k in ("pose", "rotations", "phase")]
+    if has_force(spec.physics):
+        ahead = int((OFFSETS >= 0).sum())
+        assert ahead == 1 + len(FUTURE)
+        pairs.append((slice(lin["force"].stop - 3 * ahead, lin["force"].stop), lout["force"]))
+    return pairs
+
+
 def fed_back(spec: Any, x: Any, nxt: Any, pred: Any, p: float, gen: Any, convert: Any) -> Any:
     """The next inputs of a scheduled-sampling clip: ``x[nxt]`` (B, Din) with, in each
-    row and with probability ``p``, the pose, joint rotations and phase replaced by the
-    network's own normalised prediction ``pred`` (B, Dout). Inputs and outputs share
+    row and with probability ``p``, the parts of :func:`fed_back_slices` replaced by
+    the network's own normalised prediction ``pred`` (B, Dout). Inputs and outputs share
     those parts' definitions (the next frame in its own root frame), so the prediction
     drops in; ``convert`` (:class:`baselines.common.checkpoint.OutputsToInputs`) maps
     output normalisation to input normalisation. Gradients flow through the fed-back
     prediction."""
     import torch
 
-    from baselines.common.features import input_layout, output_layout
-
-    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
     out = x[nxt].clone()
     use = (torch.rand((len(nxt), 1), generator=gen) < p).float().to(x.device)
-    for k in ("pose", "rotations", "phase"):
-        own = convert.convert(pred, lin[k], lout[k])
-        out[:, lin[k]] = use * own + (1 - use) * out[:, lin[k]]
+    for sl_in, sl_out in fed_back_slices(spec):
+        own = convert.convert(pred, sl_in, sl_out)
+        out[:, sl_in] = use * own + (1 - use) * out[:, sl_in]
     return out
 
 

@@ -638,33 +638,40 @@ def _normalised_samples(ds, physics):
 
 
 def test_fed_back_inputs_are_the_prediction_in_input_units(ds):
-    """Scheduled sampling's next input: with p = 1 its pose, rotations and phase are the
-    prediction converted to input normalisation (here the targets, which equal the next
-    frame's inputs: the conversion round-trips), everything else is the data's; with
-    p = 0 it is the data's next input."""
-    from baselines.families import fed_back
+    """Scheduled sampling's next input: with p = 1 its pose, rotations, phase and the
+    force window's current and future samples are the prediction converted to input
+    normalisation, everything else is the data's; with p = 0 it is the data's next
+    input. Fed the targets (the next frame's data), those parts come back as the data's
+    next inputs: the definitions and the conversion round-trip."""
+    from baselines.families import fed_back, fed_back_slices
 
     spec = method("force")
     x, y, ep, t, conv = _normalised_samples(ds, spec.physics)
     same = np.flatnonzero((ep[1:] == ep[:-1]) & (t[1:] == t[:-1] + 1))[:64]
     cur, nxt = torch.from_numpy(same), torch.from_numpy(same + 1)
     gen = torch.Generator().manual_seed(0)
-    lin = input_layout(spec.physics)
+    lin, lout = input_layout(spec.physics), output_layout(spec.physics)
+    force = lin["force"]
+    parts = {k: (lin[k], lout[k]) for k in ("pose", "rotations", "phase")}
+    parts["force"] = (slice(force.stop - 21, force.stop), lout["force"])  # offsets 0..30
+    assert sorted(fed_back_slices(spec), key=lambda p: p[0].start) == sorted(
+        parts.values(), key=lambda p: p[0].start)
+    assert len(fed_back_slices(method("nsm"))) == 3  # no force input: none fed back
     pred = y[cur] + 0.3  # a prediction off the data by 0.3 output standard deviations
     own = fed_back(spec, x, nxt, pred, 1.0, gen, conv)
     data = fed_back(spec, x, nxt, pred, 0.0, gen, conv)
     torch.testing.assert_close(data, x[nxt])
-    for k in ("pose", "rotations", "phase"):
-        torch.testing.assert_close(own[:, lin[k]], conv.convert(pred, lin[k],
-                                                                output_layout(spec.physics)[k]))
-    for k in ("pose", "rotations"):  # (the synthetic set's phases are all 0: constant)
-        assert not torch.allclose(own[:, lin[k]], x[nxt][:, lin[k]], atol=1e-3)
+    for sl_in, sl_out in parts.values():
+        torch.testing.assert_close(own[:, sl_in], conv.convert(pred, sl_in, sl_out))
+    for k in ("pose", "rotations", "force"):  # (the synthetic set's phases are all 0)
+        assert not torch.allclose(own[:, parts[k][0]], x[nxt][:, parts[k][0]], atol=1e-3)
     exact = fed_back(spec, x, nxt, y[cur], 1.0, gen, conv)
-    torch.testing.assert_close(exact[:, lin["pose"]], x[nxt][:, lin["pose"]], atol=2e-3,
-                               rtol=0)
+    for k in ("pose", "force"):
+        torch.testing.assert_close(exact[:, parts[k][0]], x[nxt][:, parts[k][0]], atol=2e-3,
+                                   rtol=0)
     rest = np.ones(lin.size, bool)
-    for k in ("pose", "rotations", "phase"):
-        rest[lin[k]] = False
+    for sl_in, _ in parts.values():
+        rest[sl_in] = False
     torch.testing.assert_close(own[:, rest], x[nxt][:, rest])
 
 
@@ -706,6 +713,8 @@ def test_a_scheduled_mixture_of_experts_trains_through_its_own_predictions(ds):
             cur = x[idx + k + 1].clone()
             for part in ("pose", "rotations", "phase"):
                 cur[:, lin[part]] = conv.convert(pred, lin[part], lout[part])
+            ahead = slice(lin["force"].stop - 21, lin["force"].stop)
+            cur[:, ahead] = conv.convert(pred, ahead, lout["force"])
     assert torch.isclose(free, manual, rtol=1e-5)
     assert not torch.isclose(free, teacher, rtol=1e-5)
     free.backward()
