@@ -12,6 +12,15 @@ baselines of the FORCE paper's comparison, as settings of shared parts.
 | samp | conditional VAE over 6 experts, scheduled sampling | none | no |
 | samp+ | as samp | resistance, contacts | no |
 | interdiff | diffusion over 8-frame windows + interaction correction | none | no |
+
+Experiments (``MethodSpec.experiment``: trained and scored when named, ``make baselines
+METHODS=force-ss``, not part of the default comparison):
+
+| method | what it tests |
+|---|---|
+| force-ss | FORCE trained as SAMP is: scheduled sampling over 8-frame clips |
+
+(results: ``baselines/experiments/``)
 """
 
 from __future__ import annotations
@@ -47,6 +56,8 @@ class MethodSpec:
     scheduled: bool = False
     """mixture of experts: train over clips through its own predictions (scheduled
     sampling) instead of one step ahead from the data"""
+    experiment: bool = False
+    """an experiment: trained and scored when named, not in the default comparison"""
     description: str = ""
     paper: str = ""
     """the citation the leaderboard shows"""
@@ -70,6 +81,9 @@ METHODS = {m.name: m for m in [
     MethodSpec("force", "moe", "full", True, description="FORCE: MNet with the "
                "intuitive-physics encoding, CNet contacts and arm IK", paper=FORCE_PAPER,
                url=FORCE_URL),
+    MethodSpec("force-ss", "moe", "full", True, scheduled=True, experiment=True,
+               description="FORCE trained with scheduled sampling (experiment)",
+               paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-physics", "moe", "none", True,
                description="FORCE without the physics encoding", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-contact", "moe", "full", False,
@@ -106,6 +120,12 @@ def register_method(spec: MethodSpec) -> MethodSpec:
     return spec
 
 
+def comparison() -> list[str]:
+    """The methods of the default comparison (``make baselines``): every registered one
+    but the experiments."""
+    return [name for name, spec in METHODS.items() if not spec.experiment]
+
+
 def method(name: str) -> MethodSpec:
     """The method ``name`` (its family checked to be registered)."""
     from baselines.families import family
@@ -132,5 +152,6 @@ def methods_help() -> str:
     lines = []
     for spec in METHODS.values():
         fam = family(spec.family)
-        lines.append(f"{spec.name} ({fam.name}): {spec.description or fam.description}")
+        tag = ", experiment" if spec.experiment else ""
+        lines.append(f"{spec.name} ({fam.name}{tag}): {spec.description or fam.description}")
     return "methods (baselines/methods.py, register_method):\n  " + "\n  ".join(lines)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common.train_config import TrainConfig
-from baselines.methods import METHODS
+from baselines.methods import comparison
 from core.atomic_io import atomic_write_json
 from core.config import RunOptions, option, run_options
 from core.stage import WorkItem
@@ -49,8 +49,9 @@ class BaselinesConfig:
     out: Path = option(Path("baselines_out"), "checkpoints, submissions, scores, curves")
     results: Path | None = option(None, "also write results.json and RESULTS.md here "
                                   "(default: in --out)", affects_output=False)
-    methods: list[str] = option(default_factory=lambda: list(METHODS),
-                                help="methods to train and score", affects_output=False)
+    methods: list[str] = option(default_factory=comparison,
+                                help="methods to train and score (default: the comparison's; "
+                                "experiments when named)", affects_output=False)
     train: TrainConfig = option(default_factory=lambda: TrainConfig(**DEFAULT_TRAIN),
                                 help="training (the same for every method)")
     seed: int = option(0, "seed of the sampling noise at run time")

@@ -722,3 +722,15 @@ def test_a_scheduled_mixture_of_experts_trains_through_its_own_predictions(ds):
                if p.requires_grad)
     bundle = train(sched, ds, cfg=dataclasses.replace(TINY, budget_frames=32 * 4 * 3))
     assert bundle.info["curve"]["frames"][-1] == 32 * 4 * 3
+
+
+def test_experiments_run_when_named_and_stay_out_of_the_default_comparison():
+    from baselines.methods import comparison, methods_help
+    from baselines.stage import BaselinesConfig
+
+    assert METHODS["force-ss"].experiment and METHODS["force-ss"].scheduled
+    assert "force-ss" not in comparison() and "force" in comparison()
+    assert len(comparison()) == 9  # the FORCE paper's comparison
+    assert BaselinesConfig(data="x").methods == comparison()
+    assert "force-ss (moe, experiment)" in methods_help()
+    assert method("force-ss").name == "force-ss"  # runnable by name
