@@ -6,8 +6,10 @@ The human points are the fused foreground with the object's points taken out
 1. **Start**: the suit's joint rotations (:mod:`processing.tracking.imu_body`) give
    every frame's pose up to the heading between the suit's world and the rig's;
    twelve headings are tried on a few frames (body placed on the points'
-   centroid, scored by point-to-skin distance), the best one is refined together
-   with the body shape (betas) and the frames' translations.
+   centroid, scored by point-to-skin distance); the best is refined together with
+   the body shape (betas) and the frames' translations, from between it and its
+   neighbour where the two best are neighbours (:func:`start_headings`), else the
+   two best are refined and the better kept (front and back look alike).
 2. **Per frame**, in batches of consecutive frames (warm-started from the
    previous batch; frames without suit data start from the nearest frame that
    has it): global orientation, 21 joint rotations and translation minimise
@@ -247,8 +249,8 @@ class BodyFitter:
             scores.append((score, yaw))
             shifts[yaw] = np.array(found)
         best = None
-        for _, yaw0 in sorted(scores)[:2]:  # front and back look alike: refine both
-            res = self._start_refine(pts, w, imu_local, imu_root, k, yaw0, shifts[yaw0], bones)
+        for yaw0, shift in start_headings(scores, shifts):
+            res = self._start_refine(pts, w, imu_local, imu_root, k, yaw0, shift, bones)
             if best is None or res[0] < best[0]:
                 best = res
         return best[1:]
@@ -321,6 +323,31 @@ class BodyFitter:
                 trans.detach().numpy().astype(np.float64),
                 joints.numpy().astype(np.float64), rots.numpy().astype(np.float64),
                 verts.numpy())
+
+
+def start_headings(scores: list[tuple[float, float]], shifts: dict[float, np.ndarray]
+                   ) -> list[tuple[float, np.ndarray]]:
+    """Where the start's refinement begins: (heading rad, translations (K, 3)) pairs.
+
+    scores : (score, heading) of the coarse headings, evenly spaced over the circle;
+    shifts : each heading's translations. When the two best are neighbours, they lie
+    either side of one minimum, and both refinements end at the same heading. So
+    there is one start, at the vertex of the parabola through the best and its two
+    neighbours (with the best one's translations). Otherwise, as with
+    front and back, which look alike, both are refined and the better one is kept.
+    """
+    ranked = sorted(scores)
+    step = 2 * np.pi / len(scores)
+    (s0, y0), (_, y1) = ranked[0], ranked[1]
+    gap = abs(np.angle(np.exp(1j * (y1 - y0))))
+    if gap > 1.5 * step:
+        return [(y0, shifts[y0]), (y1, shifts[y1])]
+    by = {round(np.angle(np.exp(1j * y)) / step) % len(scores): sc for sc, y in scores}
+    i = round(np.angle(np.exp(1j * y0)) / step) % len(scores)
+    lo, hi = by[(i - 1) % len(scores)], by[(i + 1) % len(scores)]
+    curve = lo - 2 * s0 + hi
+    offset = 0.0 if curve <= 0 else float(np.clip(0.5 * (lo - hi) / curve, -0.5, 0.5))
+    return [(y0 + offset * step, shifts[y0])]
 
 
 def fit_bodies(clouds: list[np.ndarray], model: BodyModel, cfg: BodyFitConfig,

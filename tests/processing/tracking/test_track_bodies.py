@@ -182,3 +182,31 @@ def test_a_finger_flexion_out_of_range_is_refused_before_anything_runs(tracked, 
     with pytest.raises(ConfigError, match=r"--finger-flexion-rad .*: expected 0 \(flat hands\)"):
         run_label(LabelConfig(session=session, out=out, finger_flexion_rad=flexion))
     assert not out.exists()
+
+
+def test_the_start_refines_once_between_neighbouring_headings_and_twice_front_and_back():
+    """start_headings: the coarse scores of 12 headings. Two best neighbours give one
+    start at the parabola's vertex (exact for a parabolic score); two best apart (front
+    and back) give both; an upturned curve gives the best itself."""
+    from processing.tracking.body_fit import start_headings
+
+    heads = np.radians(np.arange(0, 360, 30))
+    shifts = {h: np.full((2, 3), i, float) for i, h in enumerate(heads)}
+
+    def wrapped(a, b):
+        return np.angle(np.exp(1j * (a - b)))
+
+    true = np.radians(316.0)
+    scores = [(0.2 + wrapped(h, true) ** 2, h) for h in heads]
+    (yaw, shift), = start_headings(scores, shifts)
+    assert abs(np.degrees(wrapped(yaw, true))) < 1e-6
+    np.testing.assert_array_equal(shift, shifts[heads[11]])  # 330 deg, the best
+    # front and back: the two best are 180 deg apart
+    scores = [(min(abs(wrapped(h, true)), abs(wrapped(h, true + np.pi))) + 0.01 * (
+        abs(wrapped(h, true)) > 1), h) for h in heads]
+    starts = [np.degrees(y) % 360 for y, _ in start_headings(scores, shifts)]
+    assert sorted(round(s) for s in starts) == [150, 330]
+    # across 0 deg: 0 and 330 are neighbours
+    scores = [(0.2 + wrapped(h, np.radians(350.0)) ** 2, h) for h in heads]
+    (yaw, _), = start_headings(scores, shifts)
+    assert abs(np.degrees(wrapped(yaw, np.radians(350.0)))) < 1e-6
