@@ -342,9 +342,10 @@ def start_headings(scores: list[tuple[float, float]], shifts: dict[float, np.nda
     gap = abs(np.angle(np.exp(1j * (y1 - y0))))
     if gap > 1.5 * step:
         return [(y0, shifts[y0]), (y1, shifts[y1])]
-    by = {round(np.angle(np.exp(1j * y)) / step) % len(scores): sc for sc, y in scores}
-    i = round(np.angle(np.exp(1j * y0)) / step) % len(scores)
-    lo, hi = by[(i - 1) % len(scores)], by[(i + 1) % len(scores)]
+    n = len(scores)
+    by = {round(y / step) % n: sc for sc, y in scores}  # grid index -> score
+    i = round(y0 / step) % n
+    lo, hi = by[(i - 1) % n], by[(i + 1) % n]
     curve = lo - 2 * s0 + hi
     offset = 0.0 if curve <= 0 else float(np.clip(0.5 * (lo - hi) / curve, -0.5, 0.5))
     return [(y0 + offset * step, shifts[y0])]
