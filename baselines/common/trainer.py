@@ -25,14 +25,7 @@ import torch
 
 from baselines.common import checkpoint
 from baselines.common.checkpoint import Bundle, OutputsToInputs, Stats, build_motion_net
-from baselines.common.data import (
-    MODEL_FPS,
-    geometry_for,
-    nearest,
-    resample_sequence,
-    resample_times,
-    tracks_from,
-)
+from baselines.common.data import MODEL_FPS
 from baselines.common.features import (
     Tracks,
     build_inputs,
@@ -45,11 +38,12 @@ from baselines.common.features import (
 from baselines.common.frames import to_root
 from baselines.common.phase import PeriodicAutoencoder, windows_for
 from baselines.common.train_config import TrainConfig
+from baselines.common.training_data import TrainingData
+from baselines.common.training_data import split_tracks as training_tracks
 from baselines.families import family
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE, kl_normal
 from benchmark.data import Dataset, split_hash
-from benchmark.scoring import capacity_from
 from core.errors import ConfigError
 from core.provenance import code_version
 from core.rotations import matrix_to_rot6d, rot6d_to_matrix
@@ -123,20 +117,6 @@ def fill_phases(pae: PeriodicAutoencoder, tracks: Tracks) -> None:
                             MODEL_FPS, frames)
             tracks.phase[b, frames] = pae.features(torch.from_numpy(w)).numpy()
         tracks.phase[b, n:] = tracks.phase[b, n - 1]
-
-
-def training_tracks(dataset: Dataset, split: str):
-    """Ground-truth Tracks of a split at the model rate, plus the resampled arrays."""
-    seqs = [s for s in dataset.sequences(split)]
-    if not seqs:
-        raise ConfigError(f"{dataset.root}: split {split!r} has no sequences to train on")
-    arrays = [resample_sequence(s) for s in seqs]
-    geoms = {}
-    for s in seqs:
-        obj = str(s["obj_id"])
-        if obj not in geoms:
-            geoms[obj] = geometry_for(dataset, obj)
-    return seqs, arrays, tracks_from(arrays, [geoms[str(s["obj_id"])] for s in seqs])
 
 
 def sample_index(tracks: Tracks) -> tuple[np.ndarray, np.ndarray]:
@@ -257,8 +237,8 @@ def _val_loss(spec, net, vx, vy, idx, seed, p, convert) -> float:
     return float(np.mean(losses))
 
 
-def cnet_samples(tracks: Tracks, arrays: list[dict], ep: np.ndarray, t: np.ndarray
-                 ) -> dict[str, np.ndarray]:
+def cnet_samples(tracks: Tracks, contact_points: list[np.ndarray], ep: np.ndarray,
+                 t: np.ndarray) -> dict[str, np.ndarray]:
     """CNet's training samples: frames with a hand contact. geometry (N, 512);
     state (N, 72) = resistance / 100, joints in the object frame, actions;
     points (N, 6) contact points (object frame, zero where absent); mask (N, 6)."""
@@ -271,20 +251,25 @@ def cnet_samples(tracks: Tracks, arrays: list[dict], ep: np.ndarray, t: np.ndarr
                             joints.reshape(len(ep), -1), tracks.actions[ep, t]], axis=1)
     pts = np.zeros((len(ep), 2, 3))
     for i, (e, f) in enumerate(zip(ep, t, strict=True)):
-        pts[i] = arrays[e]["contact_points"][f]
+        pts[i] = contact_points[e][f]
     mask = np.repeat(tracks.contacts[ep, t][:, :, None], 3, axis=2).reshape(len(ep), 6)
     pts = np.nan_to_num(pts).reshape(len(ep), 6)
     return {"geometry": occ, "state": state, "points": pts * mask, "mask": mask}
 
 
-def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool = False
+def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool = False,
+               device: torch.device | str = "cpu"
                ) -> tuple[ContactVAE, dict[str, Stats], list[float]]:
+    """Train the contact network on ``samples`` (:func:`cnet_samples`) on ``device``;
+    returns it on the CPU, its input statistics and its loss per pass."""
     stats = {"state": Stats.of(samples["state"])}
-    g = torch.from_numpy(samples["geometry"].astype(np.float32))
-    s = torch.from_numpy(stats["state"].norm(samples["state"]).astype(np.float32))
-    p = torch.from_numpy(samples["points"].astype(np.float32))
-    m = torch.from_numpy(samples["mask"].astype(np.float32))
-    net = ContactVAE()
+
+    def tensor(a):
+        return torch.from_numpy(a.astype(np.float32)).to(device)
+
+    g, s = tensor(samples["geometry"]), tensor(stats["state"].norm(samples["state"]))
+    p, m = tensor(samples["points"]), tensor(samples["mask"])
+    net = ContactVAE().to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr * 10)
     rng = np.random.default_rng(cfg.seed + 2)
     gen = torch.Generator().manual_seed(cfg.seed + 2)
@@ -299,7 +284,7 @@ def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool 
         for idx in _batches(rng, len(g), cfg, None, per_epoch):
             for grp in opt.param_groups:
                 grp["lr"] = _cosine(step, steps, cfg.lr * 10, cfg.lr_min)
-            noise = torch.randn((len(idx), net.latent), generator=gen)
+            noise = torch.randn((len(idx), net.latent), generator=gen).to(device)
             pred, mu, logvar = net(g[idx], s[idx], p[idx], noise)
             rec = (((pred - p[idx]) ** 2) * m[idx]).sum() / m[idx].sum().clamp_min(1)
             loss = rec + CNET_KL * kl_normal(mu, logvar)
@@ -307,7 +292,7 @@ def train_cnet(samples: dict[str, np.ndarray], cfg: TrainConfig, progress: bool 
             step += 1
         history.append(float(np.mean(losses)))
     bar.close()
-    return net.eval(), stats, history
+    return net.cpu().eval(), stats, history
 
 
 def features(tracks: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
@@ -324,20 +309,13 @@ def features(tracks: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     return xa, ya
 
 
-def _validation(dataset: Dataset, cfg: TrainConfig, spec: MethodSpec, pae, xs: Stats,
-                ys: Stats, device):
-    """Normalised (x, y, ep, t) of the validation split, or None without one."""
-    from core.errors import SchemaError
-
-    try:
-        if not cfg.val_split or not dataset.split(cfg.val_split):
-            return None
-    except SchemaError:  # a dataset without that split
+def _validation(val: Tracks | None, spec: MethodSpec, pae, xs: Stats, ys: Stats, device):
+    """Normalised (x, y, ep, t) of the validation split's tracks, or None without one."""
+    if val is None:
         return None
-    _, _, vtr = training_tracks(dataset, cfg.val_split)
-    fill_phases(pae, vtr)
-    vep, vt = sample_index(vtr)
-    vx, vy = features(vtr, vep, vt, spec.physics)
+    fill_phases(pae, val)
+    vep, vt = sample_index(val)
+    vx, vy = features(val, vep, vt, spec.physics)
     return (torch.from_numpy(xs.norm(vx).astype(np.float32)).to(device),
             torch.from_numpy(ys.norm(vy).astype(np.float32)).to(device), vep, vt)
 
@@ -383,18 +361,32 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     phase autoencoder already trained on this split with ``cfg``'s settings (methods
     share it: it does not depend on the method), else one is trained."""
     cfg = cfg or TrainConfig()
+    _check(cfg)
+    start = time.perf_counter()
+    data = TrainingData.from_dataset(dataset, split, cfg.val_split)
+    return train_on(spec, data, cfg, progress, pae, split, start)
+
+
+def _check(cfg: TrainConfig) -> torch.device:
     if not 0.0 <= cfg.force_input_jitter <= 1.0:
         raise ConfigError(f"force_input_jitter: expected a share of the training samples in "
                           f"[0, 1], got {cfg.force_input_jitter}")
-    device = resolve_device(cfg.device)
+    return resolve_device(cfg.device)
+
+
+def train_on(spec: MethodSpec, data: TrainingData, cfg: TrainConfig,
+             progress: bool = False, pae: PeriodicAutoencoder | None = None,
+             split: str = "train", start: float | None = None) -> Bundle:
+    """Train ``spec`` on prepared training data (from a dataset or a training pack:
+    :mod:`baselines.common.pack`), on ``cfg.device``; ``pae`` as for :func:`train`;
+    ``start`` the perf-counter time the preparation began (counted in the recorded
+    seconds). Fills the tracks' phases in place."""
+    start = time.perf_counter() if start is None else start
+    device = _check(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    start = time.perf_counter()
-    seqs, arrays, tracks = training_tracks(dataset, split)
-    for a, s in zip(arrays, seqs, strict=True):
-        a["contact_points"] = nearest(np.asarray(s["contact_points"], np.float64), s.fps,
-                                      resample_times(s.frames, s.fps))
+    tracks = data.tracks
     pae_hist = []
     if pae is None:
         pae, pae_hist = train_pae(tracks, cfg, progress)
@@ -406,7 +398,7 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     x = torch.from_numpy(xs.norm(xa).astype(np.float32)).to(device)
     y = torch.from_numpy(ys.norm(ya).astype(np.float32)).to(device)
     del xa, ya
-    val = _validation(dataset, cfg, spec, pae, xs, ys, device)
+    val = _validation(data.val, spec, pae, xs, ys, device)
     torch.manual_seed(cfg.seed)
     net = build_motion_net(spec).to(device)
     t0 = time.perf_counter()
@@ -416,23 +408,25 @@ def train(spec: MethodSpec, dataset: Dataset, split: str = "train",
     del x, y, val
     cnet, cstats, chist = None, {}, []
     if spec.contacts:
-        cnet, cstats, chist = train_cnet(cnet_samples(tracks, arrays, ep, t), cfg, progress)
+        cnet, cstats, chist = train_cnet(cnet_samples(tracks, data.contact_points, ep, t), cfg,
+                                         progress, device)
+    n_seq = len(tracks.length)
     first = np.stack([to_root(tracks.joints[b, :1], tracks.origin[b, :1], tracks.yaw[b, :1])[0]
-                      for b in range(len(seqs))]).mean(axis=0)
-    info = {"train": asdict(cfg), "data": str(dataset.root), "split": split,
+                      for b in range(n_seq)]).mean(axis=0)
+    info = {"train": asdict(cfg), "data": data.data, "split": split,
             "speeds": action_speeds(tracks), "speeds_p90": action_speeds(tracks, q=90),
-            "body_model": str(seqs[0]["body_model"]),
-            "data_hash": split_hash(dataset, split), "code_version": code_version(),
-            "sequences": len(seqs), "samples": len(ep), "model_fps": MODEL_FPS,
+            "body_model": data.body_model,
+            "data_hash": data.data_hash, "code_version": code_version(),
+            "sequences": n_seq, "samples": len(ep), "model_fps": MODEL_FPS,
             "loss": curve["train"], "curve": curve, "pae_loss": pae_hist, "cnet_loss": chist,
             "frames_per_s": round(curve["frames"][-1] / max(motion_s, 1e-9), 1)
             if curve["frames"] else 0.0, "device": str(device),
             "seconds": round(time.perf_counter() - start, 1)}
     log.info("trained %s on %d sequences (%d samples) in %.1f s; loss %.4f -> %.4f",
-             spec.name, len(seqs), len(ep), info["seconds"],
+             spec.name, n_seq, len(ep), info["seconds"],
              curve["train"][0] if curve["train"] else float("nan"),
              curve["train"][-1] if curve["train"] else float("nan"))
-    return Bundle(spec, net, pae, xs, ys, first, capacity_from(dataset, split),
+    return Bundle(spec, net, pae, xs, ys, first, data.capacity,
                   rest_rotations(tracks), cnet, cstats, info).eval()
 
 
@@ -450,12 +444,13 @@ def action_speeds(tracks: Tracks, min_frames: int = 30, q: float = 50) -> dict[s
             for a in range(tracks.actions.shape[-1]) if (act == a).sum() >= min_frames}
 
 
-def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress: bool = False
-               ) -> PeriodicAutoencoder:
+def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress: bool = False,
+               tracks: Tracks | None = None) -> PeriodicAutoencoder:
     """The phase autoencoder of ``split`` for ``cfg``'s settings, trained once and kept
     in ``folder`` (keyed by the split's data hash, the settings and ``PAE_VERSION``; not
     by the code version, which changes with every commit and would retrain it for
-    every method of a run that spans one)."""
+    every method of a run that spans one). ``tracks``: the split's, where already
+    prepared."""
     import hashlib
     import json
     from pathlib import Path
@@ -470,7 +465,8 @@ def shared_pae(dataset: Dataset, split: str, cfg: TrainConfig, folder, progress:
         pae.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
         return pae.eval()
     torch.manual_seed(cfg.seed)
-    _, _, tracks = training_tracks(dataset, split)
+    if tracks is None:
+        _, _, tracks = training_tracks(dataset, split)
     pae, _ = train_pae(tracks, cfg, progress)
     with atomic_path(path) as tmp:
         torch.save(pae.state_dict(), tmp)
