@@ -100,7 +100,7 @@ class BaselinesStage:
         from baselines.methods import method
         from baselines.plots import plot_curve
         from benchmark.controller import offline_episode, online_episode
-        from benchmark.data import Dataset
+        from benchmark.data import Dataset, split_hash
         from benchmark.protocols import read_trials
         from benchmark.scoring import score, targets_sha256
         from core.atomic_io import atomic_save_npz
@@ -109,7 +109,7 @@ class BaselinesStage:
         ds = Dataset(cfg.data)
         spec = method(item.id)
         t0 = time.perf_counter()
-        bundle = reusable_checkpoint(ckpt, spec, ds, cfg.train)
+        bundle = reusable_checkpoint(ckpt, spec, split_hash(ds, "train"), cfg.train)
         if bundle is None:
             pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints",
                              cfg.run.progress)
@@ -151,14 +151,14 @@ class BaselinesStage:
             "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
 
 
-def reusable_checkpoint(path: Path, spec, ds, train_cfg: TrainConfig):
-    """The checkpoint at ``path`` if it holds ``spec`` trained on this dataset's train
-    split with ``train_cfg`` (so a change to the rollout or the scoring need not
-    retrain); else None."""
+def reusable_checkpoint(path: Path, spec, data_hash: str, train_cfg: TrainConfig):
+    """The checkpoint at ``path`` if it holds ``spec`` trained on the train split of
+    hash ``data_hash`` with ``train_cfg``'s settings (so a change to the rollout or the
+    scoring need not retrain); the device and thread count it trained with do not count
+    (a GPU's checkpoint from ``forcekit baselines-train`` is reused); else None."""
     from dataclasses import asdict
 
     from baselines.common import checkpoint
-    from benchmark.data import split_hash
     from core.errors import SchemaError
 
     if not Path(path).exists():
@@ -167,9 +167,15 @@ def reusable_checkpoint(path: Path, spec, ds, train_cfg: TrainConfig):
         bundle = checkpoint.load(path, spec.name)
     except SchemaError:  # another code version's layout: retrain
         return None
-    same = (asdict(bundle.spec) == asdict(spec) and bundle.info.get("train") == asdict(
-        train_cfg) and bundle.info.get("data_hash") == split_hash(ds, "train"))
+    same = (asdict(bundle.spec) == asdict(spec)
+            and _settings(bundle.info.get("train") or {}) == _settings(asdict(train_cfg))
+            and bundle.info.get("data_hash") == data_hash)
     return bundle if same else None
+
+
+def _settings(train: dict) -> dict:
+    """Training settings that decide what is learnt (not where or on how many threads)."""
+    return {k: v for k, v in train.items() if k not in ("device", "threads")}
 
 
 def split_names(ds, split: str) -> list[str]:

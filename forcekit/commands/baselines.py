@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common.train_config import TrainConfig
+from baselines.pack_stage import PackConfig, PackTrainConfig
 from baselines.stage import BaselinesConfig
 from core.atomic_io import atomic_save_npz
 from core.config import option
@@ -171,6 +172,54 @@ def run_baselines(cfg: BaselinesConfig) -> int:
     return 1 if failed else 0
 
 
+def run_pack(cfg: PackConfig) -> int:
+    """Write a training pack (resumable through the stage runner's stamp)."""
+    from baselines.common.pack import read_meta
+    from baselines.pack_stage import PackStage
+    from core.runner import run_stage
+
+    report = run_stage(PackStage(), cfg)
+    meta = read_meta(cfg.out)
+    size = Path(cfg.out).stat().st_size / 2**20
+    print(f"{report.summary()}\npack: {cfg.out} ({size:.1f} MiB): {len(meta['sequences'])} train "
+          f"and {len(meta.get('val_sequences', []))} validation sequences of {meta['data']}, "
+          f"training settings and phase autoencoder; train from it with forcekit "
+          f"baselines-train --pack {cfg.out} --out DIR --device cuda")
+    return 0
+
+
+def run_pack_train(cfg: PackTrainConfig) -> int:
+    """Train the methods from a pack (resumable: finished methods are kept)."""
+    from baselines.pack_stage import PackTrainStage
+    from core.errors import StageError
+    from core.runner import run_stage
+
+    stage = PackTrainStage()
+    failed = {}
+    try:
+        report = run_stage(stage, cfg)
+    except StageError as err:
+        report, failed = err.report, err.report.failed
+    print(report.summary())
+    for name in cfg.methods:
+        from baselines.common import checkpoint
+        from baselines.stage import slug
+
+        path = Path(cfg.out) / "checkpoints" / f"{slug(name)}.pt"
+        if name in failed or not path.exists():
+            continue
+        i = checkpoint.load(path, name).info
+        frames, loss = (i["curve"].get("frames") or [0])[-1], i["loss"] or [float("nan")]
+        print(f"{name:<20} {frames:,} frames on {i['device']} in {i['seconds']:.0f} s "
+              f"({i['frames_per_s']:,.0f} frames/s); loss {loss[0]:.4f} -> {loss[-1]:.4f}; "
+              f"{path}")
+    for name, why in sorted(failed.items()):
+        print(f"FAILED {name}: {why.splitlines()[0]}")
+    print(f"checkpoints: {Path(cfg.out) / 'checkpoints'}; roll out and score them with "
+          f"forcekit baselines --data DATA --out {cfg.out}")
+    return 1 if failed else 0
+
+
 def _num(v, digits: int = 0) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
@@ -193,4 +242,10 @@ COMMANDS = [
             _methods_help),
     Command(("baselines",), BaselinesConfig, run_baselines,
             "train, predict and score every shipped method; results.json + RESULTS.md"),
+    Command(("baselines-pack",), PackConfig, run_pack,
+            "write the baselines' training data, settings and phase autoencoder into one "
+            "compact file (to train on a GPU machine)"),
+    Command(("baselines-train",), PackTrainConfig, run_pack_train,
+            "train the shipped methods from a training pack (numpy + torch only; --device "
+            "cuda) into forcekit baselines' checkpoints folder", _methods_help),
 ]

@@ -33,7 +33,7 @@ from baselines.common.trainer import (
 from baselines.methods import METHODS, method
 from benchmark.checker import check_against, check_submission
 from benchmark.controller import offline_episode, online_episode, run_protocol
-from benchmark.data import Dataset
+from benchmark.data import Dataset, split_hash
 from benchmark.protocols import write_trials
 from benchmark.scoring import online_trials, score
 from core.atomic_io import atomic_save_npz
@@ -516,12 +516,17 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
 
     train_cfg = TrainConfig(**{**DEFAULT_TRAIN, "budget_frames": 192, "batch_size": 32,
                                "pae_epochs": 1, "curve_points": 3})
-    ds = Dataset(bench_data)
+    ds = split_hash(Dataset(bench_data), "train")
     assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
                                train_cfg) is not None
     for change in ({"lr": 2e-4}, {"budget_frames": 384}, {"seed": 1}):
         assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
                                    dataclasses.replace(train_cfg, **change)) is None, change
+    # where and on how many threads it trained does not count (a GPU's checkpoint is kept)
+    assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
+                               dataclasses.replace(train_cfg, device="cuda", threads=7))
+    assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), "other-hash",
+                               train_cfg) is None  # other data
     assert reusable_checkpoint(out / "checkpoints" / "force.pt", method("nsm"), ds,
                                train_cfg) is None  # another method's checkpoint
 
