@@ -44,3 +44,65 @@ def reach(joints: np.ndarray, hand: int, target: np.ndarray, weight: np.ndarray)
     out[:, ei] = s + x[:, None] * u + h[:, None] * v
     out[:, wi] = s + d[:, None] * u
     return out
+
+
+SPINE = 3
+"""the joint the upper body bends at (SMPL spine1)"""
+UPPER = (6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)
+"""the joints above it (spine2 and 3, neck, collars, head, arms)"""
+
+
+def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` rad about the unit ``axis`` (3,) (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def bend_axis(joints: np.ndarray, targets: np.ndarray) -> np.ndarray | None:
+    """(3,) the horizontal axis about which a forward bend at the spine moves the
+    shoulders towards ``targets`` (H, 3) (right-handed: a positive angle bends towards
+    them); None when they are straight above or below the spine. joints : (22, 3) m,
+    world (y up)."""
+    fwd = targets.mean(axis=0) - joints[SPINE]
+    fwd[1] = 0.0
+    n = np.linalg.norm(fwd)
+    if n < 1e-6:
+        return None
+    return np.cross([0.0, 1.0, 0.0], fwd / n)
+
+
+def bend_for_reach(joints: np.ndarray, hands: list[int], targets: np.ndarray,
+                   max_angle: float, step: float = np.radians(2.0)) -> float:
+    """The smallest forward bend at the spine (rad, in ``step`` steps up to
+    ``max_angle``) that brings every hand's target within its arm's reach, or the one
+    that comes closest; 0 where the arms reach already.
+
+    joints : (22, 3) m, world (y up); hands : hand indices (0 left, 1 right);
+    targets : (2, 3) m, world, the wrists' targets (rows by hand index).
+    """
+    axis = bend_axis(joints, targets[hands])
+    if axis is None:
+        return 0.0
+    piv = joints[SPINE]
+    arm = {h: np.linalg.norm(joints[ARMS[h][0]] - joints[ARMS[h][1]])
+           + np.linalg.norm(joints[ARMS[h][1]] - joints[ARMS[h][2]]) for h in hands}
+    best, best_short = 0.0, np.inf
+    for angle in np.arange(0.0, max_angle + 1e-9, step):
+        r = axis_rotation(axis, angle)
+        short = max(np.linalg.norm(targets[h] - (piv + r @ (joints[ARMS[h][0]] - piv)))
+                    - (arm[h] - 0.02) for h in hands)
+        if short <= 0.0:
+            return float(angle)
+        if short < best_short - 1e-4:
+            best, best_short = float(angle), short
+    return best
+
+
+def bend(joints: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """joints (22, 3) with the upper body (``UPPER``) turned by ``angle`` rad about
+    ``axis`` (3,) through the spine joint: a copy."""
+    out = np.array(joints, dtype=np.float64)
+    r = axis_rotation(axis, angle)
+    piv = out[SPINE]
+    out[list(UPPER)] = piv + (out[list(UPPER)] - piv) @ r.T
+    return out

@@ -32,8 +32,10 @@ network, and writes frame t+1:
 
 FORCE's contact network samples the hand contact points once the person nears the
 object, and arm IK makes the wrists meet them (online, a point beyond the arm's reach
-gives way to the object's surface point nearest the shoulder). InterDiff's interaction correction
-pushes joints out of the object and puts hands that nearly touch it onto it.
+gives way to the object's surface point nearest the shoulder, and the upper body first
+bends forward at the spine as far as the arms need, ``LEAN_MAX_DEG`` at most).
+InterDiff's interaction correction pushes joints out of the object and puts hands that
+nearly touch it onto it.
 All sampling noise is per episode (seeded by the episode's name), so batching does
 not change the result.
 """
@@ -68,7 +70,7 @@ from baselines.common.features import (
     output_layout,
 )
 from baselines.common.frames import from_root, orient_yaw, yaw_matrix
-from baselines.common.ik import ARMS, reach
+from baselines.common.ik import ARMS, SPINE, axis_rotation, bend, bend_axis, bend_for_reach, reach
 from baselines.common.phase import windows_for
 from baselines.families import family
 from benchmark.controller import Episode, Step
@@ -98,6 +100,12 @@ horizontal extent), so a long box approached from its broad side was stopped at 
 FULL_REACH_M = 0.6
 """online: IK reaches the contact points fully with the pelvis this close (m) to the
 surface (the approach stops at STOP_M)"""
+LEAN_MAX_DEG = 80.0
+"""online: the furthest the upper body bends forward at the spine (deg) to bring the
+wrists' contact targets within the arms' reach (0: never); the networks do not bend to a
+low object by themselves, and arm IK alone stops short of it"""
+LEAN_RATE_DEG_S = 90.0
+"""online: how fast (deg/s) that bend may change"""
 MAX_OBJ_SPEED = 2.0
 FALL_M_S = 2.0
 INPUT_CLIP = 5.0
@@ -128,6 +136,8 @@ class _Episode:
     ctrl: dict | None = None
     goal: np.ndarray | None = None
     contact_points: np.ndarray | None = None
+    lean: float = 0.0
+    """online: the upper body's forward bend at the spine (rad) for the arms' reach"""
     mode: str = "approach"
     remaining: float = np.inf
     """online: distance (m) left to the approach's stopping point"""
@@ -369,6 +379,27 @@ class Rollout:
         return world + PALM_M * toward / np.maximum(
             np.linalg.norm(toward, axis=1, keepdims=True), 1e-9)
 
+    @staticmethod
+    def _lean(tr: Tracks, i: int, e: _Episode, t1: int, joints: np.ndarray,
+              targets: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Online: bend the upper body forward at the spine as far as the wrists'
+        targets (2, 3) need to come within the arms' reach (at most LEAN_MAX_DEG,
+        scaled by the IK weight ``w`` (2,), changing at most LEAN_RATE_DEG_S), before
+        the arm IK; spine1's submitted rotation turns with it. joints : (22, 3) m, world.
+        """
+        hands = [h for h in (0, 1) if w[h] > 0]
+        want = bend_for_reach(joints, hands, targets, np.radians(LEAN_MAX_DEG)) * float(
+            w.max())
+        rate = np.radians(LEAN_RATE_DEG_S) / MODEL_FPS
+        e.lean = float(np.clip(want, e.lean - rate, e.lean + rate))
+        axis = bend_axis(joints, targets[hands])
+        if e.lean <= 0.0 or axis is None:
+            return joints
+        r = axis_rotation(axis, e.lean)
+        rot = rot6d_to_matrix(tr.rotations[i, t1, [0, SPINE]])
+        tr.rotations[i, t1, SPINE] = matrix_to_rot6d((rot[0].T @ r @ rot[0] @ rot[1])[None])[0]
+        return bend(joints, axis, e.lean)
+
     def _ik_weights(self, tr: Tracks, i: int, e: _Episode, t1: int) -> np.ndarray:
         w = np.zeros(2)
         if e.ctrl is not None:
@@ -477,6 +508,8 @@ class Rollout:
                     w = self._ik_weights(tr, i, e, t1)
                     if w.max() > 0:
                         targets = self._contact_targets(tr, i, e, t1, j)
+                        if online[i]:
+                            j = self._lean(tr, i, e, t1, j, targets, w)
                         for h in (0, 1):
                             if w[h] > 0:
                                 j = reach(j[None], h, targets[h][None], w[h:h + 1])[0]

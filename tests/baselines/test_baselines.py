@@ -132,6 +132,84 @@ def test_arm_ik_reaches_and_keeps_bone_lengths(ds):
     np.testing.assert_allclose(reach(j, 1, target, np.zeros(4)), j, atol=1e-9)
 
 
+def test_a_forward_bend_brings_a_low_target_within_reach_and_keeps_the_legs(ds):
+    from baselines.common.ik import UPPER, bend, bend_axis, bend_for_reach
+
+    j = np.asarray(ds.sequences("train")[0]["joints"][0], np.float64)
+    arm = {h: np.linalg.norm(j[ARMS[h][0]] - j[ARMS[h][1]])
+           + np.linalg.norm(j[ARMS[h][1]] - j[ARMS[h][2]]) for h in (0, 1)}
+    fwd = np.cross(j[ARMS[0][0]] - j[ARMS[1][0]], [0.0, 1.0, 0.0])  # the body's forward
+    fwd /= np.linalg.norm(fwd)
+    # within reach already: no bend
+    near = np.stack([j[ARMS[h][0]] + 0.5 * arm[h] * fwd for h in (0, 1)])
+    assert bend_for_reach(j, [0, 1], near, np.radians(80)) == 0.0
+    # a target low in front (a box on the floor): beyond the arms, reached once bent
+    # a target low in front: what the wrists reach from the shoulders bent by 45 deg
+    axis = np.cross([0.0, 1.0, 0.0], fwd)
+    bent45 = bend(j, axis, np.radians(45))
+    down = 0.3 * fwd - np.array([0.0, 1.0, 0.0])
+    low = np.stack([bent45[ARMS[h][0]] + (arm[h] - 0.05) * down / np.linalg.norm(down)
+                    for h in (0, 1)])
+    assert min(np.linalg.norm(low[h] - j[ARMS[h][0]]) - arm[h] for h in (0, 1)) > 0.05
+    angle = bend_for_reach(j, [0, 1], low, np.radians(80))
+    assert np.radians(10) < angle <= np.radians(46)
+    out = bend(j, bend_axis(j, low), angle)
+    for h in (0, 1):
+        assert np.linalg.norm(low[h] - out[ARMS[h][0]]) <= arm[h] - 0.02 + 1e-9
+        out = reach(out[None], h, low[h][None], np.ones(1))[0]
+        np.testing.assert_allclose(out[ARMS[h][2]], low[h], atol=1e-6)
+    assert (out[list(UPPER), 1] <= j[list(UPPER), 1] + 1e-9).all()  # forward and down
+    still = [k for k in range(22) if k not in UPPER]
+    np.testing.assert_array_equal(out[still], j[still])  # pelvis, legs and spine1 stay
+    dist = np.linalg.norm(j[:, None] - j[None], axis=-1)
+    bent = bend(j, bend_axis(j, low), angle)
+    np.testing.assert_allclose(np.linalg.norm(bent[:, None] - bent[None], axis=-1)[
+        np.ix_(UPPER, UPPER)], dist[np.ix_(UPPER, UPPER)], atol=1e-9)  # rigid
+    # out of reach even bent (a target on the floor 2 m ahead): the closest bend, capped
+    far = low + 2.0 * fwd
+    assert bend_for_reach(j, [0, 1], far, np.radians(80)) <= np.radians(80)
+
+
+def test_the_online_lean_turns_spine1s_rotation_with_the_joints_and_is_rate_limited(ds):
+    """Rollout._lean bends the joints and the submitted rotations alike: spine1's world
+    rotation turns by the bend; the bend grows at most LEAN_RATE_DEG_S."""
+    from types import SimpleNamespace
+
+    from baselines.common import rollout as R
+    from baselines.common.ik import SPINE, UPPER, axis_rotation, bend_axis
+    from core.rotations import matrix_to_rot6d, rot6d_to_matrix
+
+    seq = ds.sequences("train")[0]
+    j = np.asarray(seq["joints"][0], np.float64)
+    rng = np.random.default_rng(0)
+    rots = matrix_to_rot6d(rot6d_to_matrix(rng.normal(size=(1, 2, 22, 6))))
+    tr = SimpleNamespace(rotations=rots.copy())
+    e = SimpleNamespace(lean=0.0)
+    fwd = np.cross(j[ARMS[0][0]] - j[ARMS[1][0]], [0.0, 1.0, 0.0])
+    fwd /= np.linalg.norm(fwd)
+    low = np.stack([j[ARMS[h][0]] + 0.3 * fwd for h in (0, 1)])
+    low[:, 1] = j[SPINE, 1] - 0.5  # needs a deep bend
+    w = np.ones(2)
+    out = R.Rollout._lean(tr, 0, e, 1, j, low, w)
+    step = np.radians(R.LEAN_RATE_DEG_S) / R.MODEL_FPS
+    assert e.lean == pytest.approx(step)  # one frame's worth, not the whole bend
+    r = axis_rotation(bend_axis(j, low), e.lean)
+    np.testing.assert_allclose(out[list(UPPER)] - j[SPINE], (j[list(UPPER)] - j[SPINE]) @ r.T,
+                               atol=1e-9)
+    g = rot6d_to_matrix(rots[0, 1])
+    new = rot6d_to_matrix(tr.rotations[0, 1])
+    np.testing.assert_allclose(new[0] @ new[SPINE], r @ g[0] @ g[SPINE], atol=1e-6)
+    others = [k for k in range(22) if k != SPINE]
+    np.testing.assert_allclose(tr.rotations[0, 1, others], rots[0, 1, others])
+    np.testing.assert_array_equal(tr.rotations[0, 0], rots[0, 0])  # other frames untouched
+    for _ in range(60):
+        R.Rollout._lean(tr, 0, e, 1, j, low, w)
+    assert e.lean <= np.radians(R.LEAN_MAX_DEG) + 1e-9
+    e.lean = 0.0  # the bend scales with the IK weight (its ramp towards the object)
+    np.testing.assert_allclose(R.Rollout._lean(tr, 0, e, 1, j, low, np.full(2, 1e-9)), j,
+                               atol=1e-6)
+
+
 def test_force_input_jitter_scales_only_the_force_window_of_a_share():
     from baselines.common.trainer import jitter_force_inputs
 
