@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common.train_config import TrainConfig
-from baselines.pack_stage import PackConfig, PackTrainConfig
+from baselines.pack_stage import PackConfig
+from baselines.pack_train_stage import PackTrainConfig
 from baselines.stage import BaselinesConfig
 from core.atomic_io import atomic_save_npz
 from core.config import option
@@ -190,7 +191,7 @@ def run_pack(cfg: PackConfig) -> int:
 
 def run_pack_train(cfg: PackTrainConfig) -> int:
     """Train the methods from a pack (resumable: finished methods are kept)."""
-    from baselines.pack_stage import PackTrainStage
+    from baselines.pack_train_stage import PackTrainStage
     from core.errors import StageError
     from core.runner import run_stage
 

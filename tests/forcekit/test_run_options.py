@@ -22,6 +22,8 @@ STAGES = {
     "processing.tracking.body_stage": ("FitBodiesStage", "FitBodiesConfig"),
     "augmentation.stage": ("AugmentStage", "AugmentConfig"),
     "baselines.stage": ("BaselinesStage", "BaselinesConfig"),
+    "baselines.pack_stage": ("PackStage", "PackConfig"),
+    "baselines.pack_train_stage": ("PackTrainStage", "PackTrainConfig"),
     "processing.splits": ("SplitsStage", "SplitsConfig"),
     "capture.calibration.stage": ("CalibrateStage", "CalibrateConfig"),
     "capture.sync": ("SyncStage", "SyncConfig"),
