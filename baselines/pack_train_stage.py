@@ -38,6 +38,7 @@ class PackTrainStage:
 
     def __init__(self):
         self._pack = None
+        self._sha256 = ""
         self._pae = None
 
     def plan(self, cfg: PackTrainConfig) -> list[WorkItem]:
@@ -51,11 +52,12 @@ class PackTrainStage:
         return items
 
     def pack(self, path: Path):
-        """The pack at ``path``, read once per run."""
+        """The pack at ``path``, read (and hashed) once per run."""
         from baselines.common.pack import read_pack
+        from core.hashing import sha256_file
 
         if self._pack is None:
-            self._pack = read_pack(path)
+            self._pack, self._sha256 = read_pack(path), sha256_file(path)
         return self._pack
 
     def process(self, item: WorkItem, cfg: PackTrainConfig) -> None:
@@ -64,7 +66,6 @@ class PackTrainStage:
         from baselines.common.trainer import train_on, train_pae
         from baselines.methods import method
         from baselines.stage import reusable_checkpoint
-        from core.hashing import sha256_file
 
         pack = self.pack(cfg.pack)
         spec = method(item.id)
@@ -80,6 +81,6 @@ class PackTrainStage:
             else:
                 self._pae = train_pae(pack.data.tracks, pack.train, cfg.run.progress)[0]
         bundle = train_on(spec, pack.data, train_cfg, cfg.run.progress, self._pae)
-        bundle.info["pack"] = {"file": str(cfg.pack), "sha256": sha256_file(cfg.pack),
+        bundle.info["pack"] = {"file": str(cfg.pack), "sha256": self._sha256,
                                "code_version": pack.meta.get("code_version", "")}
         checkpoint.save(bundle, ckpt)

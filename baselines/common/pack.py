@@ -200,9 +200,9 @@ def write_pack(data: TrainingData, path, train: TrainConfig, pae_state: dict | N
     from core.provenance import code_version
 
     arrays = encode_tracks(data.tracks, "train", data.sequences)
-    arrays["train/contact_points"] = _real(np.stack([_pad(p, data.tracks.joints.shape[1])
-                                                     for p in data.contact_points]),
-                                           data.tracks.length).astype(np.float32)
+    arrays["train/contact_points"] = np.concatenate(
+        [p[:n] for p, n in zip(data.contact_points, data.tracks.length, strict=True)]
+    ).astype(np.float32)
     if data.val is not None:
         arrays.update(encode_tracks(data.val, "val", data.val_sequences))
     for k, v in (pae_state or {}).items():
@@ -214,12 +214,6 @@ def write_pack(data: TrainingData, path, train: TrainConfig, pae_state: dict | N
             "pae": pae_state is not None}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     return atomic_save_npz(path, arrays)
-
-
-def _pad(points: np.ndarray, t: int) -> np.ndarray:
-    out = np.full((t,) + points.shape[1:], np.nan)
-    out[:len(points)] = points
-    return out
 
 
 def read_meta(path) -> dict:

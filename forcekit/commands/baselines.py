@@ -202,10 +202,10 @@ def run_pack_train(cfg: PackTrainConfig) -> int:
     except StageError as err:
         report, failed = err.report, err.report.failed
     print(report.summary())
-    for name in cfg.methods:
-        from baselines.common import checkpoint
-        from baselines.stage import slug
+    from baselines.common import checkpoint
+    from baselines.stage import slug
 
+    for name in cfg.methods:
         path = Path(cfg.out) / "checkpoints" / f"{slug(name)}.pt"
         if name in failed or not path.exists():
             continue
