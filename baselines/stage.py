@@ -62,16 +62,22 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "6"
-    """6: online, FORCE's IK first bends the upper body forward at the spine (up to
-    LEAN_MAX_DEG) where the contact targets are beyond the arms' reach (two FORCE
-    trainings at this code: 35.0 -> 62.5 % and 37.5 -> 61.7 % online success); 5:
+    version = "7"
+    """7: online, the approach blends 0.8 of the planned path into the root update (was
+    0.5: objects 5-6 m away were not reached in 10 s); FORCE's fed-back force is 0 where no
+    hand touches the object (as in the data), and during the interaction its force
+    window's future samples are the planned force against the trial's resistance (as its
+    trajectory window is the planned path); on one FORCE training: 61.7 -> 84.2 % online
+    success (blend alone 72.5 %, force alone 71.7 %); 6: online, FORCE's IK first bends
+    the upper body forward at the spine (up to LEAN_MAX_DEG) where the contact targets
+    are beyond the arms' reach (two FORCE trainings at this code: 35.0 -> 62.5 % and
+    37.5 -> 61.7 % online success); 5:
     online, the approach stops with the pelvis STOP_M from the object's surface (was:
     from its half-width, so a long box's broad side was out of reach); 4: online, the
     network feels the resistance only while a hand touches the object (as in the data)
     and the planner's interaction holds the trial's hands' future contacts; 3:
     object-relative interaction, observed contacts and reachable contact points
-    (checkpoints of versions 2 to 6 are reused: same training)"""
+    (checkpoints of versions 2 to 7 are reused: same training)"""
 
     def __init__(self, trials: Path):
         self.trials = Path(trials)

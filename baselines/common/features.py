@@ -81,6 +81,10 @@ def has_force(physics: str) -> bool:
     return physics in ("full", "no-resistance")
 
 
+def has_resistance(physics: str) -> bool:
+    return physics in ("full", "resistance-contacts")
+
+
 def has_contacts(physics: str) -> bool:
     return physics != "none"
 
@@ -91,7 +95,7 @@ def input_layout(physics: str) -> Layout:
              ("geometry", VOXELS ** 3 * 4), ("phase", PHASE_DIM)]
     if has_force(physics):
         parts.append(("force", len(OFFSETS) * 3))
-    if physics in ("full", "resistance-contacts"):
+    if has_resistance(physics):
         parts.append(("resistance", 1))
     if has_contacts(physics):
         parts.append(("contacts", len(OFFSETS) * 2))

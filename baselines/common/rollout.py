@@ -14,8 +14,9 @@ network, and writes frame t+1:
   predicted one capped at the strongest force in the training data);
 - online: a task planner (approach the object at a brisk walk, then carry / push /
   pull it) gives the trajectory, action channels and the object window; the root
-  moves by the predicted root update blended half and half with the planned path (as
-  NSM blends the user's control), and by the plan alone near the stopping point and
+  moves by the predicted root update blended with the planned path (``CONTROL_BLEND``
+  of the plan, as NSM blends the user's control), and by the plan alone near the
+  stopping point and
   during the interaction, where the plan keeps the pelvis at its spot behind the
   object (the approach ends with the pelvis ``STOP_M`` from the object's surface, as the
   data's people stand at first touch) and moves on only while the object passed the
@@ -28,7 +29,12 @@ network, and writes frame t+1:
   resistance is set on contact frames only;
   a resistance felt from the first frame on kept FORCE's hands off the object: on 24
   trials of the full release the object moved 20 cm in 29 % of trials, 46 % with both
-  changes); the object-motion test always uses the trial's resistance.
+  changes); the object-motion test always uses the trial's resistance. Likewise the
+  force fed back is 0 while no hand touches the object (only contact frames carry force
+  in the data), and for a method given the resistance (FORCE) the force window's future
+  samples during the interaction are the plan's: the force that works against the
+  trial's resistance (:func:`planned_force`). The network's own force for the current
+  frame is what the object-motion test checks.
 
 FORCE's contact network samples the hand contact points once the person nears the
 object, and arm IK makes the wrists meet them (online, a point beyond the arm's reach
@@ -66,6 +72,7 @@ from baselines.common.features import (
     build_inputs,
     has_contacts,
     has_force,
+    has_resistance,
     input_layout,
     output_layout,
 )
@@ -109,8 +116,11 @@ LEAN_RATE_DEG_S = 90.0
 MAX_OBJ_SPEED = 2.0
 FALL_M_S = 2.0
 INPUT_CLIP = 5.0
-CONTROL_BLEND = 0.5
-"""online: share of the planned path in each root update (NSM's trajectory blending)"""
+CONTROL_BLEND = 0.8
+"""online: share of the planned path in each root update during the approach (NSM's
+trajectory blending). Until stage version 7 this was 0.5: the networks walk at about
+0.5 m/s by themselves, so the blend walked at 0.5-0.55 m/s and objects 5-6 m away were
+not reached within the 10 s of a trial"""
 ARRIVE_M = 0.6
 """online: within this distance of the stopping point the planned path takes over the
 root entirely (blend 1), so the character stops where the planner says instead of
@@ -498,6 +508,11 @@ class Rollout:
                 if has_force(self.spec.physics) and online[i]:
                     tr.force[i, t1] = fw[n, 0]
                     tr.force[i, future_f] = fw[n, 1:]
+                    if e.mode == "interact" and has_resistance(self.spec.physics):
+                        # the plan's intent, as its trajectory: the force that moves the
+                        # object against the resistance the method is given
+                        tr.force[i, future_f] = planned_force(
+                            e.action, e.ep.trial.resistance_N, e.interact_yaw)
                 if has_contacts(self.spec.physics) and online[i]:
                     tr.contacts[i, t1] = cp[n, 0] > 0.5
                     tr.contacts[i, future_f] = cp[n, 1:] > 0.5
@@ -535,6 +550,12 @@ class Rollout:
             tr.contacts[i, t1] = touching.astype(float)
         if online:  # and feels the object's resistance only while it touches it
             tr.resistance[i, t1] = e.ep.trial.resistance_N if touching.any() else 0.0
+            if physics and not touching.any():
+                # no hand on the object, no force on it (as in the data: only contact
+                # frames carry force), now and at the future samples without a contact
+                fut = np.minimum(t1 + FUTURE, e.frames - 1)
+                tr.force[i, t1] = 0.0
+                tr.force[i, fut[tr.contacts[i, fut].max(axis=1) < 0.5]] = 0.0
         if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
@@ -586,6 +607,18 @@ class Rollout:
             if self.model.num_betas:
                 out["betas"] = np.zeros(self.model.num_betas)
         return out
+
+
+def planned_force(action: str, resistance_n: float, facing: float) -> np.ndarray:
+    """(3,) N, world (+y up): the force the online planner intends during an
+    interaction: the resistance lifted (carry), or pushed along / pulled against the
+    facing ``facing`` (rad about +y; 0 faces +z). The object still moves only where the
+    method's own predicted force passes the object-motion test."""
+    r = float(resistance_n)
+    if action == "carry":
+        return np.array([0.0, r, 0.0])
+    sign = 1.0 if action == "push" else -1.0
+    return sign * r * np.array([np.sin(facing), 0.0, np.cos(facing)])
 
 
 def _first_model(dataset: Dataset) -> str | None:

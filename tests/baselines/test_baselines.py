@@ -537,6 +537,66 @@ def test_online_resistance_is_felt_only_on_touch(ds, force_bundle):
     assert roll._resistance(tr, 0, e, 0) == pytest.approx(trial.resistance_N)
 
 
+def test_online_force_is_fed_back_only_where_a_hand_touches(ds, force_bundle):
+    """In the data only contact frames carry force: online the network's own force is
+    fed back as 0 while no hand touches the object, now and at the future samples where
+    no contact is predicted or planned (a force that drifted during the approach kept
+    carries from lifting); a touching hand keeps the prediction."""
+    roll = Rollout(force_bundle, ds)
+    trial = next(t for t in online_trials(ds).trials if t.hands == "right")
+    e = roll._episode(online_episode(trial))
+    tr, sub_t, sub_r = roll._tracks([e])
+    wrists = [ARMS[0][2], ARMS[1][2]]
+    fut = 1 + FUTURE
+    tr.force[0, :] = np.array([0.0, -150.0, 0.0])   # a drifted prediction everywhere
+    tr.contacts[0, fut[-1], 1] = 1.0                 # one future contact is expected
+    tr.joints[0, 1, wrists] = sub_t[0, 0] + np.array([0.0, 3.0, 0.0])   # far above it
+    roll._move_object(tr, sub_t, sub_r, 0, e, 0, True, sub_t[0, 0], True, 0.0)
+    assert not tr.force[0, 1].any() and not tr.force[0, fut[:-1]].any()
+    assert tr.force[0, fut[-1], 1] == -150.0         # the expected contact keeps it
+    tr.force[0, 2] = np.array([0.0, 80.0, 0.0])
+    tr.joints[0, 2, wrists] = sub_t[0, 1]            # both wrists at the object's centre
+    roll._move_object(tr, sub_t, sub_r, 0, e, 1, True, sub_t[0, 1], True, 0.0)
+    assert tr.force[0, 2, 1] == 80.0
+
+
+@pytest.mark.parametrize("action, facing, expect", [
+    ("carry", 0.3, (0.0, 1.0, 0.0)), ("push", 0.0, (0.0, 0.0, 1.0)),
+    ("push", np.pi / 2, (1.0, 0.0, 0.0)), ("pull", 0.0, (0.0, 0.0, -1.0))])
+def test_the_planned_force_works_against_the_resistance(action, facing, expect):
+    """The planner's intended force has the trial's resistance as its driving part
+    (benchmark.physics.driving_force), lifting or along / against the facing."""
+    from baselines.common.rollout import planned_force
+    from benchmark.physics import driving_force
+
+    f = planned_force(action, 120.0, facing)
+    assert f == pytest.approx(120.0 * np.array(expect), abs=1e-9)
+    assert driving_force(f, action) == pytest.approx(120.0)
+
+
+def test_online_force_window_holds_the_plan_during_the_interaction(ds, force_bundle):
+    """Once the approach ends, the force window's future samples are the planned force
+    (as the trajectory window is the planned path) for FORCE, which is given the
+    resistance; the force the object-motion test checks stays the network's own."""
+    trial = dataclasses.replace(next(t for t in online_trials(ds).trials
+                                     if t.action == "carry"),
+                                object_position=(0.0, 0.5, 0.45), start_root=(0.0, 0.95, 0.0))
+    roll = Rollout(force_bundle, ds)
+    seen = {}
+    orig = roll._move_object
+
+    def spy(tr, sub_trans, sub_rot, i, e, t, online, pred, physics, contact):
+        if e.mode == "interact" and "future" not in seen:
+            seen["future"] = tr.force[i, np.minimum(t + 1 + FUTURE, e.frames - 1)].copy()
+        orig(tr, sub_trans, sub_rot, i, e, t, online, pred, physics, contact)
+
+    roll._move_object = spy
+    roll.run([online_episode(trial)])
+    assert "future" in seen, "the approach never ended"
+    plan = np.array([0.0, trial.resistance_N, 0.0])
+    assert seen["future"] == pytest.approx(np.tile(plan, (len(FUTURE), 1)))
+
+
 def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch,
                                                     few_trials):
     out = tmp_path / "bl"
