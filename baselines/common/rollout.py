@@ -507,12 +507,12 @@ class Rollout:
                 future_f = np.minimum(t1 + FUTURE, last)
                 if has_force(self.spec.physics) and online[i]:
                     tr.force[i, t1] = fw[n, 0]
-                    tr.force[i, future_f] = fw[n, 1:]
-                    if e.mode == "interact" and has_resistance(self.spec.physics):
-                        # the plan's intent, as its trajectory: the force that moves the
-                        # object against the resistance the method is given
-                        tr.force[i, future_f] = planned_force(
-                            e.action, e.ep.trial.resistance_N, e.interact_yaw)
+                    # during the interaction the plan's intent, as its trajectory: the
+                    # force that moves the object against the resistance the method is given
+                    tr.force[i, future_f] = planned_force(
+                        e.action, e.ep.trial.resistance_N, e.interact_yaw) if (
+                        e.mode == "interact" and has_resistance(self.spec.physics)
+                    ) else fw[n, 1:]
                 if has_contacts(self.spec.physics) and online[i]:
                     tr.contacts[i, t1] = cp[n, 0] > 0.5
                     tr.contacts[i, future_f] = cp[n, 1:] > 0.5
