@@ -62,14 +62,18 @@ def run_options(**defaults: Any) -> Any:
                   "(never what it writes)", affects_output=False, flatten=True)
 
 
-def to_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
-    """A JSON-ready dict of a config dataclass (paths as strings)."""
+def to_dict(config: Any, only_output_fields: bool = False,
+            absolute_paths: bool = False) -> dict[str, Any]:
+    """A JSON-ready dict of a config dataclass (paths as strings, made absolute against
+    the working folder where ``absolute_paths``)."""
     out = {}
     for f in dataclasses.fields(config):
         if only_output_fields and not f.metadata.get("affects_output", True):
             continue
         v = getattr(config, f.name)
         if dataclasses.is_dataclass(v):
-            v = to_dict(v, only_output_fields)
-        out[f.name] = str(v) if isinstance(v, Path) else v
+            v = to_dict(v, only_output_fields, absolute_paths)
+        if isinstance(v, Path):
+            v = str(v.absolute() if absolute_paths else v)
+        out[f.name] = v
     return out

@@ -77,24 +77,35 @@ def _load_stamp(path: Path) -> dict[str, Any] | None:
         return None
 
 
+def _key(path: Path | str) -> str:
+    """A file's key in a stamp: its absolute path, so that ``data/x`` and
+    ``/work/data/x`` (the same file named from the same folder) are the same input."""
+    return str(Path(path).absolute())
+
+
 def _same_hashes(records: dict[str, Any], paths: Sequence[Path]) -> bool:
-    if set(records) != {str(p) for p in paths}:
+    records = {_key(k): v for k, v in records.items()}  # stamps written with relative keys
+    if set(records) != {_key(p) for p in paths}:
         return False
     for p in paths:
         if not p.exists():
             return False
-        rec = records[str(p)]
+        rec = records[_key(p)]
         if _file_record(p, rec)["sha256"] != rec["sha256"]:
             return False
     return True
 
 
-def is_up_to_date(stage: Stage, item: WorkItem, config_hash: str) -> bool:
-    """Whether ``item``'s stamp matches its inputs, config, stage version and outputs."""
+def is_up_to_date(stage: Stage, item: WorkItem, config_hash: str | set[str]) -> bool:
+    """Whether ``item``'s stamp matches its inputs, config, stage version and outputs.
+
+    config_hash : the config's hash (:func:`config_hash_of`), or a set of hashes any
+        of which is accepted (:func:`accepted_hashes`)"""
     stamp = _load_stamp(item.stamp_path(stage.name))
     if not stamp or stamp.get("stage_version") != stage.version:
         return False
-    if stamp.get("config_hash") != config_hash or stamp.get("params") != _jsonable(item.params):
+    accepted = {config_hash} if isinstance(config_hash, str) else set(config_hash)
+    if stamp.get("config_hash") not in accepted or stamp.get("params") != _jsonable(item.params):
         return False
     return _same_hashes(stamp.get("inputs", {}), item.inputs) and _same_hashes(
         stamp.get("outputs", {}), item.outputs)
@@ -106,9 +117,10 @@ def _jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str, sort_keys=True))
 
 
-def _config_dict(config: Any, only_output_fields: bool = False) -> dict[str, Any]:
+def _config_dict(config: Any, only_output_fields: bool = False,
+                 absolute: bool = False) -> dict[str, Any]:
     if dataclasses.is_dataclass(config):
-        return to_dict(config, only_output_fields)
+        return to_dict(config, only_output_fields, absolute_paths=absolute)
     return dict(config or {})
 
 
@@ -124,7 +136,8 @@ def _execute(stage: Stage, item: WorkItem, config: Any) -> float:
 def _write_stamp(stage: Stage, item: WorkItem, config: Any, config_hash: str,
                  seconds: float) -> None:
     previous = _load_stamp(item.stamp_path(stage.name)) or {}
-    old_in, old_out = previous.get("inputs", {}), previous.get("outputs", {})
+    old_in = {_key(k): v for k, v in previous.get("inputs", {}).items()}
+    old_out = {_key(k): v for k, v in previous.get("outputs", {}).items()}
     atomic_write_json(item.stamp_path(stage.name), {
         "stage": stage.name,
         "stage_version": stage.version,
@@ -133,16 +146,25 @@ def _write_stamp(stage: Stage, item: WorkItem, config: Any, config_hash: str,
         "config": _jsonable(_config_dict(config)),
         "config_hash": config_hash,
         "code_version": code_version(),
-        "inputs": {str(p): _file_record(p, old_in.get(str(p))) for p in item.inputs},
-        "outputs": {str(p): _file_record(p, old_out.get(str(p))) for p in item.outputs},
+        "inputs": {_key(p): _file_record(p, old_in.get(_key(p))) for p in item.inputs},
+        "outputs": {_key(p): _file_record(p, old_out.get(_key(p))) for p in item.outputs},
         "seconds": round(seconds, 4),
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
     })
 
 
 def config_hash_of(config: Any) -> str:
-    """Hash of the config fields that can change outputs (not workers, progress, ...)."""
-    return sha256_json(_config_dict(config, only_output_fields=True))
+    """Hash of the config fields that can change outputs (not workers, progress, ...),
+    its paths made absolute (``--data data/x`` and ``--data $PWD/data/x`` are one
+    config)."""
+    return sha256_json(_config_dict(config, only_output_fields=True, absolute=True))
+
+
+def accepted_hashes(config: Any) -> set[str]:
+    """The config hashes a stamp may hold and still be current: :func:`config_hash_of`'s
+    and that of the same fields with the paths as given (the hash of stamps written
+    before paths were made absolute)."""
+    return {config_hash_of(config), sha256_json(_config_dict(config, only_output_fields=True))}
 
 
 EXECUTORS = ("local", "ray")
@@ -177,13 +199,14 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
     if len(set(ids)) != len(ids):
         raise ForcekitError(f"stage '{stage.name}' planned duplicate item ids")
     chash = config_hash_of(config)
+    accepted = accepted_hashes(config)
     report = RunReport(stage.name)
     todo = []
     for it in items:
         missing = [str(p) for p in it.inputs if not p.exists()]
         if missing:
             report.failed[it.id] = f"missing input(s) {missing}"
-        elif not force and is_up_to_date(stage, it, chash):
+        elif not force and is_up_to_date(stage, it, accepted):
             report.skipped.append(it.id)
             report.outputs += it.outputs
         else:

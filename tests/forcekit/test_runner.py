@@ -57,6 +57,31 @@ def test_reruns_what_changed(cfg):
     assert len(run_stage(CountingStage(), cfg, run=RunOptions(progress=False, rerun=True)).ran) == 5
 
 
+def test_the_same_folders_named_relatively_or_absolutely_are_one_config(cfg, monkeypatch):
+    import json
+
+    from core.config import to_dict
+    from core.hashing import sha256_json
+
+    run_stage(CountingStage(), cfg)  # absolute paths
+    monkeypatch.chdir(cfg.src.parent)
+    rel = CountingConfig(src=Path("src"), out=Path("work/out"))
+    again = run_stage(CountingStage(), rel)
+    assert again.ran == [] and len(again.skipped) == 5
+    # a stamp written before paths were made absolute (relative keys, the hash of the
+    # paths as given) is still current
+    stamp = cfg.out / STAMP_DIR / "counting" / "take0.json"
+    rec = json.loads(stamp.read_text())
+    rec["config_hash"] = sha256_json(to_dict(rel, only_output_fields=True))
+    rec["inputs"] = {"src/take0.txt": rec["inputs"][str(cfg.src / "take0.txt")]}
+    rec["outputs"] = {"work/out/take0.out": rec["outputs"][str(cfg.out / "take0.out")]}
+    stamp.write_text(json.dumps(rec))
+    assert run_stage(CountingStage(), rel).ran == []
+    # another folder is another config
+    other = CountingConfig(src=Path("src"), out=Path("work/other"))
+    assert len(run_stage(CountingStage(), other).ran) == 5
+
+
 def test_a_failing_item_does_not_stop_the_others(cfg):
     cfg.fail = "take2"
     with pytest.raises(StageError, match="take2: ValueError: cannot process take2") as info:
