@@ -33,6 +33,13 @@
   points do not pass for it). A failed search is
   retried every ``retry_frames`` frames (the frames between are invalid), so a
   long occlusion costs little.
+- **Backward pass**: a track lost forward (a bag swung down behind the legs) is often
+  easy to follow backward from where the object is seen clearly again. When the
+  forward pass lost the object anywhere, the last frame is searched afresh over the
+  whole scene, and from it and from every frame the forward pass re-found, the object
+  is tracked backward in time: lost frames are filled, and forward poses that explain
+  the scene clearly less than the backward ones (a wrong pose picked up after a loss)
+  are replaced, until the two passes agree.
 
 Poses are world_from_object (4, 4): the template in its object frame
 (bounding-box centre, the processed schema's convention) placed in the world.
@@ -71,7 +78,10 @@ class ObjectTrackConfig:
     after a loss is held to the frames before the loss for ``forget_frames`` lost frames
     (a wrong pose on the person explains less of the box than the object did, and a
     search soon after a loss finds such poses); rescue_hypotheses : how many of the
-    rescue's starts (:func:`rescue`) are refined."""
+    rescue's starts (:func:`rescue`) are refined; backward : after the forward pass, track
+    backward from the last frame and from every re-found one (:func:`_backward`), where
+    a backward pose replaces a forward one that explains the scene less by more than
+    ``backward_margin`` (a share), until the two agree for ``backward_agree`` frames."""
 
     icp_distance_m: float = 0.03
     crop_margin_m: float = 0.08
@@ -94,6 +104,9 @@ class ObjectTrackConfig:
     forget_frames: int = 30
     icp_iterations: int = 30
     icp_relative_change: float = 3e-4
+    backward: bool = True
+    backward_margin: float = 0.05
+    backward_agree: int = 3
     seed: int = 0
 
 
@@ -420,93 +433,224 @@ def _initialise(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackC
     return found
 
 
-def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
-                 keypoints: tuple[np.ndarray, np.ndarray] | None = None) -> ObjectTrack:
-    """Track through ``clouds`` (an iterable of (N, 3) world points per frame);
-    ``keypoints``: (object points, world points), each (K >= 3, 3) metres, annotated in
-    the first frame."""
-    cfg = cfg or ObjectTrackConfig()
-    template = template_cloud(mesh, cfg.samples)
-    half = np.asarray(mesh.extent, float) / 2
-    radius = float(np.linalg.norm(half)) + cfg.crop_margin_m
-    poses, fits, rmses, valid, reinit = [], [], [], [], []
-    recent: list[float] = []  # fitness of the last tracked frames
-    before: list[float] = []  # their fitness when the track was lost
-    prev = prev2 = None
-    wait = lost = 0  # frames until the next full search; frames lost in a row
+@dataclass
+class _Frame:
+    """One frame's result in a pass: ``found`` when the pose is good (tracked), else None;
+    ``pose`` (4, 4) world_from_object (the prediction, or NaN, when lost)."""
 
-    def good(found: Found | None) -> bool:
+    found: Found | None
+    pose: np.ndarray
+    fitness: float
+    rmse_m: float
+    reinitialised: bool = False
+
+    @property
+    def valid(self) -> bool:
+        return self.found is not None
+
+    @classmethod
+    def of(cls, found: Found) -> _Frame:
+        return cls(found, found.pose, found.fitness, found.rmse_m)
+
+
+class _Pass:
+    """The state of one tracking pass through frames in either direction: the last poses
+    (constant-velocity prediction), the fitness of the last tracked frames, how long the
+    track has been lost and when the next full search runs."""
+
+    def __init__(self, mesh: ObjectMesh, template, cfg: ObjectTrackConfig,
+                 search: bool = True):
+        self.mesh, self.template, self.cfg = mesh, template, cfg
+        self.search = search  # whether a lost object is looked for by _initialise
+        self.half = np.asarray(mesh.extent, float) / 2
+        self.radius = float(np.linalg.norm(self.half)) + cfg.crop_margin_m
+        self.recent: list[float] = []  # fitness of the last tracked frames
+        self.before: list[float] = []  # their fitness when the track was lost
+        self.prev = self.prev2 = None
+        self.last_valid = False
+        self.wait = self.lost = 0  # frames until the next full search; frames lost in a row
+
+    def start_from(self, found: Found) -> None:
+        """Go on from a known good pose (a backward pass from its anchor)."""
+        self.prev, self.prev2, self.last_valid = found.pose, None, True
+        self.recent = self.before = [found.fitness]
+
+    def good(self, found: Found | None) -> bool:
         """Good in itself, and about as good as the object looked lately (a pose that
-        explains much less of it than the last frames did is a wrong one)."""
-        return _good(found, cfg) and (not recent or found.fitness >= cfg.drop_ratio *
-                                      float(np.median(recent)))
+        explains much less of it than the last frames did is a wrong one). Poses that ICP
+        or the rescue find after a loss are not held to the frames before it, as the
+        search's are: a carried container's fitness falls from 0.84 to 0.64 as the hands
+        close on it, and so held it was lost for the rest of its take."""
+        return _good(found, self.cfg) and (not self.recent or found.fitness >=
+                                           self.cfg.drop_ratio * float(np.median(self.recent)))
 
-    def near_prediction(found: Found, pred: np.ndarray, slack: float) -> bool:
+    def _near(self, found: Found, pred: np.ndarray, slack: float) -> bool:
+        cfg = self.cfg
         return np.linalg.norm(found.pose[:3, 3] - pred[:3, 3]) <= cfg.max_jump_m * slack \
             and _angle_deg(found.pose[:3, :3] @ pred[:3, :3].T) <= cfg.max_jump_deg * slack
 
-    for k, scene in enumerate(clouds):
-        found = None
+    def step(self, scene: np.ndarray, keypoints=None) -> _Frame:
+        """Track into the next frame's ``scene`` (N, 3) world points."""
+        cfg, template, half, mesh = self.cfg, self.template, self.half, self.mesh
+        found, reinit, pred = None, False, None
+        prev, prev2 = self.prev, self.prev2
         if prev is None:
-            if keypoints is not None and k == 0:
+            if keypoints is not None:
                 found = keypoint_init(scene, template, *keypoints, cfg, half)
-            elif wait <= 0:
+            elif self.wait <= 0:
                 found = _initialise(scene, mesh, template, cfg)
-            if good(found):
-                reinit.append(k)
+            reinit = self.good(found)
         else:
             pred = prev.copy()
-            if prev2 is not None and valid[-1]:  # constant velocity after a tracked frame
+            if prev2 is not None and self.last_valid:  # constant velocity after a tracked frame
                 pred[:3, 3] = prev[:3, 3] + (prev[:3, 3] - prev2[:3, 3])
                 pred[:3, :3] = _so3((prev[:3, :3] @ prev2[:3, :3].T) @ prev[:3, :3])
-            crop = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < radius]
+            crop = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < self.radius]
             if len(crop) >= cfg.min_points:
-                slack = 1 if valid[-1] else 2
-                found = _refine(crop, template, pred, half, cfg, wide=not valid[-1])
-                if not near_prediction(found, pred, slack):
+                slack = 1 if self.last_valid else 2
+                found = _refine(crop, template, pred, half, cfg, wide=not self.last_valid)
+                if not self._near(found, pred, slack):
                     found = None
-                if not good(found):  # a sudden move: wide ICP from the last pose and the
-                    for start in (pred, prev):  # prediction
+                if not self.good(found):  # a sudden move: wide ICP from the last pose and
+                    for start in (pred, prev):  # the prediction
                         alt = _refine(crop, template, start, half, cfg, wide=True)
-                        if near_prediction(alt, pred, 2):
+                        if self._near(alt, pred, 2):
                             found = _best(found, alt)
-            if not good(found) and wait <= 0:
-                reach = cfg.max_jump_m * min(lost + 1, 4)  # it moves on while lost
-                near = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < radius + reach]
+            if not self.good(found) and self.wait <= 0:
+                reach = cfg.max_jump_m * min(self.lost + 1, 4)  # it moves on while lost
+                near = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < self.radius + reach]
                 if len(near) >= cfg.min_points:
                     alt = rescue(near, template, pred, half, cfg, reach)
-                    if alt is not None and near_prediction(alt, pred, 2 + min(lost, 3)):
+                    if alt is not None and self._near(alt, pred, 2 + min(self.lost, 3)):
                         found = _best(found, alt)
-            if not good(found) and wait <= 0:
+            if not self.good(found) and self.wait <= 0 and self.search:
                 alt = _initialise(scene, mesh, template, cfg, near=pred[:3, 3])
-                if alt is not None and (not before or alt.fitness >= cfg.drop_ratio *
-                                        float(np.median(before))):
+                if alt is not None and (not self.before or alt.fitness >= cfg.drop_ratio *
+                                        float(np.median(self.before))):
                     found = _best(found, alt)
-                if good(found):
-                    reinit.append(k)
-        if good(found):
-            wait = lost = 0
-            poses.append(found.pose)
-            fits.append(found.fitness)
-            rmses.append(found.rmse_m)
-            valid.append(True)
-            recent = (recent + [found.fitness])[-10:]
-            before = recent
-            prev2, prev = prev, found.pose
-            continue
-        if wait <= 0:
-            wait = cfg.retry_frames
-        wait -= 1
-        lost += 1
-        if lost >= cfg.retry_frames:  # lost for a while: the object may look different now
-            recent = []
-        if lost >= cfg.forget_frames:
-            before = []
-        poses.append(np.full((4, 4), np.nan) if prev is None else pred)
-        fits.append(0.0 if found is None else found.fitness)
-        rmses.append(np.nan)
-        valid.append(False)
+                reinit = self.good(found)
+        if self.good(found):
+            self.wait = self.lost = 0
+            self.recent = (self.recent + [found.fitness])[-10:]
+            self.before = self.recent
+            self.prev2, self.prev, self.last_valid = prev, found.pose, True
+            return _Frame(found, found.pose, found.fitness, found.rmse_m, reinit)
+        if self.wait <= 0:
+            self.wait = cfg.retry_frames
+        self.wait -= 1
+        self.lost += 1
+        if self.lost >= cfg.retry_frames:  # lost for a while: the object may look different
+            self.recent = []
+        if self.lost >= cfg.forget_frames:
+            self.before = []
+        self.last_valid = False
         if prev is not None:
-            prev2, prev = prev, pred
-    return ObjectTrack(np.array(poses), np.array(fits), np.array(rmses), np.array(valid),
-                       reinit)
+            self.prev2, self.prev = prev, pred
+        return _Frame(None, np.full((4, 4), np.nan) if pred is None else pred,
+                      0.0 if found is None else found.fitness, np.nan)
+
+
+def turned(scene: np.ndarray, template, found: Found, half_extent: np.ndarray,
+           cfg: ObjectTrackConfig) -> Found:
+    """The best of ``found`` and its half turns about each object axis, refined by wide
+    ICP on the ``scene`` (N, 3) points near it (a bag found upside down sits 8-9 cm off
+    its centre as well): a global search puts a bag upside down or
+    back to front as readily as the right way round (half_extent (3,) m)."""
+    from scipy.spatial.transform import Rotation
+
+    centre = found.pose[:3, 3]
+    crop = scene[np.linalg.norm(scene - centre, axis=1) <
+                 float(np.linalg.norm(half_extent)) + cfg.crop_margin_m]
+    best = found
+    for axis in np.eye(3):
+        w = found.pose.copy()
+        w[:3, :3] = found.pose[:3, :3] @ Rotation.from_rotvec(np.pi * axis).as_matrix()
+        best = _best(best, _refine(crop, template, w, half_extent, cfg, wide=True))
+    return best
+
+
+def _clearly_better(a: Found, b: Found | None, margin: float) -> bool:
+    """Whether ``a`` explains the object by more than ``margin`` (a share) than ``b``:
+    fitness times coverage, both shares. Not :meth:`Found.key`, which counts inliers: a
+    wrong pose whose box is full of the person's points has twice the inliers of the
+    right one (a carried backpack: 2,683 against 1,082 at fitness 0.56 against 0.95)."""
+    return b is None or a.fitness * a.coverage > (1 + margin) * b.fitness * b.coverage
+
+
+def _backward(clouds, frames: list[_Frame], mesh: ObjectMesh, template,
+              cfg: ObjectTrackConfig) -> None:
+    """Mend ``frames`` (the forward pass's, in place) by tracking backward in time.
+
+    Anchors: the last frame, looked for afresh over the whole scene when the forward pass
+    lost the object anywhere (with its half turns, :func:`turned`; kept where it explains
+    the scene better than the forward pose and about as well as the object was explained
+    where it was tracked: a pose on the person explains less of its box), and every frame
+    where the forward pass found the object again after losing it, as well. From each
+    anchor, latest first, a backward pass fills the frames the forward pass lost and
+    replaces poses that explain the object less than the tracked frames did (below the
+    floor below) or that it explains clearly better (:func:`_clearly_better`, by
+    ``backward_margin``), following the object by ICP and the rescue (no search of the
+    wider scene, which is what picks up wrong poses after a loss), until it loses the
+    object itself or the forward pass agrees for ``backward_agree`` frames in a row. Its
+    poses are used only where they explain the object as well as the tracked frames did
+    (fitness at least ``drop_ratio`` of their median)."""
+    last = len(frames) - 1
+    if last < 1 or all(f.valid for f in frames):
+        return
+    seen = [f.fitness for f in frames if f.valid]  # how the object looked where tracked
+    floor = cfg.drop_ratio * float(np.median(seen)) if seen else 0.0
+
+    def like_tracked(found: Found | None) -> bool:
+        return found is not None and found.fitness >= floor
+
+    fresh = _initialise(clouds[last], mesh, template, cfg)
+    if fresh is not None:
+        fresh = turned(clouds[last], template, fresh, np.asarray(mesh.extent, float) / 2, cfg)
+    if _good(fresh, cfg) and like_tracked(fresh) and \
+            _clearly_better(fresh, frames[last].found, cfg.backward_margin):
+        frames[last] = _Frame(fresh, fresh.pose, fresh.fitness, fresh.rmse_m, True)
+    anchors = {last} | {k for k in range(1, len(frames))
+                        if frames[k].valid and not frames[k - 1].valid}
+    reached = len(frames)  # the earliest frame a backward pass has looked at
+    for a in sorted(anchors, reverse=True):
+        if a >= reached or not like_tracked(frames[a].found):
+            continue
+        back = _Pass(mesh, template, cfg, search=False)  # ICP and the rescue only
+        back.start_from(frames[a].found)
+        agree = 0
+        for k in range(a - 1, -1, -1):
+            reached = k
+            b = back.step(clouds[k])
+            if not b.valid:
+                break
+            if not like_tracked(b.found):
+                continue  # followed, but not to be trusted here
+            if not like_tracked(frames[k].found) or _clearly_better(
+                    b.found, frames[k].found, cfg.backward_margin):
+                frames[k] = b
+                agree = 0
+            else:
+                agree += 1
+                if agree >= cfg.backward_agree:
+                    break
+
+
+def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
+                 keypoints: tuple[np.ndarray, np.ndarray] | None = None) -> ObjectTrack:
+    """Track through ``clouds`` (a sequence of (N, 3) world points per frame), forward and
+    then backward (:func:`_backward`, unless ``cfg.backward`` is off); ``keypoints``:
+    (object points, world points), each (K >= 3, 3) metres, annotated in the first
+    frame."""
+    cfg = cfg or ObjectTrackConfig()
+    clouds = list(clouds)
+    template = template_cloud(mesh, cfg.samples)
+    forward = _Pass(mesh, template, cfg)
+    frames = [forward.step(scene, keypoints if k == 0 else None)
+              for k, scene in enumerate(clouds)]
+    if cfg.backward:
+        _backward(clouds, frames, mesh, template, cfg)
+    return ObjectTrack(np.array([f.pose for f in frames]),
+                       np.array([f.fitness for f in frames]),
+                       np.array([f.rmse_m for f in frames]),
+                       np.array([f.valid for f in frames]),
+                       [k for k, f in enumerate(frames) if f.reinitialised])

@@ -202,7 +202,9 @@ def test_a_lost_object_is_looked_for_again_but_not_every_frame():
     finally:
         ot._initialise = real
     assert tr.valid.tolist() == [True] + [False] * 10 + [True, True]
-    assert len(calls) == 3  # frame 0, then frames 1 and 6 (lost), not 2-5 or 7-10
+    # frame 0, then frames 1 and 6 (lost), not 2-5 or 7-10; and frame 12 afresh for the
+    # backward pass (it tracks back to frame 11 and stops where the object is hidden)
+    assert len(calls) == 4
     assert tr.reinitialised == [0]  # frame 11: the wide ICP from the last pose finds it
     assert max(_errors(tr.poses[12], pose)) < 1.0
 
@@ -229,6 +231,37 @@ def test_a_swung_object_is_found_again_by_the_rescue():
     tr = track_object(frames, mesh, ObjectTrackConfig(), keypoints=keys)
     assert tr.valid.all() and tr.reinitialised == [0]
     assert max(max(_errors(p, t)) for p, t in zip(tr.poses, truths, strict=True)) < 2.0
-    lost = track_object(frames, mesh, ObjectTrackConfig(rescue_hypotheses=0),
+    lost = track_object(frames, mesh, ObjectTrackConfig(rescue_hypotheses=0, backward=False),
                         keypoints=keys)
     assert not lost.valid[4] and 4 not in lost.reinitialised
+    # the backward pass's fresh search of the last frame finds the held, tilted object
+    # nowhere near (its best pose lies 0.9 m off, on the person, explaining 66 % of its
+    # box against the 100 % of the tracked frames): it is refused, so the lost frames
+    # stay lost rather than being filled with that pose
+    mended = track_object(frames, mesh, ObjectTrackConfig(rescue_hypotheses=0),
+                          keypoints=keys)
+    assert mended.valid.tolist() == [True] * 4 + [False] * 4
+
+
+def test_the_backward_pass_fills_what_the_forward_pass_lost_for_good():
+    """The object rests at A for 10 frames, then 1.2 m away at B for 20 (beyond where the
+    forward pass looks for a lost object): forward, frames 10-29 stay lost; the backward
+    pass finds it afresh in the last frame and follows it back to frame 10, and stops
+    there (at frame 9 it is at A). Without the backward pass they stay lost."""
+    from processing.tracking.object_track import ObjectTrackConfig, track_object
+
+    mesh, rng = _l_shape(), np.random.default_rng(7)
+    a, b = np.eye(4), np.eye(4)
+    a[:3, 3] = (0.5, 0.2, 0.0)
+    b[:3, 3] = (1.7, 0.2, 0.0)
+    truths = [a] * 10 + [b] * 20
+    person = _person(rng, (1.1, 0.8))
+    frames = [np.concatenate([_box_scene(mesh, t, rng), person]) for t in truths]
+    keys = (mesh.vertices[:4], mesh.vertices[:4] + a[:3, 3])
+    forward = track_object(frames, mesh, ObjectTrackConfig(backward=False), keypoints=keys)
+    assert forward.valid[:10].all() and not forward.valid[10:].any()
+    tr = track_object(frames, mesh, ObjectTrackConfig(), keypoints=keys)
+    assert tr.valid.all()
+    assert 29 in tr.reinitialised
+    worst = max(max(_errors(p, t)) for p, t in zip(tr.poses, truths, strict=True))
+    assert worst < 1.0  # cm and degrees
