@@ -448,10 +448,6 @@ class _Frame:
     def valid(self) -> bool:
         return self.found is not None
 
-    @classmethod
-    def of(cls, found: Found) -> _Frame:
-        return cls(found, found.pose, found.fitness, found.rmse_m)
-
 
 class _Pass:
     """The state of one tracking pass through frames in either direction: the last poses
