@@ -433,6 +433,12 @@ def _initialise(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackC
     return found
 
 
+def _crop_radius(half_extent: np.ndarray, cfg: ObjectTrackConfig) -> float:
+    """How far from the object's centre scene points are kept (m): its bounding sphere
+    (``half_extent`` (3,) m) grown by ``crop_margin_m``."""
+    return float(np.linalg.norm(half_extent)) + cfg.crop_margin_m
+
+
 @dataclass
 class _Frame:
     """One frame's result in a pass: ``found`` when the pose is good (tracked), else None;
@@ -459,7 +465,7 @@ class _Pass:
         self.mesh, self.template, self.cfg = mesh, template, cfg
         self.search = search  # whether a lost object is looked for by _initialise
         self.half = np.asarray(mesh.extent, float) / 2
-        self.radius = float(np.linalg.norm(self.half)) + cfg.crop_margin_m
+        self.radius = _crop_radius(self.half, cfg)
         self.recent: list[float] = []  # fitness of the last tracked frames
         self.before: list[float] = []  # their fitness when the track was lost
         self.prev = self.prev2 = None
@@ -555,8 +561,7 @@ def turned(scene: np.ndarray, template, found: Found, half_extent: np.ndarray,
     from scipy.spatial.transform import Rotation
 
     centre = found.pose[:3, 3]
-    crop = scene[np.linalg.norm(scene - centre, axis=1) <
-                 float(np.linalg.norm(half_extent)) + cfg.crop_margin_m]
+    crop = scene[np.linalg.norm(scene - centre, axis=1) < _crop_radius(half_extent, cfg)]
     best = found
     for axis in np.eye(3):
         w = found.pose.copy()

@@ -58,7 +58,7 @@ def read_clouds(path: Path) -> list[np.ndarray]:
 
 class TrackObjectsStage:
     name = "track-objects"
-    version = "5"
+    version = "6"  # 6: the backward pass
 
     def plan(self, cfg: TrackObjectsConfig) -> list[WorkItem]:
         session = Path(cfg.session)
