@@ -217,6 +217,42 @@ def online_outcomes(dataset, online_sub: Path, trials) -> dict[str, dict[str, in
     return out
 
 
+def online_traces(bundle, dataset, trials, seed: int = 0, batch: int = 120) -> dict:
+    """Roll a trained method (``bundle``) out on the online ``trials`` as the baselines
+    stage does (same seed and batch) and return per trial id what its object-motion test
+    saw (:meth:`baselines.common.rollout.Rollout.run`'s ``traces``)."""
+    from baselines.common.rollout import Rollout
+    from benchmark.controller import online_episode
+
+    roll = Rollout(bundle, dataset, seed)
+    eps = [online_episode(t) for t in trials]
+    out = {}
+    for s in range(0, len(eps), batch):
+        chunk = eps[s:s + batch]
+        roll.run(chunk)
+        out.update({ep.name: tr for ep, tr in zip(chunk, roll.traces, strict=True)})
+    return out
+
+
+def trace_summary(trace: dict, hands: str) -> dict:
+    """One online trial's force against its resistance, from its trace
+    (:func:`online_traces`): ``touched`` (model frames with every required hand on the
+    object), ``held_pct`` (share of those the object moved with the hands), ``drive_ratio``
+    (median over those frames of the window's driving force over the resistance; NaN
+    where the method has no force), ``first_touch`` (model frame, or -1)."""
+    need = REQUIRED_HANDS[hands]
+    on = np.asarray(trace["touching"])[:, need].all(axis=1)
+    idx = np.flatnonzero(on)
+    drive, res = np.asarray(trace["drive_n"]), np.asarray(trace["resistance_n"])
+    ratio = drive[idx] / np.maximum(res[idx], 1e-9)
+    ratio = ratio[np.isfinite(ratio)]
+    return {"touched": int(on.sum()),
+            "held_pct": float(100 * np.asarray(trace["held"])[idx].mean()) if idx.size
+            else 0.0,
+            "drive_ratio": float(np.median(ratio)) if ratio.size else float("nan"),
+            "first_touch": int(idx[0]) if idx.size else -1}
+
+
 def trial_motions(dataset, online_sub: Path, trials):
     """Per trial of an online submission: (trial, joints (T, 22, 3) m world, obj_trans
     (T, 3) m world, wrist distances (T, 2) m to the object's surface), float64."""

@@ -158,6 +158,9 @@ class _Episode:
     """online: the object passed the object-motion test at the last step"""
     interact_yaw: float = 0.0
     interact_t: int = 0
+    trace: dict[str, np.ndarray] | None = None
+    """online: per frame what the object-motion test saw (:meth:`Rollout.run`'s
+    ``traces``)"""
 
 
 def _seed(seed: int, name: str) -> int:
@@ -238,8 +241,11 @@ class Rollout:
             hands = {"both": (0, 1), "left": (0,), "right": (1,)}[tr.hands]
             goal = np.zeros(len(GOALS))
             goal[GOALS.index(tr.action)] = 1.0
+            n = ep.frames
+            trace = {"drive_n": np.full(n, np.nan), "resistance_n": np.zeros(n),
+                     "touching": np.zeros((n, 2), bool), "held": np.zeros(n, bool)}
             return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
-                            self.ds.distance_field(ep.object), rng, goal=goal)
+                            self.ds.distance_field(ep.object), rng, goal=goal, trace=trace)
         times = resample_times(ep.frames, ep.fps)
         c = ep.control
         ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
@@ -444,8 +450,17 @@ class Rollout:
     # ------------------------------------------------------------------ run
     def run(self, episodes: list[Episode]) -> list[dict[str, np.ndarray]]:
         """Roll out every episode; per episode joints (T, 22, 3), obj_trans (T, 3) and
-        obj_rot (T, 3) axis-angle at the episode's own frame times."""
+        obj_rot (T, 3) axis-angle at the episode's own frame times.
+
+        Afterwards ``self.traces`` holds per episode (None offline) what the object-motion
+        test saw at each model frame (T at MODEL_FPS): ``drive_n`` (T,) N, the mean driving
+        force of its window, capped as the test caps it (NaN where the test did not run:
+        no required hand on the object, or a method without the physics encoding);
+        ``resistance_n`` (T,) N; ``touching`` (T, 2) bool, left and right wrist within
+        TOUCH_M of the surface; ``held`` (T,) bool, whether the object moved with the
+        hands."""
         eps = [self._episode(ep) for ep in episodes]
+        self.traces = [e.trace for e in eps]
         tr, sub_trans, sub_rot = self._tracks(eps)
         lo = self.lout
         online = [e.ctrl is None for e in eps]
@@ -563,9 +578,16 @@ class Rollout:
             f = tr.force[i, max(0, t1 + 1 - w):t1 + 1]
             mag = np.linalg.norm(f, axis=1, keepdims=True)
             f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
-            gate = can_move_now(driving_force(f, e.action), self._resistance(tr, i, e, t1))
+            drive = driving_force(f, e.action)
+            gate = can_move_now(drive, self._resistance(tr, i, e, t1))
+            if e.trace is not None:
+                e.trace["drive_n"][t1] = float(drive.mean())
         new = cur_t.copy()
         e.held = gate
+        if e.trace is not None:
+            e.trace["resistance_n"][t1] = self._resistance(tr, i, e, t1)
+            e.trace["touching"][t1] = touching
+            e.trace["held"][t1] = gate
         if gate:
             d = pred - cur_t
             if e.action != "carry":

@@ -597,6 +597,45 @@ def test_online_force_window_holds_the_plan_during_the_interaction(ds, force_bun
     assert seen["future"] == pytest.approx(np.tile(plan, (len(FUTURE), 1)))
 
 
+def test_online_traces_record_what_the_object_motion_test_saw(ds, force_bundle):
+    """The rollout's trace of an online trial: a frame with the hands on the object and a
+    force above its resistance moves it, with that force recorded; a frame with the hands
+    away records no force and no motion; above the strongest force of the training data
+    the object never moves in a whole rollout."""
+    from baselines.report import online_traces, trace_summary
+    from benchmark.physics import GATE
+
+    cap = force_bundle.capacity.get("carry", max(force_bundle.capacity.values()))
+    trial = next(t for t in online_trials(ds).trials if t.action == "carry" and t.feasible
+                 and t.resistance_N < 0.5 * cap)
+    roll = Rollout(force_bundle, ds)
+    e = roll._episode(online_episode(trial))
+    tr, sub_t, sub_r = roll._tracks([e])
+    wrists = [ARMS[0][2], ARMS[1][2]]
+    lift = 2 * trial.resistance_N
+    tr.force[0, :] = np.array([0.0, lift, 0.0])
+    tr.joints[0, 1, wrists] = sub_t[0, 0]                # both wrists at the centre
+    roll._move_object(tr, sub_t, sub_r, 0, e, 0, True, sub_t[0, 0] + 0.05, True, 0.0)
+    tr.joints[0, 2, wrists] = sub_t[0, 1] + np.array([0.0, 3.0, 0.0])   # far above it
+    roll._move_object(tr, sub_t, sub_r, 0, e, 1, True, sub_t[0, 1], True, 0.0)
+    t = e.trace
+    assert t["touching"][1].all() and t["held"][1] and not t["held"][2]
+    assert t["drive_n"][1] == pytest.approx(lift)
+    assert t["resistance_n"][1] == pytest.approx(trial.resistance_N)
+    assert np.isnan(t["drive_n"][2]) and not t["touching"][2].any()
+    s = trace_summary(t, trial.hands)
+    assert s["touched"] == 1 and s["first_touch"] == 1 and s["held_pct"] == 100.0
+    assert s["drive_ratio"] == pytest.approx(lift / trial.resistance_N)
+
+    heavy = dataclasses.replace(trial, feasible=False,
+                                resistance_N=3 * max(force_bundle.capacity.values()) + 100)
+    traces = online_traces(force_bundle, ds, [heavy])
+    h = traces[heavy.trial_id]
+    assert h["held"].shape == (heavy.frames,) and not h["held"].any()
+    finite = np.isfinite(h["drive_n"])
+    assert (h["drive_n"][finite] < (1 - GATE.margin) * heavy.resistance_N).all()
+
+
 def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys, monkeypatch,
                                                     few_trials):
     out = tmp_path / "bl"
