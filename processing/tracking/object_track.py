@@ -47,6 +47,7 @@ Poses are world_from_object (4, 4): the template in its object frame
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,7 +69,11 @@ class ObjectTrackConfig:
     the resting search is followed by global registration (FPFH + RANSAC on
     ``feature_voxel_m`` voxels,
     ``feature_tries`` seeded runs, the best after ICP); retry_frames : after a failed
-    search, frames until the next; search_radius_m : how far from the prediction a
+    search, frames until the next, doubled after each further failed search up to
+    ``retry_max_frames`` (the backward pass covers a long loss from where the object is
+    seen again, so searching on costs time and buys little: the lost backpack of the
+    standard evaluation session took 53 s to track with a search every 5 lost frames, 28 s
+    with none after the first); search_radius_m : how far from the prediction a
     lost object is looked for; icp_iterations / icp_relative_change : each ICP pass stops
     after this many iterations or when fitness and inlier RMSE change by less than this
     share (running on to the 1e-6 default costs 1.5x the time on the standard evaluation
@@ -81,7 +86,13 @@ class ObjectTrackConfig:
     rescue's starts (:func:`rescue`) are refined; backward : after the forward pass, track
     backward from the last frame and from every re-found one (:func:`_backward`), where
     a backward pose replaces a forward one that explains the scene less by more than
-    ``backward_margin`` (a share), until the two agree for ``backward_agree`` frames."""
+    ``backward_margin`` (a share), until the two agree for ``backward_agree`` frames;
+    threads : the CPU threads open3d may use (:func:`open3d_threads`; 0: all). One makes a
+    track reproducible bit for bit: open3d's parallel reductions sum in any order, and a
+    lost object's searches turn those last-bit differences into different tracks (the
+    standard evaluation session's backpack: 0.3 cm / 4 deg in one run, 5.5 cm / 10 deg in
+    the next, from the same clouds). Parallelism comes from tracking takes in parallel
+    worker processes instead (``--workers``)."""
 
     icp_distance_m: float = 0.03
     crop_margin_m: float = 0.08
@@ -98,6 +109,7 @@ class ObjectTrackConfig:
     feature_voxel_m: float = 0.015
     feature_tries: int = 8
     retry_frames: int = 5
+    retry_max_frames: int = 40
     drop_ratio: float = 0.85
     search_radius_m: float = 0.6
     rescue_hypotheses: int = 4
@@ -107,6 +119,7 @@ class ObjectTrackConfig:
     backward: bool = True
     backward_margin: float = 0.05
     backward_agree: int = 3
+    threads: int = 1
     seed: int = 0
 
 
@@ -141,6 +154,19 @@ class Found:
 
 def _o3d():
     return require("open3d", "object tracking", "open3d-cpu")
+
+
+@contextmanager
+def open3d_threads(n: int):
+    """Let open3d use at most ``n`` CPU threads (0: all) inside the block; the limit it had
+    before is restored after. open3d's limit is process-wide."""
+    o3d = _o3d()
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(n)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)
 
 
 def template_cloud(mesh: ObjectMesh, samples: int, seed: int = 0):
@@ -471,6 +497,7 @@ class _Pass:
         self.prev = self.prev2 = None
         self.last_valid = False
         self.wait = self.lost = 0  # frames until the next full search; frames lost in a row
+        self.failed = 0  # searches in a row that found nothing
 
     def start_from(self, found: Found) -> None:
         """Go on from a known good pose (a backward pass from its anchor)."""
@@ -532,13 +559,15 @@ class _Pass:
                     found = _best(found, alt)
                 reinit = self.good(found)
         if self.good(found):
-            self.wait = self.lost = 0
+            self.wait = self.lost = self.failed = 0
             self.recent = (self.recent + [found.fitness])[-10:]
             self.before = self.recent
             self.prev2, self.prev, self.last_valid = prev, found.pose, True
             return _Frame(found, found.pose, found.fitness, found.rmse_m, reinit)
-        if self.wait <= 0:
-            self.wait = cfg.retry_frames
+        if self.wait <= 0:  # a search ran and failed: wait longer each time
+            self.wait = min(cfg.retry_frames * 2 ** self.failed,
+                            max(cfg.retry_frames, cfg.retry_max_frames))
+            self.failed += 1
         self.wait -= 1
         self.lost += 1
         if self.lost >= cfg.retry_frames:  # lost for a while: the object may look different
@@ -644,12 +673,13 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
     frame."""
     cfg = cfg or ObjectTrackConfig()
     clouds = list(clouds)
-    template = template_cloud(mesh, cfg.samples)
-    forward = _Pass(mesh, template, cfg)
-    frames = [forward.step(scene, keypoints if k == 0 else None)
-              for k, scene in enumerate(clouds)]
-    if cfg.backward:
-        _backward(clouds, frames, mesh, template, cfg)
+    with open3d_threads(cfg.threads):
+        template = template_cloud(mesh, cfg.samples)
+        forward = _Pass(mesh, template, cfg)
+        frames = [forward.step(scene, keypoints if k == 0 else None)
+                  for k, scene in enumerate(clouds)]
+        if cfg.backward:
+            _backward(clouds, frames, mesh, template, cfg)
     return ObjectTrack(np.array([f.pose for f in frames]),
                        np.array([f.fitness for f in frames]),
                        np.array([f.rmse_m for f in frames]),

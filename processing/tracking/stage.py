@@ -25,7 +25,7 @@ from core.atomic_io import atomic_save_npz
 from core.config import RunOptions, option, run_options
 from core.errors import SchemaError
 from core.stage import WorkItem
-from processing.tracking.object_track import ObjectTrackConfig, track_object
+from processing.tracking.object_track import ObjectTrackConfig, open3d_threads, track_object
 from processing.tracking.segment import fused_clouds, load_rig
 from processing.tracking.takes import (
     SUMMARY_KEY,
@@ -58,7 +58,7 @@ def read_clouds(path: Path) -> list[np.ndarray]:
 
 class TrackObjectsStage:
     name = "track-objects"
-    version = "6"  # 6: the backward pass
+    version = "7"  # 6: the backward pass; 7: one open3d thread, searches back off
 
     def plan(self, cfg: TrackObjectsConfig) -> list[WorkItem]:
         session = Path(cfg.session)
@@ -74,9 +74,11 @@ class TrackObjectsStage:
         tdoc = json.loads((tdir / "take.json").read_text())
         background = session / session_doc(session).get("background", "background")
         stamps, clouds = [], []
-        for _, t_us, pts in fused_clouds(tdir, load_rig(session), background, cfg.voxel_m):
-            stamps.append(t_us)
-            clouds.append(pts)
+        track_cfg = ObjectTrackConfig()
+        with open3d_threads(track_cfg.threads):  # the voxel filter's point order as well
+            for _, t_us, pts in fused_clouds(tdir, load_rig(session), background, cfg.voxel_m):
+                stamps.append(t_us)
+                clouds.append(pts)
         keys = tdoc.get("object_keypoints")
         keypoints = None
         if keys is not None:
@@ -86,7 +88,7 @@ class TrackObjectsStage:
                                   "points as object points, three or more",
                                   f"{len(keypoints[0])} object and {len(keypoints[1])} world "
                                   "points")
-        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), ObjectTrackConfig(),
+        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), track_cfg,
                           keypoints)
         summary = {"object_id": tdoc["object_id"], "frames": len(clouds),
                    "valid": int(tr.valid.sum()), "reinitialised": tr.reinitialised,

@@ -41,10 +41,14 @@ def test_rerun_skips_and_forced_rerun_is_identical(tracked, tmp_path):
                                                 run=RunOptions(rerun=True)))
     assert redo["summary"]["take_002"]["valid"] == int(first["valid"].sum())
     second = np.load(tmp_path / "t" / "take_002" / "object_track.npz")
-    # open3d's parallel reductions sum in any order: equal to rounding, not bit for bit
-    np.testing.assert_allclose(first["world_from_object"], second["world_from_object"],
-                               atol=1e-9)
-    np.testing.assert_array_equal(first["valid"], second["valid"])
+    # bit for bit: open3d runs on one thread (ObjectTrackConfig.threads), whose sums come in
+    # one order; the fused clouds as well
+    for key in ("world_from_object", "fitness", "valid"):
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    for take in ("take_000", "take_002"):
+        with np.load(session / "tracked" / take / "clouds.npz") as a, \
+                np.load(tmp_path / "t" / take / "clouds.npz") as b:
+            np.testing.assert_array_equal(a["points"], b["points"])
 
 
 def _l_shape():
@@ -207,6 +211,39 @@ def test_a_lost_object_is_looked_for_again_but_not_every_frame():
     assert len(calls) == 4
     assert tr.reinitialised == [0]  # frame 11: the wide ICP from the last pose finds it
     assert max(_errors(tr.poses[12], pose)) < 1.0
+
+
+def test_a_long_loss_is_searched_less_and_less_often():
+    """Each further failed search doubles the wait before the next (5, 10, 20 frames, at
+    most ``retry_max_frames``): over 30 frames without the object the search runs at frames
+    1, 6 and 16 only, and the object is still found again when it comes back."""
+    from processing.tracking import object_track as ot
+
+    mesh, rng = _l_shape(), np.random.default_rng(5)
+    pose = np.eye(4)
+    pose[:3, 3] = (0.5, 0.2, 0.0)
+    seen = np.concatenate([_box_scene(mesh, pose, rng), _person(rng, (1.5, 0.0))])
+    hidden = _person(rng, (1.5, 0.0))
+    frames = [seen] + [hidden] * 30 + [seen, seen]
+    calls, rescues = [], []
+    real, real_rescue = ot._initialise, ot.rescue
+    ot._initialise = lambda *a, **k: calls.append(1) or real(*a, **k)
+    ot.rescue = lambda *a, **k: rescues.append(1) or real_rescue(*a, **k)
+    try:
+        tr = ot.track_object(frames, mesh, ot.ObjectTrackConfig(retry_frames=5,
+                                                                retry_max_frames=40))
+        backing_off = len(rescues)
+        capped = ot.track_object(frames, mesh, ot.ObjectTrackConfig(retry_frames=5,
+                                                                    retry_max_frames=5))
+    finally:
+        ot._initialise, ot.rescue = real, real_rescue
+    assert tr.valid.tolist() == [True] + [False] * 30 + [True, True]
+    assert capped.valid.tolist() == tr.valid.tolist()
+    # frame 0, the lost frames 1, 6 and 16, and the last frame afresh for the backward
+    # pass; capped at 5 frames, every 5th lost frame (1, 6, ..., 26) as before
+    assert len(calls) == 5 + 1 + 6 + 1
+    assert 0 < backing_off < len(rescues) - backing_off  # the rescue backs off as well
+    assert max(_errors(tr.poses[32], pose)) < 1.0
 
 
 def test_a_swung_object_is_found_again_by_the_rescue():
