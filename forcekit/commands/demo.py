@@ -200,7 +200,7 @@ def _simulated(cfg: DemoConfig, out: Path, steps: list[tuple[str, str]]) -> bool
                            str(res["label"]["tracking_report"].parent))])
 
     with _Ticker("calibrate, sync, track (objects, body fits, IMU fusion, labels)"):
-        process_session(session, run=RunOptions(progress=False), on_step=report)
+        process_session(session, run=RunOptions(workers=0, progress=False), on_step=report)
     data = out / "sim_dataset"
     for sub in ("sequences", "objects"):
         if (data / sub).exists():

@@ -117,7 +117,7 @@ class FitBodiesConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     model: str = option("standin", "body model: standin, smpl, smplh (FORCEKIT_BODY_MODELS)")
     fit: BodyFitConfig = option(default_factory=BodyFitConfig, help="body fitting")
-    run: RunOptions = run_options()
+    run: RunOptions = run_options(workers=0)
 
 
 class FitBodiesStage:

@@ -46,7 +46,7 @@ class TrackObjectsConfig:
     session: Path = option(help="raw session folder, calibrated")
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
-    run: RunOptions = run_options()
+    run: RunOptions = run_options(workers=0)
 
 
 def read_clouds(path: Path) -> list[np.ndarray]:

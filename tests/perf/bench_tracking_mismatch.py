@@ -46,7 +46,7 @@ def run():
                                      takes=len(SEQUENCES), seconds=6.0, scale=0.5, cameras=4,
                                      calibration_poses=20, mkv=False, body=body,
                                      replay_from="contact", seed=0))
-        res = process_session(session, run=RunOptions(progress=False))
+        res = process_session(session, run=RunOptions(workers=0, progress=False))
         ev = evaluate_capture(session)
         frames = sum(t["frames"] for t in json.loads(
             (session / "ground_truth" / "truth.json").read_text())["takes"])

@@ -79,7 +79,7 @@ def _track(stage: str) -> Callable[[Path, Path], list[str]]:
 
             for before in TRACK_STAGES[:TRACK_STAGES.index(stage)]:
                 main([before, "--session", str(session), "--no-progress"])
-        return [stage, "--session", str(session), "--force", "--no-progress"]
+        return [stage, "--session", str(session), "--force", "--no-progress", "--workers", "1"]
     return build
 
 
