@@ -607,6 +607,18 @@ def _clearly_better(a: Found, b: Found | None, margin: float) -> bool:
     return b is None or a.fitness * a.coverage > (1 + margin) * b.fitness * b.coverage
 
 
+def _drop_below(frames: list[_Frame], k: int, like_tracked) -> None:
+    """Mark invalid the forward poses before frame ``k`` that explain the object less than
+    the tracked frames did (``like_tracked`` false), back to the first that does or that
+    is invalid already: the rest of a wrong track whose later frames a backward pass
+    replaced with poses somewhere else (the poses stay, as a lost frame's prediction)."""
+    for j in range(k - 1, -1, -1):
+        f = frames[j]
+        if not f.valid or like_tracked(f.found):
+            return
+        frames[j] = _Frame(None, f.pose, f.fitness, np.nan)
+
+
 def _backward(clouds, frames: list[_Frame], mesh: ObjectMesh, template,
               cfg: ObjectTrackConfig) -> None:
     """Mend ``frames`` (the forward pass's, in place) by tracking backward in time.
@@ -621,7 +633,11 @@ def _backward(clouds, frames: list[_Frame], mesh: ObjectMesh, template,
     floor below) or that it explains clearly better (:func:`_clearly_better`, by
     ``backward_margin``), following the object by ICP and the rescue (no search of the
     wider scene, which is what picks up wrong poses after a loss), until it loses the
-    object itself or the forward pass agrees for ``backward_agree`` frames in a row. Its
+    object itself or the forward pass agrees for ``backward_agree`` frames in a row. Where
+    it loses the object after replacing forward poses that lay elsewhere (beyond the largest
+    frame-to-frame jump: a wrong track), the rest of that wrong track is dropped
+    (:func:`_drop_below`): the backpack of the standard session with the model's body sat
+    on the person 0.8 m off for 11 frames before the backward pass's reach. Its
     poses are used only where they explain the object as well as the tracked frames did
     (fitness at least ``drop_ratio`` of their median)."""
     last = len(frames) - 1
@@ -647,17 +663,20 @@ def _backward(clouds, frames: list[_Frame], mesh: ObjectMesh, template,
             continue
         back = _Pass(mesh, template, cfg, search=False)  # ICP and the rescue only
         back.start_from(frames[a].found)
-        agree = 0
+        agree, replaced, elsewhere = 0, None, False
         for k in range(a - 1, -1, -1):
             reached = k
             b = back.step(clouds[k])
             if not b.valid:
+                if elsewhere:  # the forward track it replaced was a different, wrong one
+                    _drop_below(frames, replaced, like_tracked)
                 break
             if not like_tracked(b.found):
                 continue  # followed, but not to be trusted here
             if not like_tracked(frames[k].found) or _clearly_better(
                     b.found, frames[k].found, cfg.backward_margin):
-                frames[k] = b
+                elsewhere = frames[k].valid and not back._near(frames[k].found, b.pose, 1)
+                frames[k], replaced = b, k
                 agree = 0
             else:
                 agree += 1

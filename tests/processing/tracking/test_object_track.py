@@ -302,3 +302,27 @@ def test_the_backward_pass_fills_what_the_forward_pass_lost_for_good():
     assert 29 in tr.reinitialised
     worst = max(max(_errors(p, t)) for p, t in zip(tr.poses, truths, strict=True))
     assert worst < 1.0  # cm and degrees
+
+
+def test_the_rest_of_a_wrong_track_is_dropped_below_the_floor():
+    """Before a frame that the backward pass replaced with a pose elsewhere, the forward
+    poses under the fitness floor are the same wrong track and become invalid (their
+    poses stay); the first one at or above the floor, or already lost, ends the run."""
+    from processing.tracking.object_track import Found, _drop_below, _Frame
+
+    def frame(fit, valid=True):
+        pose = np.eye(4)
+        pose[0, 3] = fit
+        found = Found(pose, fit, 0.01, 500, 0.5) if valid else None
+        return _Frame(found, pose, fit, 0.01 if valid else np.nan)
+
+    fits = [0.9, 0.9, 0.0, 0.55, 0.9, 0.55, 0.52, 0.56, 0.9]
+    frames = [frame(f, f > 0) for f in fits]
+    like = lambda found: found is not None and found.fitness >= 0.8  # noqa: E731
+    _drop_below(frames, 8, like)
+    assert [f.valid for f in frames] == [True, True, False, True, True, False, False, False,
+                                         True]
+    assert frames[6].pose[0, 3] == 0.52 and np.isnan(frames[6].rmse_m)
+    frames = [frame(f, f > 0) for f in fits[:4]]
+    _drop_below(frames, 4, like)  # back to the lost frame 2, which stops it
+    assert [f.valid for f in frames] == [True, True, False, False]
