@@ -72,8 +72,8 @@ class ObjectTrackConfig:
     search, frames until the next, doubled after each further failed search up to
     ``retry_max_frames`` (the backward pass covers a long loss from where the object is
     seen again, so searching on costs time and buys little: the lost backpack of the
-    standard evaluation session took 53 s to track with a search every 5 lost frames, 28 s
-    with none after the first); search_radius_m : how far from the prediction a
+    standard evaluation session took 53 s to track with a search every 5 lost frames and
+    34 s backing off, with the same errors); search_radius_m : how far from the prediction a
     lost object is looked for; icp_iterations / icp_relative_change : each ICP pass stops
     after this many iterations or when fitness and inlier RMSE change by less than this
     share (running on to the 1e-6 default costs 1.5x the time on the standard evaluation

@@ -58,7 +58,8 @@ def read_clouds(path: Path) -> list[np.ndarray]:
 
 class TrackObjectsStage:
     name = "track-objects"
-    version = "7"  # 6: the backward pass; 7: one open3d thread, searches back off
+    version = "7"  # 6: the backward pass; 7: one open3d thread, searches back off, a wrong
+    # forward track dropped where the backward pass finds the object elsewhere
 
     def plan(self, cfg: TrackObjectsConfig) -> list[WorkItem]:
         session = Path(cfg.session)
