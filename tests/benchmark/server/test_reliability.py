@@ -60,7 +60,7 @@ def test_fifty_concurrent_uploads_are_stored_and_scored_once(live, reference_sub
 @pytest.mark.slow
 def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submission, tmp_path):
     # a slow submission: the most samples a submission may hold (64), each with
-    # body-model poses (mesh metrics per sample): about 4 s of scoring on 2 cores
+    # body-model poses (mesh metrics per sample): 1.9-4 s of scoring on 2 cores, by host
     data = {}
     for k, v in reference_submission.items():
         v = np.asarray(v)
@@ -80,7 +80,8 @@ def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submissio
             return job if job.state == "running" else None
 
     job = _wait(running, 60, "the first worker to claim the job")
-    time.sleep(1.0)  # well inside scoring (imports done, mesh metrics running)
+    kill_after_s = 1.0
+    time.sleep(kill_after_s)  # inside scoring (imports done, mesh metrics running)
     live.kill(first)
     with live.db.read() as s:
         assert s.scalar(select(func.count()).select_from(Score)) == 0
@@ -92,7 +93,9 @@ def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submissio
         sub = s.get(Submission, sid)
     assert sub.state == "scored" and len(scores) == 1
     assert job2.attempts == 2 and job2.worker_id != job.worker_id
-    assert scores[0].seconds > 2.0  # the kill (1 s after the claim) came mid-scoring
+    # scoring takes longer than the wait between the claim and the kill, so the kill came
+    # mid-scoring (an AVX-512 host scores this in 1.9 s, an AVX2 one in about 4)
+    assert scores[0].seconds > kill_after_s
 
 
 @pytest.mark.slow
