@@ -571,6 +571,7 @@ class Rollout:
                 fut = np.minimum(t1 + FUTURE, e.frames - 1)
                 tr.force[i, t1] = 0.0
                 tr.force[i, fut[tr.contacts[i, fut].max(axis=1) < 0.5]] = 0.0
+        resistance = self._resistance(tr, i, e, t1)
         if gate and physics:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
@@ -579,13 +580,13 @@ class Rollout:
             mag = np.linalg.norm(f, axis=1, keepdims=True)
             f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
             drive = driving_force(f, e.action)
-            gate = can_move_now(drive, self._resistance(tr, i, e, t1))
+            gate = can_move_now(drive, resistance)
             if e.trace is not None:
                 e.trace["drive_n"][t1] = float(drive.mean())
         new = cur_t.copy()
         e.held = gate
         if e.trace is not None:
-            e.trace["resistance_n"][t1] = self._resistance(tr, i, e, t1)
+            e.trace["resistance_n"][t1] = resistance
             e.trace["touching"][t1] = touching
             e.trace["held"][t1] = gate
         if gate:

@@ -238,6 +238,11 @@ def _refine(scene: np.ndarray, template, world_from_object: np.ndarray, half_ext
     return score(scene, template, np.linalg.inv(t), half_extent, cfg)
 
 
+def _within(points: np.ndarray, centre: np.ndarray, radius_m: float) -> np.ndarray:
+    """The ``points`` (N, 3) closer than ``radius_m`` to ``centre`` (3,), same frame."""
+    return points[np.linalg.norm(points - centre, axis=1) < radius_m]
+
+
 def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
     """At most ``n`` of ``points`` (N, 3), a seeded random choice."""
     if len(points) <= n:
@@ -309,7 +314,7 @@ def resting_init(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrack
         for axis in [a for a in range(3) if ext[a] >= height - 0.05]:
             for y in {round(bottom + ext[axis] / 2, 3), round(high - ext[axis] / 2, 3)}:
                 mid = np.array([centre[0], y, centre[1]])
-                crop = scene[np.linalg.norm(scene - mid, axis=1) < radius]
+                crop = _within(scene, mid, radius)
                 few = _subsample(crop, cfg.search_points, cfg.seed)
                 for sign in (1, -1):
                     for k in range(12):  # every 30 degrees: a square footprint has no axis
@@ -452,8 +457,7 @@ def _initialise(scene: np.ndarray, mesh: ObjectMesh, template, cfg: ObjectTrackC
     found = close(resting_init(scene, mesh, template, cfg, near=near))
     if found is None or found.fitness < cfg.good_fitness:
         crop = scene if near is None else \
-            scene[np.linalg.norm(scene - near, axis=1) < cfg.search_radius_m +
-                  0.5 * float(np.linalg.norm(mesh.extent))]
+            _within(scene, near, cfg.search_radius_m + 0.5 * float(np.linalg.norm(mesh.extent)))
         found = _best(found, close(feature_init(crop, template, cfg,
                                                 np.asarray(mesh.extent) / 2)))
     return found
@@ -534,7 +538,8 @@ class _Pass:
             if prev2 is not None and self.last_valid:  # constant velocity after a tracked frame
                 pred[:3, 3] = prev[:3, 3] + (prev[:3, 3] - prev2[:3, 3])
                 pred[:3, :3] = _so3((prev[:3, :3] @ prev2[:3, :3].T) @ prev[:3, :3])
-            crop = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < self.radius]
+            dist = np.linalg.norm(scene - pred[:3, 3], axis=1)
+            crop = scene[dist < self.radius]
             if len(crop) >= cfg.min_points:
                 slack = 1 if self.last_valid else 2
                 found = _refine(crop, template, pred, half, cfg, wide=not self.last_valid)
@@ -547,7 +552,7 @@ class _Pass:
                             found = _best(found, alt)
             if not self.good(found) and self.wait <= 0:
                 reach = cfg.max_jump_m * min(self.lost + 1, 4)  # it moves on while lost
-                near = scene[np.linalg.norm(scene - pred[:3, 3], axis=1) < self.radius + reach]
+                near = scene[dist < self.radius + reach]
                 if len(near) >= cfg.min_points:
                     alt = rescue(near, template, pred, half, cfg, reach)
                     if alt is not None and self._near(alt, pred, 2 + min(self.lost, 3)):
@@ -590,7 +595,7 @@ def turned(scene: np.ndarray, template, found: Found, half_extent: np.ndarray,
     from scipy.spatial.transform import Rotation
 
     centre = found.pose[:3, 3]
-    crop = scene[np.linalg.norm(scene - centre, axis=1) < _crop_radius(half_extent, cfg)]
+    crop = _within(scene, centre, _crop_radius(half_extent, cfg))
     best = found
     for axis in np.eye(3):
         w = found.pose.copy()
