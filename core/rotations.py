@@ -135,10 +135,15 @@ def rot6d_to_matrix(rot6d: Any):
     """rot6d : (..., 6) forward then up  ->  (..., 3, 3), by Gram-Schmidt on forward first."""
     r = as_array(rot6d)
     xp = namespace(r)
-    f = r[..., :3] / xp.linalg.vector_norm(r[..., :3], axis=-1, keepdims=True)
-    u = r[..., 3:] - xp.sum(f * r[..., 3:], axis=-1, keepdims=True) * f
-    u = u / xp.linalg.vector_norm(u, axis=-1, keepdims=True)
-    x = xp.linalg.cross(u, f)
+    # norms and the cross product written out: the same numbers as ``vector_norm`` and
+    # ``cross`` in numpy, at a third of their cost on the rollout's small arrays
+    a, b = r[..., :3], r[..., 3:]
+    f = a / xp.sqrt(xp.sum(a * a, axis=-1, keepdims=True))
+    u = b - xp.sum(f * b, axis=-1, keepdims=True) * f
+    u = u / xp.sqrt(xp.sum(u * u, axis=-1, keepdims=True))
+    x = xp.stack([u[..., 1] * f[..., 2] - u[..., 2] * f[..., 1],
+                  u[..., 2] * f[..., 0] - u[..., 0] * f[..., 2],
+                  u[..., 0] * f[..., 1] - u[..., 1] * f[..., 0]], axis=-1)
     return xp.stack([x, u, f], axis=-1)
 
 

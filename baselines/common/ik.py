@@ -84,17 +84,26 @@ def bend_for_reach(joints: np.ndarray, hands: list[int], targets: np.ndarray,
     if axis is None:
         return 0.0
     piv = joints[SPINE]
-    arm = {h: np.linalg.norm(joints[ARMS[h][0]] - joints[ARMS[h][1]])
-           + np.linalg.norm(joints[ARMS[h][1]] - joints[ARMS[h][2]]) for h in hands}
+    angles = np.arange(0.0, max_angle + 1e-9, step)
+    # every candidate bend at once: (A, 3, 3) rotations, each hand's shoulder turned by
+    # them, and per angle the worst hand's shortfall of reach
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    rots = (np.eye(3) + np.sin(angles)[:, None, None] * k
+            + (1.0 - np.cos(angles))[:, None, None] * (k @ k))
+    short = np.full(len(angles), -np.inf)
+    for h in hands:
+        s, e, w = ARMS[h]
+        arm = np.linalg.norm(joints[s] - joints[e]) + np.linalg.norm(joints[e] - joints[w])
+        shoulder = piv + rots @ (joints[s] - piv)
+        short = np.maximum(short, np.linalg.norm(targets[h] - shoulder, axis=1)
+                           - (arm - 0.02))
+    reached = np.flatnonzero(short <= 0.0)
+    if len(reached):
+        return float(angles[reached[0]])
     best, best_short = 0.0, np.inf
-    for angle in np.arange(0.0, max_angle + 1e-9, step):
-        r = axis_rotation(axis, angle)
-        short = max(np.linalg.norm(targets[h] - (piv + r @ (joints[ARMS[h][0]] - piv)))
-                    - (arm[h] - 0.02) for h in hands)
-        if short <= 0.0:
-            return float(angle)
-        if short < best_short - 1e-4:
-            best, best_short = float(angle), short
+    for angle, sh in zip(angles, short, strict=True):
+        if sh < best_short - 1e-4:
+            best, best_short = float(angle), sh
     return best
 
 
