@@ -35,9 +35,10 @@ def reach(joints: np.ndarray, hand: int, target: np.ndarray, weight: np.ndarray)
     d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(a - b) + 1e-4, a + b - 1e-4)
     u = _unit(d_vec)
     pole = (e - s) - np.sum((e - s) * u, axis=-1, keepdims=True) * u
-    fallback = np.cross(u, np.array([0.0, 1.0, 0.0]))
     small = np.linalg.norm(pole, axis=-1) < 1e-6
-    pole[small] = fallback[small]
+    if small.any():  # an arm straight along the reach: bend in the plane of u x up
+        us = u[small]
+        pole[small] = np.stack([-us[:, 2], np.zeros(len(us)), us[:, 0]], axis=1)
     v = _unit(pole)
     x = (a ** 2 - b ** 2 + d ** 2) / (2 * d)
     h = np.sqrt(np.maximum(a ** 2 - x ** 2, 0.0))
@@ -68,7 +69,8 @@ def bend_axis(joints: np.ndarray, targets: np.ndarray) -> np.ndarray | None:
     n = np.linalg.norm(fwd)
     if n < 1e-6:
         return None
-    return np.cross([0.0, 1.0, 0.0], fwd / n)
+    f = fwd / n
+    return np.array([f[2], 0.0, -f[0]])  # up x f
 
 
 def bend_for_reach(joints: np.ndarray, hands: list[int], targets: np.ndarray,

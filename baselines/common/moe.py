@@ -33,7 +33,21 @@ class ExpertLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
         """x : (B, n_in); gate : (B, K) blending weights  ->  (B, n_out)."""
-        y = (x @ self.weight.reshape(self.n_in, -1)).reshape(len(x), self.experts, self.n_out)
+        return self.blend(self.product(x), gate)
+
+    @property
+    def stacked(self) -> torch.Tensor:
+        """The experts' weights side by side: (n_in, K * n_out), a view."""
+        return self.weight.reshape(self.n_in, -1)
+
+    def product(self, x: torch.Tensor) -> torch.Tensor:
+        """Every expert's product at once: x (B, n_in) -> (B, K * n_out)."""
+        return x @ self.stacked
+
+    def blend(self, product: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
+        """The experts' products (B, K * n_out) blended by ``gate`` (B, K), with the
+        blended bias -> (B, n_out)."""
+        y = product.reshape(len(product), self.experts, self.n_out)
         return torch.einsum("bk,bko->bo", gate, y) + gate @ self.bias
 
     def blended_weights(self, gate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -82,11 +96,19 @@ class MixtureOfExperts(nn.Module):
             g_in = torch.cat([g_in, gate_extra], dim=1)
         return self.gating(g_in)
 
-    def forward(self, x: torch.Tensor, gate_extra: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, gate_extra: torch.Tensor | None = None,
+                first: torch.Tensor | None = None) -> torch.Tensor:
+        """x : (B, n_in) -> (B, n_out). ``first`` (B, K * hidden), where given, is the
+        first layer's product ``layers[0].product(x)`` computed by the caller (the
+        rollout folds the object's sensor into it, :mod:`baselines.common.sensor_fold`);
+        the gate still reads ``x``."""
         g = self.gate(x, gate_extra)
         h = x
         for i, layer in enumerate(self.layers):
-            h = layer.forward_blended(h, g) if self.blend_weights else layer(h, g)
+            if i == 0 and first is not None:
+                h = layer.blend(first, g)
+            else:
+                h = layer.forward_blended(h, g) if self.blend_weights else layer(h, g)
             if i < len(self.layers) - 1:
                 h = nn.functional.elu(h)
         return h

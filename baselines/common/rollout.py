@@ -76,9 +76,10 @@ from baselines.common.features import (
     input_layout,
     output_layout,
 )
-from baselines.common.frames import from_root, orient_yaw, yaw_matrix
+from baselines.common.frames import from_root, orient_yaw, to_root, yaw_matrix
 from baselines.common.ik import ARMS, SPINE, axis_rotation, bend, bend_axis, bend_for_reach, reach
 from baselines.common.phase import windows_for
+from baselines.common.sensor_fold import MAX_BATCH, SensorFold
 from baselines.families import family
 from benchmark.controller import Episode, Step
 from benchmark.data import Dataset
@@ -179,7 +180,7 @@ class Rollout:
     """Runs a trained method on episodes in batches."""
 
     def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True,
-                 device: str = "cpu"):
+                 device: str = "cpu", fold: bool = True):
         self.device = torch.device(device)
         if self.device.type != "cpu":
             bundle.net.to(self.device)
@@ -204,25 +205,63 @@ class Rollout:
             _, rest_j = self.model.shaped(np.zeros((1, self.model.num_betas)))
             self.pelvis_rest = np.asarray(rest_j)[0, 0]
         self._windows: np.ndarray | None = None
+        # at batch 1 the step reads the first layer's weights from memory every frame;
+        # with the object's sensor folded into it (exact up to floating-point order) it
+        # reads a fifth of them. On the CPU, at batches up to MAX_BATCH, for the
+        # families whose network allows it.
+        self.fold = SensorFold(bundle.net.layers[0], self.lin, bundle.x_stats.mean,
+                               bundle.x_stats.divisor, INPUT_CLIP) if (
+            fold and self.family.folds_sensor and self.device.type == "cpu") else None
 
     # ------------------------------------------------------------------ network
     @torch.no_grad()
-    def predict(self, x: np.ndarray, eps: list[_Episode]) -> np.ndarray:
+    def predict(self, x: np.ndarray, eps: list[_Episode], sensor: tuple | None = None
+                ) -> np.ndarray:
+        """Outputs (N, Dout) float64 in data units for inputs x (N, Din) of the episodes
+        ``eps``; ``sensor`` (rot (N, 3, 3), pos (N, 3), [(object name, Geometry)] * N),
+        the objects in the root frames, lets the first layer fold the sensor in."""
         # a state far outside the training data (z-score beyond INPUT_CLIP) is clipped to
         # its edge, so that one odd frame cannot run the rollout away
         xn = torch.from_numpy(np.clip(self.b.x_stats.norm(x), -INPUT_CLIP, INPUT_CLIP
                                       ).astype(np.float32)).to(self.device)
         rngs = [getattr(e, "rng", None) for e in eps]  # sampling families draw from them
-        yn = self.family.predict(self.spec, self.b.net, xn, rngs)
+        first = None
+        if self.fold is not None and sensor is not None and len(x) <= MAX_BATCH:
+            rot, pos, objects = sensor
+            delta, corrected = self.fold.corrections(rot, pos, [g for _, g in objects])
+            ok = self.fold.foldable(corrected)
+            if ok.any():
+                layer = self.b.net.layers[0]
+                first = torch.empty(len(xn), layer.experts * layer.n_out)
+                k = np.flatnonzero(ok)
+                first[k] = self.fold.product(xn[k], rot[k], pos[k], [objects[i] for i in k],
+                                             delta[k], corrected[k])
+                if not ok.all():
+                    k = np.flatnonzero(~ok)
+                    first[k] = layer.product(xn[k])
+        if first is not None:
+            yn = self.family.predict(self.spec, self.b.net, xn, rngs, first=first)
+        else:
+            yn = self.family.predict(self.spec, self.b.net, xn, rngs)
         return self.b.y_stats.denorm(yn.cpu().numpy()).astype(np.float64)
 
+    def _sensor(self, tr: Tracks, act: np.ndarray, t: int, eps: list[_Episode]) -> tuple:
+        """The objects of episodes ``act`` at frame t in their root frames, for
+        :meth:`predict`'s fold: rot (N, 3, 3), pos (N, 3), [(name, Geometry)]."""
+        o, yw = tr.origin[act, t], tr.yaw[act, t]
+        rot = np.einsum("nji,njk->nik", yaw_matrix(yw), tr.obj_rot[act, t])
+        pos = to_root(tr.obj_trans[act, t][:, None], o, yw)[:, 0]
+        return rot, pos, [(eps[i].ep.object, tr.geometry[i]) for i in act]
+
     def _step_outputs(self, x: np.ndarray, act: np.ndarray, eps: list[_Episode], t: int,
-                      n_eps: int) -> np.ndarray:
+                      n_eps: int, tr: Tracks | None = None) -> np.ndarray:
         """The network's outputs for step t of the episodes ``act`` (N, Dout). InterDiff
         denoises a window of future outputs every ``window_stride`` steps and plays it
         out in between (its interaction correction still runs every step)."""
         if not self.family.windowed:
-            return self.predict(x, [eps[i] for i in act])
+            sensor = self._sensor(tr, act, t, eps) if (
+                self.fold is not None and tr is not None) else None
+            return self.predict(x, [eps[i] for i in act], sensor)
         stride = max(1, self.spec.window // 2)
         k = t % stride
         if k == 0 or self._windows is None:
@@ -325,37 +364,41 @@ class Rollout:
             e.mode, e.interact_yaw, e.interact_t = "interact", float(
                 np.arctan2(to_obj[0], to_obj[1])), t
             e.stand = max(dist - max(e.remaining, 0.0), 0.0)
-        last = e.frames - 1
-        for k in np.r_[0, FUTURE]:
-            f = min(t + int(k), last)
-            dt = k / MODEL_FPS
-            if e.mode == "approach":
-                heading = np.arctan2(to_obj[0], to_obj[1])
-                step = min(self.approach_speed * dt, max(e.remaining, 0.0))
-                d = np.array([np.sin(heading), 0.0, np.cos(heading)])
-                act = WALK if e.remaining > 0.05 else IDLE
-            else:
-                # object-relative: the pelvis keeps its spot at the stopping distance
-                # behind the object, and moves on with it only while the person has it
-                # (the last step's object-motion test passed; a carry first lifts for 1 s)
-                heading = e.interact_yaw
-                fwd = np.array([np.sin(heading), 0.0, np.cos(heading)])
-                lift = (t + k - e.interact_t) / MODEL_FPS - 1.0
-                goes = e.held and (e.action != "carry" or lift > 0)
-                speed = {"push": self.speed[PUSH], "pull": -self.speed[PULL]}.get(
-                    e.action, self.speed[CARRY]) if goes else 0.0
-                spot = obj - e.stand * fwd
-                spot[1] = 0.0
-                step, d = 1.0, spot + speed * dt * fwd - o
-                act = ACTION_INDEX[e.action]
-            if k > 0:
-                tr.origin[i, f] = o + step * d
-                tr.yaw[i, f] = yaw + np.angle(np.exp(1j * (heading - yaw)))
-                moving = e.mode == "interact" and goes
-                tr.obj_trans[i, f] = obj + (speed * dt * fwd if moving else 0.0)
-                tr.obj_rot[i, f] = tr.obj_rot[i, t]
-            tr.actions[i, f] = 0.0
-            tr.actions[i, f, act] = 1.0
+        # the samples at t and t + 5k at once (clamped to the last frame; where several
+        # clamp to one frame, the latest sample's value is the one written)
+        ks = np.r_[0, FUTURE]
+        fs = np.minimum(t + ks, e.frames - 1)
+        dts = ks / MODEL_FPS
+        if e.mode == "approach":
+            heading = np.arctan2(to_obj[0], to_obj[1])
+            steps = np.minimum(self.approach_speed * dts, max(e.remaining, 0.0))
+            d = np.array([np.sin(heading), 0.0, np.cos(heading)])
+            origins = o + steps[:, None] * d
+            act = WALK if e.remaining > 0.05 else IDLE
+            objs = np.broadcast_to(obj, (len(ks), 3))
+        else:
+            # object-relative: the pelvis keeps its spot at the stopping distance
+            # behind the object, and moves on with it only while the person has it
+            # (the last step's object-motion test passed; a carry first lifts for 1 s)
+            heading = e.interact_yaw
+            fwd = np.array([np.sin(heading), 0.0, np.cos(heading)])
+            lift = (t + ks - e.interact_t) / MODEL_FPS - 1.0
+            goes = e.held & ((e.action != "carry") | (lift > 0))
+            speed = np.where(goes, {"push": self.speed[PUSH], "pull": -self.speed[PULL]}.get(
+                e.action, self.speed[CARRY]), 0.0)
+            spot = obj - e.stand * fwd
+            spot[1] = 0.0
+            moved = (speed * dts)[:, None] * fwd
+            origins = o + 1.0 * (spot + moved - o)
+            act = ACTION_INDEX[e.action]
+            objs = obj + moved
+        ahead = np.flatnonzero(np.r_[fs[2:] != fs[1:-1], True]) + 1  # the last per frame
+        tr.origin[i, fs[ahead]] = origins[ahead]
+        tr.yaw[i, fs[ahead]] = yaw + np.angle(np.exp(1j * (heading - yaw)))
+        tr.obj_trans[i, fs[ahead]] = objs[ahead]
+        tr.obj_rot[i, fs[ahead]] = tr.obj_rot[i, t]
+        tr.actions[i, fs] = 0.0
+        tr.actions[i, fs, act] = 1.0
 
     @staticmethod
     def _gap(tr: Tracks, i: int, e: _Episode, t: int) -> float:
@@ -472,7 +515,7 @@ class Rollout:
                 if online[i]:
                     self._plan(tr, i, eps[i], t)
             x = build_inputs(tr, act, np.full(len(act), t), self.spec.physics, self.lin)
-            y = self._step_outputs(x, act, eps, t, len(eps))
+            y = self._step_outputs(x, act, eps, t, len(eps), tr)
             t1 = t + 1
             y0 = tr.yaw[act, t]
             root = y[:, lo["root"]] / MODEL_FPS

@@ -35,6 +35,10 @@ class Family:
     description: ClassVar[str] = ""
     windowed: ClassVar[bool] = False
     corrects_interaction: ClassVar[bool] = False
+    folds_sensor: ClassVar[bool] = False
+    """the network is a :class:`~baselines.common.moe.MixtureOfExperts` on the inputs
+    as they come, so the rollout may fold the object's sensor into its first layer
+    (:mod:`baselines.common.sensor_fold`) and pass ``predict`` that layer's product"""
 
     def build(self, spec: Any, n_in: int, n_out: int, gate: list[int]) -> Any:
         """The motion network (a ``torch.nn.Module``) for ``n_in`` inputs and ``n_out``
@@ -55,11 +59,12 @@ class Family:
         (:class:`baselines.common.checkpoint.OutputsToInputs`). Default: MSE."""
         return ((net(x[idx]) - y[idx]) ** 2).mean()
 
-    def predict(self, spec: Any, net: Any, xn: Any, rngs: list) -> Any:
+    def predict(self, spec: Any, net: Any, xn: Any, rngs: list, first: Any = None) -> Any:
         """Normalised outputs (B, Dout), or (B, window, Dout) when ``windowed``, for
         normalised inputs ``xn`` (B, Din); ``rngs`` one numpy generator per row, for
-        sampling noise."""
-        return net(xn)
+        sampling noise; ``first`` (families that ``folds_sensor``) the first layer's
+        product, computed by the caller."""
+        return net(xn) if first is None else net(xn, first=first)
 
 
 def fed_back_slices(spec: Any) -> list[tuple[slice, slice]]:

@@ -11,6 +11,7 @@ from baselines.families import Family, fed_back, register
 class MixtureFamily(Family):
     name = "moe"
     description = "mixture of experts gated by the phase, trained by MSE (FORCE, NSM)"
+    folds_sensor = True
 
     def build(self, spec, n_in, n_out, gate):
         from baselines.common.moe import MixtureOfExperts

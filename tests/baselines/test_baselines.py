@@ -39,8 +39,7 @@ from benchmark.scoring import online_trials, score
 from core.atomic_io import atomic_save_npz
 from core.errors import SchemaError
 from forcekit.cli import main
-
-TINY = TrainConfig(epochs=1, samples_per_epoch=96, pae_epochs=1, seed=3)
+from tests.baselines.conftest import TINY
 
 
 @pytest.fixture
@@ -51,16 +50,6 @@ def few_trials(monkeypatch):
     import benchmark.protocols
 
     monkeypatch.setattr(benchmark.protocols, "TRIALS_PER_KIND", 3)
-
-
-@pytest.fixture(scope="module")
-def ds(bench_data):
-    return Dataset(bench_data)
-
-
-@pytest.fixture(scope="module")
-def force_bundle(ds):
-    return train(method("force"), ds, cfg=TINY)
 
 
 def test_expert_blending_equals_an_explicit_weighted_sum():

@@ -1,8 +1,10 @@
 """Baselines: FORCE's per-step inference time on CPU at batch 1 (network alone, where
-the time goes, and a whole rollout step with features, IK and object update), steps
-per second at batch 120 (the online protocol's trials together), and training
-throughput. Timings do not depend on the weights' values, so the network is trained
-only briefly on a small synthetic dataset."""
+the time goes, and a whole rollout step with features, IK and object update, with the
+object's sensor folded into the first layer and without), steps per second at batch 120
+(the online protocol's trials together), and training throughput. Timings do not depend
+on the weights' values, so the networks are trained only briefly: on a small synthetic
+dataset, and for the rollout step on the imported FORCE sample (the fold's saving
+depends on the inputs' statistics)."""
 
 import os
 import tempfile
@@ -28,6 +30,22 @@ def _dataset(root: Path):
                                    run=RunOptions(progress=False)))
     run_splits(SplitsConfig(data=root / "data", test_fraction=0.4, val_fraction=0.2))
     return root / "data"
+
+
+def _force_sample(root: Path) -> Path | None:
+    """The FORCE sample imported under ``root`` (None where the shared data is absent):
+    the folded rollout step depends on the inputs' statistics (which sensor values are
+    capped or clipped), so it is timed on real sequences where they are at hand."""
+    from processing.import_force import ImportForceConfig, import_force
+    from processing.splits import SplitsConfig, run_splits
+
+    release = Path(__file__).resolve().parents[3] / "shared" / "data" / "force_release_sample"
+    if not release.is_dir():
+        return None
+    import_force(ImportForceConfig(release=release, out=root / "sample", model="standin",
+                                   run=RunOptions(workers=2, progress=False)))
+    run_splits(SplitsConfig(data=root / "sample", test_count=4, val_count=4))
+    return root / "sample"
 
 
 def _per_call(fn, calls: int) -> float:
@@ -156,33 +174,57 @@ def run():
           "value": round(t * 1e3, 3), "unit": "ms"}
          for i, (layer, t) in enumerate(zip(net.layers, layer_times, strict=True))]
 
+    sample = _force_sample(Path(tempfile.mkdtemp()))
+    if sample is not None:
+        step_ds = Dataset(sample)
+        step_bundle = train(method("force"), step_ds, cfg=TrainConfig(
+            epochs=1, samples_per_epoch=64, pae_epochs=1))
+    else:
+        step_ds, step_bundle = ds, bundle
+    step_trials = online_trials(step_ds).trials
+    one = [online_episode(step_trials[60])]
+    steps = one[0].frames - 1
+    step1 = {}
+    for fold in (False, True):  # the same trial without and with the sensor folded in
+        roll = Rollout(step_bundle, step_ds, fold=fold)
+        roll.run(one)  # warm-up (object geometry, distance field and folded rows)
+        in_net = [0.0]
+        predict = roll.predict
+
+        def timed(*args, predict=predict, in_net=in_net):
+            t0 = time.perf_counter()
+            y = predict(*args)
+            in_net[0] += time.perf_counter() - t0
+            return y
+        roll.predict = timed
+        runs = []
+        for _ in range(3):  # best of three whole rollouts
+            in_net[0] = 0.0
+            t = time.perf_counter()
+            roll.run(one)
+            runs.append(((time.perf_counter() - t) / steps, in_net[0] / steps))
+        step1[fold] = min(runs)
     trials = online_trials(ds).trials
     roll = Rollout(bundle, ds)
-    one = [online_episode(trials[60])]
-    roll.run(one)  # warm-up (object geometry and distance field loaded)
-    in_net = [0.0]
-    predict = roll.predict
-
-    def timed(x, eps):
-        t0 = time.perf_counter()
-        y = predict(x, eps)
-        in_net[0] += time.perf_counter() - t0
-        return y
-    roll.predict = timed
-    t = time.perf_counter()
-    roll.run(one)
-    steps = one[0].frames - 1
-    step1 = (time.perf_counter() - t) / steps
-    roll.predict = predict
+    where = ("the FORCE sample's trial 60, a " + step_trials[60].action) if sample else (
+        "the synthetic set (the shared FORCE sample is absent)")
+    figures += [
+        {"figure": "FORCE rollout step, batch 1 (features, network, IK, object update)",
+         "value": round(step1[True][0] * 1e3, 2), "unit": "ms", "target": "< 5 ms",
+         "note": f"the object's sensor folded into the first layer; {where}; best of 3 "
+                 f"rollouts of {steps} steps"},
+        {"figure": "  of which the network inside the rollout (weights not in cache)",
+         "value": round(step1[True][1] * 1e3, 2), "unit": "ms"},
+        {"figure": "FORCE rollout step, batch 1, without the fold (before)",
+         "value": round(step1[False][0] * 1e3, 2), "unit": "ms"},
+        {"figure": "  of which the network inside the rollout, without the fold",
+         "value": round(step1[False][1] * 1e3, 2), "unit": "ms"},
+    ]
     eps = [online_episode(tr) for tr in trials]
     t = time.perf_counter()
     roll.run(eps)
     total = time.perf_counter() - t
     figures += [
-        {"figure": "FORCE rollout step, batch 1 (features, network, IK, object update)",
-         "value": round(step1 * 1e3, 2), "unit": "ms", "target": "< 5 ms"},
-        {"figure": "  of which the network inside the rollout (weights not in cache)",
-         "value": round(in_net[0] / steps * 1e3, 2), "unit": "ms"},
         {"figure": "FORCE online rollout, batch 120 (the 120 trials together)",
          "value": round(len(eps) * (eps[0].frames - 1) / total, 1), "unit": "steps/s",
          "note": f"{total:.1f} s for 120 trials x {eps[0].frames} frames"},
