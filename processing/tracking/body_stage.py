@@ -55,6 +55,7 @@ from processing.plots import pyplot, save_figure
 from processing.tracking import imu_body
 from processing.tracking.body_fit import BodyFitConfig, fit_bodies, human_points
 from processing.tracking.fusion import FusionConfig, fuse
+from processing.tracking.pose_gaps import fill_lost_poses
 from processing.tracking.stage import CLOUDS, OBJECT_TRACK, read_clouds
 from processing.tracking.takes import (
     SUMMARY_KEY,
@@ -254,6 +255,19 @@ def body_poses(poses: np.ndarray, model: BodyModel, finger_flexion_rad: float) -
     return with_hands(poses, relaxed_hand_pose(finger_flexion_rad))
 
 
+def tracked_object_poses(obj: dict, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The object's poses on the fused ``frames`` (T,) of its track ``obj`` (the
+    object-track file's arrays): (T, 4, 4) world_from_object, metres, world (y up), and
+    (T,) bool, the frames the tracker marked valid. The others hold the tracker's
+    prediction (or a wrong pose a backward pass dropped), not a pose of the object: they
+    are interpolated inside a gap and hold the nearest tracked pose at the ends
+    (:func:`~processing.tracking.pose_gaps.fill_lost_poses`). Where no frame is valid the
+    poses come back as they are."""
+    wfo = np.asarray(obj["world_from_object"], dtype=np.float64)[frames]
+    ok = np.isfinite(wfo).all(axis=(1, 2)) & np.asarray(obj["valid"], bool)[frames]
+    return (fill_lost_poses(wfo, ok) if ok.any() else wfo), ok
+
+
 def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) -> dict:
     """Labels and quality record of one take (before the failed-attempt force)."""
     fused = _load(take.out / FUSED)
@@ -261,13 +275,9 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
     obj = _load(take.out / OBJECT_TRACK)
     f = fused["frames"]
     info = object_row(session, take)
-    wfo = obj["world_from_object"][f]
-    ok = np.isfinite(wfo).all(axis=(1, 2))
+    wfo, ok = tracked_object_poses(obj, f)
     if not ok.any():
         raise CaptureError("label", "the object was never tracked", file=take.out / OBJECT_TRACK)
-    # frames where the object was lost keep the nearest tracked pose
-    idx = np.flatnonzero(ok)
-    wfo = wfo[idx[np.abs(np.arange(len(f))[:, None] - idx[None]).argmin(axis=1)]]
     obj_rot, obj_trans = wfo[:, :3, :3], wfo[:, :3, 3]
     poses = body_poses(fused["poses"], model, cfg.finger_flexion_rad)
     out = model.forward(poses, fused["betas"], fused["trans"])
@@ -319,9 +329,11 @@ def class_maxima(cfg: LabelConfig) -> dict[str, float]:
 
 class LabelStage:
     name = "label"
-    version = "2"
+    version = "3"
     """2: the bodies' fingers rest flexed (LabelConfig.finger_flexion_rad), not flat;
-    contact runs shorter than a duration (ContactConfig.min_s), not a frame count"""
+    contact runs shorter than a duration (ContactConfig.min_s), not a frame count.
+    3: the frames the object tracker marked invalid are interpolated inside a gap
+    (:func:`tracked_object_poses`), not given the tracker's prediction there"""
 
     def __init__(self, class_max: dict[str, float]):
         self.class_max = class_max
