@@ -18,11 +18,10 @@ and the occupancies' share is a constant that joins ``C``. So per object 13 rows
 beyond ``SENSOR_M`` is capped (:func:`features.sensed`) and a normalised value beyond the
 input clip is clipped. Those values get a correction, ``(z_k - z'_k) W_k`` for each such
 input ``k`` (its true value ``z_k``, its affine value ``z'_k``), so the fold reads one
-weight row per corrected value; a row with more than ``MAX_CORRECTED`` of them (an
+weight row per corrected value. A row with more than ``MAX_CORRECTED`` of them (an
 object far away, every centre capped) takes the full product instead, and so does a
-batch larger than ``MAX_BATCH``. The folded
-product equals the full one up to floating-point order (float64 here, float32 there;
-the tests compare).
+batch larger than ``MAX_BATCH``. The folded product equals the full one up to
+floating-point order (float64 here, float32 there; the tests compare).
 """
 
 from __future__ import annotations
