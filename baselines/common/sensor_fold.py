@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from baselines.common.features import SENSOR_M, Geometry, Layout
+from baselines.common.features import SENSOR_M, Geometry, Layout, sensed
 from baselines.common.moe import ExpertLinear
 
 MAX_CORRECTED = 0.25
@@ -97,8 +97,7 @@ class SensorFold:
         n = np.linalg.norm(root, axis=-1, keepdims=True)
         capped = np.broadcast_to(n > SENSOR_M, root.shape).reshape(len(root), -1)
         affine = (root.reshape(len(root), -1) - self.m) / self.d
-        sensed = root * np.minimum(1.0, SENSOR_M / np.maximum(n, 1e-9))
-        true = np.clip((sensed.reshape(len(root), -1) - self.m) / self.d, -self.clip,
+        true = np.clip((sensed(root).reshape(len(root), -1) - self.m) / self.d, -self.clip,
                        self.clip)
         corrected = capped | (np.abs(affine) > self.clip)
         return np.where(corrected, true - affine, 0.0), corrected

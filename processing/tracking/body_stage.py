@@ -42,7 +42,7 @@ from core.body.hand_pose import (
 )
 from core.body.skeleton import NUM_BODY_JOINTS
 from core.config import RunOptions, option, run_options
-from core.errors import CaptureError, ConfigError
+from core.errors import CaptureError, ConfigError, SchemaError
 from core.provenance import code_version
 from core.rotations import matrix_to_axis_angle
 from core.stage import WorkItem
@@ -255,14 +255,20 @@ def body_poses(poses: np.ndarray, model: BodyModel, finger_flexion_rad: float) -
     return with_hands(poses, relaxed_hand_pose(finger_flexion_rad))
 
 
-def tracked_object_poses(obj: dict, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tracked_object_poses(obj: dict, frames: np.ndarray, path: Path | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """The object's poses on the fused ``frames`` (T,) of its track ``obj`` (the
     object-track file's arrays): (T, 4, 4) world_from_object, metres, world (y up), and
     (T,) bool, the frames the tracker marked valid. The others hold the tracker's
     prediction (or a wrong pose a backward pass dropped), not a pose of the object: they
     are interpolated inside a gap and hold the nearest tracked pose at the ends
     (:func:`~processing.tracking.pose_gaps.fill_lost_poses`). Where no frame is valid the
-    poses come back as they are."""
+    poses come back as they are. ``path`` names the file in errors: valid flags that
+    are not one per pose are a :class:`SchemaError`."""
+    n, flags = len(obj["world_from_object"]), len(obj["valid"])
+    if flags != n:
+        raise SchemaError(path, "valid", f"{n} flags (one per pose in world_from_object)",
+                          f"{flags}")
     wfo = np.asarray(obj["world_from_object"], dtype=np.float64)[frames]
     ok = np.isfinite(wfo).all(axis=(1, 2)) & np.asarray(obj["valid"], bool)[frames]
     return (fill_lost_poses(wfo, ok) if ok.any() else wfo), ok
@@ -275,7 +281,7 @@ def label_take(session: Path, take: Take, model: BodyModel, cfg: LabelConfig) ->
     obj = _load(take.out / OBJECT_TRACK)
     f = fused["frames"]
     info = object_row(session, take)
-    wfo, ok = tracked_object_poses(obj, f)
+    wfo, ok = tracked_object_poses(obj, f, take.out / OBJECT_TRACK)
     if not ok.any():
         raise CaptureError("label", "the object was never tracked", file=take.out / OBJECT_TRACK)
     obj_rot, obj_trans = wfo[:, :3, :3], wfo[:, :3, 3]

@@ -97,3 +97,13 @@ def test_the_label_stage_fills_the_frames_the_tracker_marked_invalid():
     np.testing.assert_array_equal(wfo[ok], truth[frames][ok])
     err_cm = 100 * np.linalg.norm(wfo[~ok, :3, 3] - truth[frames][~ok, :3, 3], axis=1)
     assert err_cm.max() < 1.5
+
+
+def test_an_object_track_whose_flags_are_not_one_per_pose_names_the_file_and_key(tmp_path):
+    from core.errors import SchemaError
+    from processing.tracking.body_stage import tracked_object_poses
+
+    truth = _swing(20)
+    with pytest.raises(SchemaError, match=r"object_track.npz: key 'valid': expected 20"):
+        tracked_object_poses({"world_from_object": truth, "valid": np.ones(18, bool)},
+                             np.arange(20), tmp_path / "object_track.npz")
