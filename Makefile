@@ -41,7 +41,7 @@ help:
 	@echo "make compare A=new.npz B=old.npz DATA=dir   (paired differences, 95 % intervals)"
 	@echo "make trials DATA=dir | reference METHOD=gt-replay|constant-velocity DATA=dir|INPUTS=dir [PROTOCOL=offline]"
 	@echo "make inputs DATA=dir [SPLIT=test]   (a split's inputs package: what a method may see)"
-	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [FPS=30] [BODY=mismatch|model] [SEED=0] [MKV=0]"
+	@echo "make sim SESSION=dir [MOTION=procedural|force:DIR] [TAKES=2] [SECONDS=6] [SCALE=0.5] [FPS=30] [BODY=mismatch|model] [SEED=0] [MKV=0] [WORKERS=n]"
 	@echo "make inspect FILE=f [JSON=1] | calibrate SESSION=dir | sync SESSION=dir | evaluate-capture SESSION=dir [JSON=1]"
 	@echo "make calibrate-intrinsics IMAGES=dir BOARD=spec [YAML=intri.yml] [NAME=cam]"
 	@echo "make record-oak SESSION=dir [SECONDS=10]   (connected OAK-D devices)"
@@ -168,11 +168,12 @@ inputs: setup
 	$(FK) benchmark inputs --data $(DATA) --split $(SPLIT)
 
 sim: setup
-	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=mismatch|model] [FPS=30|15|5] [REPLAY_FROM=start|contact]" >&2; exit 2; }
+	@test -n "$(SESSION)" || { echo "usage: make sim SESSION=dir [MOTION=procedural|force:DIR] [BODY=mismatch|model] [FPS=30|15|5] [REPLAY_FROM=start|contact] [WORKERS=n]" >&2; exit 2; }
 	$(FK) sim --out $(SESSION) --motion $(or $(MOTION),procedural) --takes $(or $(TAKES),2) \
 	  --seconds $(or $(SECONDS),6) --scale $(or $(SCALE),0.5) --seed $(SEED) \
 	  --body $(or $(BODY),mismatch) --fps $(or $(FPS),30) $(if $(FLYING),--flying-pixels $(FLYING),) \
-	  --replay-from $(or $(REPLAY_FROM),start) $(if $(filter 0 no false,$(MKV)),--no-mkv,)
+	  --replay-from $(or $(REPLAY_FROM),start) $(if $(filter 0 no false,$(MKV)),--no-mkv,) \
+	  $(if $(filter command line environment,$(origin WORKERS)),--workers $(WORKERS),)
 
 inspect: setup
 	@test -n "$(FILE)" || { echo "usage: make inspect FILE=recording.mkv|.mvnx|.bvh|.yml|take-dir [JSON=1]" >&2; exit 2; }

@@ -77,10 +77,13 @@ class Scene:
     bounds: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
     mesh_ids: tuple[int, ...] = ()
     reference: bool = False
+    threads: int = 0
 
     @classmethod
-    def of(cls, meshes: list[tuple[np.ndarray, np.ndarray]], reference: bool = False
-           ) -> Scene:
+    def of(cls, meshes: list[tuple[np.ndarray, np.ndarray]], reference: bool = False,
+           threads: int = 0) -> Scene:
+        """The scene of ``meshes``; ``threads``: how many threads build and cast into it
+        (0: open3d's default, every CPU; 1 in a process that shares the CPUs with others)."""
         o3d = require("open3d", "rendering", "open3d-cpu")
         floor, floor_id, ids, mesh_ids = None, 0, [], []
         dynamic = []
@@ -93,7 +96,7 @@ class Scene:
             ids.append(k)
         scene = None
         if dynamic:
-            scene = o3d.t.geometry.RaycastingScene()
+            scene = o3d.t.geometry.RaycastingScene(nthreads=threads)
             for k, v, f in dynamic:
                 got = scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)),
                                           o3d.core.Tensor(np.asarray(f, np.uint32)))
@@ -102,7 +105,7 @@ class Scene:
             boxes = tuple((np.asarray(v, np.float64).min(axis=0),
                            np.asarray(v, np.float64).max(axis=0)) for _, v, _ in dynamic)
         return cls(scene, ids, floor, floor_id, boxes if dynamic else (), tuple(mesh_ids),
-                   reference)
+                   reference, threads)
 
     def cast_camera(self, intr: Intrinsics, world_from_camera: np.ndarray
                     ) -> tuple[dict, np.ndarray]:
@@ -134,12 +137,12 @@ class Scene:
         remap = np.asarray(self.mesh_ids, np.uint32)
         for block in blocks:
             if block == (slice(0, h), slice(0, w)):
-                hit = self.raycasting.cast_rays(tensor)
+                hit = self.raycasting.cast_rays(tensor, nthreads=self.threads)
             else:
                 sub = dirs[block].reshape(-1, 3)
                 rays = np.concatenate([np.broadcast_to(pose[:3, 3].astype(np.float32),
                                                        sub.shape), sub], axis=1)
-                hit = self.raycasting.cast_rays(o3d.core.Tensor(rays))
+                hit = self.raycasting.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
             view_t, view_g, view_c = t_hit[block], gid[block], cos[block]  # views: written
             th = hit["t_hit"].numpy().reshape(view_t.shape)
             nearer = th < view_t
@@ -246,55 +249,73 @@ def _normalised_ranges(intr: Intrinsics):
 def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
                  meshes: list[tuple[np.ndarray, np.ndarray]] | Scene, rng: np.random.Generator,
                  noise: DepthNoise | None = DepthNoise(), ir: bool = False):
-    """Render (H, W) uint16 depth (mm) and the noise-free (H, W) float z (m, NaN: no hit).
+    """Render (H, W) uint16 depth (mm) and the noise-free (H, W) float32 z (m, NaN: no hit).
 
     meshes : [(vertices (V, 3) metres world, faces (F, 3))] or a prebuilt :class:`Scene`
     ir : also return a third image, (H, W) uint16 active-IR amplitude: the Kinect's own
         illumination falling off with the squared range, times the cosine of incidence,
         with shot noise (0 where nothing is hit)
+
+    The arrays are float32 throughout (a millimetre is a 1e-4 part of the range: float32
+    resolves it 500 times over).
     """
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
-    rays_c = intr.pixel_rays()
     hit, dirs = scene.cast_camera(intr, world_from_depth)
-    rng_m = hit["t_hit"].astype(np.float64)
-    z = rng_m * rays_c[..., 2]  # range along the unit ray -> camera z
-    z[~np.isfinite(z) | (z > MAX_RANGE_M)] = np.nan
-    clean = z.copy()
-    cos = hit["cos"].astype(np.float64)
+    rng_m = hit["t_hit"]  # float32 range along the unit ray, inf: no hit
+    hit_any = rng_m < np.inf
+    z = rng_m * _ray_z(intr)  # -> camera z
+    seen = z <= MAX_RANGE_M  # False where nothing is hit (inf)
+    clean = np.where(seen, z, np.float32(np.nan))
+    cos = hit["cos"]  # 0 where nothing is hit
     amp = None
-    if ir:
-        hit_any = np.isfinite(rng_m)
-        a = np.where(hit_any, IR_GAIN * cos / np.where(hit_any, rng_m, 1.0) ** 2, 0.0)
-        a = a + rng.normal(size=a.shape) * np.sqrt(a + 1.0)
-        amp = np.clip(np.rint(np.where(hit_any, a, 0.0)), 0, 65535).astype(np.uint16)
+    if ir:  # drawn where something is hit only
+        at = np.flatnonzero(hit_any)
+        r = rng_m.ravel()[at]
+        a = cos.ravel()[at] * np.float32(IR_GAIN) / (r * r)
+        a += rng.standard_normal(a.shape, np.float32) * np.sqrt(a + np.float32(1.0))
+        amp = np.zeros(z.shape, np.uint16)
+        amp.ravel()[at] = np.clip(np.rint(a), 0, 65535)
     if noise is None:
         return (_to_mm(clean), clean) + ((amp,) if ir else ())
-    valid = np.isfinite(z)
-    valid &= cos >= noise.grazing_cos
-    zz = np.where(np.isfinite(z), z, 0.0)
+    zz = np.where(seen, z, np.float32(0.0))
     # depth edges: a 3 x 3 neighbour more than edge_m nearer or farther (replicated border)
     cv2 = require("cv2", "rendering depth", "opencv-contrib-python-headless")
-    z32 = zz.astype(np.float32)
     kernel = np.ones((3, 3), np.uint8)
-    far = cv2.dilate(z32, kernel, borderType=cv2.BORDER_REPLICATE)
-    near = cv2.erode(z32, kernel, borderType=cv2.BORDER_REPLICATE)
-    edge = (far - z32 > noise.edge_m) | (z32 - near > noise.edge_m)
-    valid &= ~edge
-    valid &= rng.random(z.shape) >= noise.dropout
-    noisy = zz + rng.normal(size=z.shape) * noise.sigma_mm(zz) / 1000.0
+    far = cv2.dilate(zz, kernel, borderType=cv2.BORDER_REPLICATE)
+    near = cv2.erode(zz, kernel, borderType=cv2.BORDER_REPLICATE)
+    edge_m = np.float32(noise.edge_m)
+    edge = (far - zz > edge_m) | (zz - near > edge_m)
+    valid = seen & (cos >= np.float32(noise.grazing_cos)) & ~edge
+    valid &= rng.random(z.shape, np.float32) >= np.float32(noise.dropout)
+    at = np.flatnonzero(valid)  # the noise is drawn for the pixels kept only
+    zv = zz.ravel()[at]
+    sigma_m = (np.float32(noise.sigma0_mm) + np.float32(noise.sigma2_mm_per_m2) * zv * zv) \
+        * np.float32(1e-3)
+    noisy = np.full(z.shape, np.float32(np.nan))
+    noisy.ravel()[at] = zv + rng.standard_normal(zv.shape, np.float32) * sigma_m
     if noise.flying_pixels > 0:
-        fly = edge & np.isfinite(z) & (rng.random(z.shape) < noise.flying_pixels)
-        other = np.where(far - z32 > z32 - near, far, near).astype(np.float64)
-        mix = rng.random(z.shape)
-        noisy = np.where(fly, zz + mix * (other - zz), noisy)
-        valid |= fly & (other > 0)
-    noisy[~valid] = np.nan
+        fly = edge & seen & (rng.random(z.shape, np.float32) < noise.flying_pixels)
+        other = np.where(far - zz > zz - near, far, near)
+        mix = rng.random(z.shape, np.float32)
+        fly &= other > 0
+        noisy[fly] = (zz + mix * (other - zz))[fly]
     return (_to_mm(noisy), clean) + ((amp,) if ir else ())
 
 
+@functools.lru_cache(maxsize=32)
+def _ray_z(intr: Intrinsics) -> np.ndarray:
+    """(H, W) float32 z component of the unit pixel rays (read-only)."""
+    z = np.ascontiguousarray(intr.pixel_rays()[..., 2], np.float32)
+    z.flags.writeable = False
+    return z
+
+
 def _to_mm(z: np.ndarray) -> np.ndarray:
-    mm = np.where(np.isfinite(z), np.round(z * 1000.0), 0.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
+    """(H, W) metres (NaN: none) -> uint16 millimetres (0: none)."""
+    mm = np.rint(z * np.float32(1000.0))
+    np.clip(mm, 0, 65535, out=mm)
+    mm[np.isnan(mm)] = 0
+    return mm.astype(np.uint16)
 
 
 GEOMETRY_COLOURS = ((0.72, 0.72, 0.70), (0.85, 0.68, 0.58), (0.45, 0.55, 0.75))
@@ -326,7 +347,11 @@ def render_color(intr: Intrinsics, world_from_color: np.ndarray,
     # on the truncated shading, exactly clip(shade + noise) truncated as before
     half = max(1, int(round(noise_std * np.sqrt(3.0))))
     noise = rng.integers(-half, half + 1, img.shape[:2], dtype=np.int8)
-    return np.clip(img.astype(np.int16) + noise[..., None], 0, 255).astype(np.uint8)
+    # clip(img + noise) with OpenCV's saturating uint8 arithmetic: one of the two is 0
+    cv2 = require("cv2", "rendering colour", "opencv-contrib-python-headless")
+    up = np.maximum(noise, 0).view(np.uint8)
+    down = np.maximum(-noise, 0).view(np.uint8)
+    return cv2.subtract(cv2.add(img, cv2.merge((up, up, up))), cv2.merge((down, down, down)))
 
 
 def _shaded(geom: np.ndarray, cos: np.ndarray, palette: np.ndarray) -> np.ndarray:

@@ -21,7 +21,10 @@ outcome) with ``ground_truth/objects/``.
 What a take shows comes from :mod:`capture.sim.procedural` (the default) or
 from a replayed processed sequence (``force:PATH``, :func:`capture.sim.motion.replay`).
 Everything is seeded: the same seed and inputs give byte-identical files
-(PNG, JPEG and the bit-exact Matroska muxer are deterministic; times are integers).
+(PNG, JPEG and the bit-exact Matroska muxer are deterministic; times are integers),
+whatever the number of processes that render the camera frames (``workers``): each
+camera frame draws its noise from a generator seeded by the take, the camera and the
+frame.
 """
 
 from __future__ import annotations
@@ -96,6 +99,8 @@ class SimConfig:
     replay_from : where a replayed sequence's window begins: ``start`` (its first frame)
         or ``contact`` (1 s before the first hand contact), recorded per take as
         ``source_start_frame``
+    workers : processes that render the takes' camera frames (0: one per CPU, at most
+        one per camera; 1: this process). The files are the same whatever the number.
     """
 
     out: Path
@@ -116,6 +121,7 @@ class SimConfig:
     heading_drift_deg_per_min: float = 1.0
     body: str = "mismatch"
     replay_from: str = "start"
+    workers: int = 0
     scenarios: list[procedural.Scenario] | None = field(default=None)
 
 
@@ -159,7 +165,60 @@ def _jpeg(path: Path, rgb: np.ndarray) -> bytes:
     return _image(path, rgb[..., ::-1], (cv2.IMWRITE_JPEG_QUALITY, 90))
 
 
-def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig) -> list[np.ndarray]:
+def _camera_frame(c: SimCamera, scene: Scene, base: Path, k: int, rng: np.random.Generator,
+                  noise: DepthNoise) -> tuple[np.ndarray, np.ndarray, bytes]:
+    """Render camera ``c``'s frame ``k`` of ``scene``, write its depth PNG and colour JPEG
+    under ``base``; returns the (H, W) uint16 depth (mm), the (H, W) uint16 IR and the
+    JPEG bytes, for the MKV."""
+    depth, _, ir = render_depth(c.depth, c.world_from_depth, scene, rng, noise, ir=True)
+    _png(base / "depth" / f"{k:06d}.png", depth)
+    jpeg = _jpeg(base / "color" / f"{k:06d}.jpg",
+                 render_color(c.color, c.world_from_color, scene, rng))
+    return depth, ir, jpeg
+
+
+def _render_frame(jobs: list[tuple[SimCamera, Path, list[int]]],
+                  meshes: list[tuple[np.ndarray, np.ndarray]], k: int, noise: DepthNoise,
+                  threads: int) -> list[tuple[np.ndarray, np.ndarray, bytes]]:
+    """Frame ``k`` of some cameras (``jobs``: camera, its image folder, its generator's
+    seed): the scene built from ``meshes`` (world, metres) once, cast into by each."""
+    scene = Scene.of(meshes, threads=threads)
+    return [_camera_frame(c, scene, base, k, np.random.default_rng(seed), noise)
+            for c, base, seed in jobs]
+
+
+class _Inline(concurrent.futures.Executor):
+    """An executor that runs each call at once, in this thread (one worker)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:
+            future.set_exception(exc)
+        return future
+
+
+def _render_pool(workers: int) -> concurrent.futures.Executor:
+    """Processes that render camera frames (``workers``; 1, or inside a daemonic process,
+    which may not start any: this thread). Spawned, not forked: the caller may already
+    run open3d's and OpenCV's thread pools, which a forked child does not inherit in a
+    usable state. As with any spawned pool, a script that simulates must guard its entry
+    point (``if __name__ == "__main__":``)."""
+    import multiprocessing
+
+    if workers <= 1 or multiprocessing.current_process().daemon:
+        return _Inline()
+
+    return concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def write_calibration(root: Path, cams: list[SimCamera], cfg: SimConfig
+                      ) -> tuple[list[np.ndarray], dict]:
+    """Write the ChArUco stills: the shared board poses seen by every camera and each
+    camera's close-ups for its intrinsics. Returns the board poses (4, 4) and the
+    close-up poses per camera serial."""
     poses = charuco.board_poses(cfg.calibration_poses, cfg.seed,
                                 np.array([c.world_from_color[:3, 3] for c in cams]))
     if cfg.calibration_scale != cfg.scale:  # the same rig, captured at another resolution
@@ -333,7 +392,13 @@ def write_ground_truth(root: Path, take_id: str, motion: Motion, frames: dict,
 
 def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                cfg: SimConfig, rng: np.random.Generator, start_us: int,
-               clock: SuitClock, person: Person | None = None) -> dict:
+               clock: SuitClock, person: Person | None = None,
+               pool: concurrent.futures.Executor | None = None, workers: int = 1) -> dict:
+    """Write take ``take_id`` (images, MKVs, MVNX, take.json and its ground truth);
+    ``pool`` renders the camera frames (:func:`_render_pool` with ``workers``; None:
+    this thread)."""
+    if pool is None:
+        pool, workers = _Inline(), 1
     frames = min(int(round(cfg.seconds * cfg.fps)),
                  int(np.floor(motion.duration_s * cfg.fps)) + 1)
     t_take = np.arange(frames) / cfg.fps
@@ -350,45 +415,55 @@ def write_take(root: Path, take_id: str, cams: list[SimCamera], motion: Motion,
                 take / "kinect" / f"{c.serial}.mkv", c, int(stamps[0]),
                 "MASTER" if i == 0 else "SUBORDINATE", cfg.fps).__enter__()
             imu[c.serial] = mkv.imu_samples(c, int(stamps[0]), int(stamps[-1]) + frame_us, rng)
-    # Images are encoded and written by a thread pool (OpenCV and file writes release
-    # the GIL) while the next frame renders; the MKV gets each frame's JPEG in order.
-    pool = concurrent.futures.ThreadPoolExecutor(max_workers=2)
-    pending: list = []
+    # The cameras' frames are rendered, encoded and written by the render pool's workers,
+    # each camera with a generator of its own, seeded by the take, the camera and the
+    # frame, so that the files do not depend on the number of workers or their timing.
+    # open3d's ray casts hold the GIL, so the workers are processes; each builds the
+    # frame's scene for its share of the cameras. This process muxes the finished frames
+    # into the MKVs in order, a few frames behind.
+    take_seed = int(rng.integers(2**63))
+    noise = depth_noise(cfg)
+    groups = max(1, min(len(cams), workers))
+    threads = 1 if groups > 1 else 0  # casts: one thread per worker, or open3d's default
+    pending: list = []  # per queued frame: [(future, [(serial, stamp, imu chunk)])]
 
-    def drain() -> None:
-        for serial, stamp, jpeg, written, depth, ir, chunk in pending:
-            written.result()
-            if cfg.mkv:
-                writers[serial].add(stamp, jpeg.result(), depth, ir, chunk)
-        pending.clear()
+    def drain(keep: int) -> None:
+        while len(pending) > keep:
+            for future, rows in pending.pop(0):
+                done = future.result()
+                for (serial, stamp, chunk), (depth, ir, jpeg) in zip(rows, done, strict=True):
+                    if cfg.mkv:
+                        writers[serial].add(stamp, jpeg, depth, ir, chunk)
 
     try:
         for k in range(frames):
-            scene = Scene.of([FLOOR, (body_v[k], motion.model.faces),
-                              (obj_v[k], motion.mesh.faces)])  # cast by every camera
+            meshes = [FLOOR, (body_v[k], motion.model.faces), (obj_v[k], motion.mesh.faces)]
             queued = []
-            for c in cams:
-                depth, _, ir = render_depth(c.depth, c.world_from_depth, scene, rng,
-                                            depth_noise(cfg), ir=True)
-                base = take / "kinect" / c.serial
-                written = pool.submit(_png, base / "depth" / f"{k:06d}.png", depth)
-                jpeg = pool.submit(_jpeg, base / "color" / f"{k:06d}.jpg",
-                                   render_color(c.color, c.world_from_color, scene, rng))
-                chunk = None
-                if cfg.mkv:
-                    s = imu[c.serial]
-                    t_ns = s["acc_timestamp_ns"].astype(np.int64)
-                    chunk = s[(t_ns >= stamps[k] * 1000) & (t_ns < (stamps[k] + frame_us) * 1000)]
-                queued.append((c.serial, int(stamps[k]), jpeg, written, depth, ir, chunk))
-            drain()  # the frame before: encoded meanwhile
-            pending.extend(queued)
-        drain()
+            for g in range(groups):
+                jobs, rows = [], []
+                for j in range(g, len(cams), groups):
+                    c = cams[j]
+                    chunk = None
+                    if cfg.mkv:
+                        s = imu[c.serial]
+                        t_ns = s["acc_timestamp_ns"].astype(np.int64)
+                        chunk = s[(t_ns >= stamps[k] * 1000)
+                                  & (t_ns < (stamps[k] + frame_us) * 1000)]
+                    jobs.append((c, take / "kinect" / c.serial, [take_seed, j, k]))
+                    rows.append((c.serial, int(stamps[k]), chunk))
+                queued.append((pool.submit(_render_frame, jobs, meshes, k, noise, threads),
+                               rows))
+            pending.append(queued)
+            drain(keep=2 * groups)  # frames in flight: the workers never wait for the muxer
+        drain(keep=0)
     except BaseException as exc:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for queued in pending:
+            for future, _ in queued:
+                future.cancel()
+        concurrent.futures.wait([f for queued in pending for f, _ in queued])
         for w in writers.values():
             w.__exit__(type(exc), exc, exc.__traceback__)
         raise
-    pool.shutdown(wait=True)
     for w in writers.values():
         w.__exit__(None, None, None)
     streams = []
@@ -427,6 +502,23 @@ def simulate(cfg: SimConfig) -> Path:
                           f"{', '.join(f'{f:g}' for f in FPS_CHOICES)} frames per second")
     sources = motion_sources(cfg)
     cams = lab_rig(cfg.cameras, scale=cfg.scale, seed=cfg.seed)
+    if cfg.workers < 0:
+        raise ConfigError(f"--workers must be 0 (one per CPU) or more, got {cfg.workers}")
+    workers = max(1, min(cfg.workers or os.cpu_count() or 1, cfg.cameras))
+    with _render_pool(workers) as pool:
+        for _ in range(workers if workers > 1 else 0):  # start them while the stills render
+            pool.submit(_warm_up)
+        return _simulate(cfg, root, sources, cams, pool, workers)
+
+
+def _warm_up() -> None:
+    """Import what a render worker needs."""
+    require("open3d", "rendering", "open3d-cpu")
+    require("cv2", "writing images", "opencv-contrib-python-headless")
+
+
+def _simulate(cfg: SimConfig, root: Path, sources: list, cams: list[SimCamera],
+              pool: concurrent.futures.Executor, workers: int) -> Path:
     atomic_write_json(root / "rig.json", rig_document(cams, fps=cfg.fps))
     poses, closeups = write_calibration(root, cams, cfg)
     write_background(root, cams, cfg)
@@ -444,7 +536,7 @@ def simulate(cfg: SimConfig) -> Path:
                 _ply(root / folder / f"{obj_id}.ply", motion.mesh)
         truth.append(write_take(root, tid, cams, motion, cfg, rng,
                                 start_us=1_000_000 + i * TAKE_SPACING_US, clock=clock,
-                                person=person))
+                                person=person, pool=pool, workers=workers))
         takes.append({"take_id": tid, "path": f"takes/{tid}"})
     table = {"schema_version": "forcekit.objects/1",
              "description": "Object templates of the simulated session: centred meshes "

@@ -38,6 +38,9 @@ class SimCommandConfig:
     replay_from: str = option("start", "where a replayed sequence's window begins: "
                               "'start' (its first frame) or 'contact' (1 s before the "
                               "first hand contact)")
+    workers: int = option(0, "processes rendering the takes' camera frames (0: one per "
+                          "CPU, at most one per camera; the files are the same whatever "
+                          "the number)")
     seed: int = option(0, "seed of everything random (same seed: identical files)")
 
 
@@ -52,7 +55,8 @@ def run(cfg: SimCommandConfig) -> int:
                               suit_drop_rate=cfg.suit_drop_rate,
                               flying_pixels=cfg.flying_pixels,
                               heading_drift_deg_per_min=cfg.heading_drift_deg_per_min,
-                              body=cfg.body, replay_from=cfg.replay_from, seed=cfg.seed))
+                              body=cfg.body, replay_from=cfg.replay_from,
+                              workers=cfg.workers, seed=cfg.seed))
     kind, errors = schemas.validate_path(root)
     truth = json.loads((root / "ground_truth" / "truth.json").read_text())
     for t in truth["takes"]:

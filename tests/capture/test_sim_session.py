@@ -26,7 +26,7 @@ def _cfg(out, src, seed=0, **kw):
 
 
 def test_simulated_session_validates_and_is_seeded(processed, tmp_path):
-    a = simulate(_cfg(tmp_path / "a", processed))
+    a = simulate(_cfg(tmp_path / "a", processed, workers=2))
     assert schemas.validate_path(a) == ("session", [])
     assert len(list((a / "calibration").rglob("*.png"))) == 2 * 3
     take = a / "takes" / "take_000" / "kinect"
@@ -36,10 +36,17 @@ def test_simulated_session_validates_and_is_seeded(processed, tmp_path):
     depth = cv2.imread(str(take / serial / "depth" / "000004.png"), cv2.IMREAD_UNCHANGED)
     assert depth.dtype == np.uint16 and (depth > 0).mean() > 0.05
     assert 500 < np.median(depth[depth > 0]) < 5460  # millimetres within the NFOV range
-    b = simulate(_cfg(tmp_path / "b", processed))
-    assert _digest(a) == _digest(b)
+    b = simulate(_cfg(tmp_path / "b", processed, workers=1))
+    assert _digest(a) == _digest(b)  # rendered by two worker processes or by this one
     c = simulate(_cfg(tmp_path / "c", processed, seed=1))
     assert _digest(a) != _digest(c)
+
+
+def test_render_workers_must_be_counted(processed, tmp_path):
+    from core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--workers"):
+        simulate(_cfg(tmp_path / "bad", processed, workers=-1))
 
 
 def test_mvnx_parses_and_its_counts_match_its_header(processed, tmp_path):
@@ -264,3 +271,20 @@ def test_a_15_fps_session_says_so_everywhere(processed, tmp_path):
     assert [t.fps() for t in session_takes(root)] == [15.0]
     with pytest.raises(ConfigError, match="5, 15, 30"):
         simulate(SimConfig(out=tmp_path / "bad", motion=f"force:{processed}", fps=25.0))
+
+
+def test_a_failing_render_worker_stops_the_take_and_leaves_no_mkv(processed, tmp_path):
+    """A camera frame that cannot be written in a worker process stops the session with
+    that error; the takes' MKVs, written through temp files, are not left behind."""
+    from capture.sim.cameras import lab_rig
+
+    out = tmp_path / "s"
+    serial = lab_rig(2, scale=0.25, seed=0)[1].serial
+    blocked = out / "takes" / "take_000" / "kinect" / serial / "depth"
+    blocked.parent.mkdir(parents=True)
+    blocked.write_text("not a folder")  # the worker's PNG write fails here
+    with pytest.raises(OSError):
+        simulate(_cfg(out, processed, workers=2))
+    kinect = out / "takes" / "take_000" / "kinect"
+    assert not list(kinect.glob("*.mkv")) and not list(kinect.rglob(".tmp-*"))
+    assert not (out / "session.json").exists()

@@ -1,6 +1,11 @@
 """Simulator: time to write a 4-camera, 2-take, 5-second session at --scale 0.5
-(target: under 60 s on 2 cores) and its size on disk, with procedural motion and
-every writer (image sequences, MKV, MVNX, ground truth); the same without MKV."""
+(target: under 30 s on 2 cores) and its size on disk, with procedural motion and
+every writer (image sequences, MKV, MVNX, ground truth); the same without MKV.
+
+The stand-in body model is built first and timed on its own: a machine builds it once
+(into ``$FORCEKIT_CACHE``), and every later session loads it. Before 2026-12-24 the
+session's figure included that build (about 4.4 s on the AVX2 host) because the
+benchmark starts from an empty cache."""
 
 import os
 import tempfile
@@ -21,6 +26,12 @@ def _session(out: Path, mkv: bool):
 
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
+    from core.body.standin import load_standin, standin_path
+
+    t = time.perf_counter()
+    cold = not standin_path().is_file()
+    load_standin()
+    build = time.perf_counter() - t
     tmp = Path(tempfile.mkdtemp())
     seconds, size, count, files = _session(tmp / "session", mkv=True)
     mkv_size = sum(p.stat().st_size for p in files if p.suffix == ".mkv")
@@ -28,8 +39,11 @@ def run():
     return [
         {"figure": "simulate 4 cameras x 2 takes x 5 s at --scale 0.5 (procedural; 20 shared "
                    "+ 15 close-up calibration stills per camera at full resolution; images "
-                   "+ MKV + MVNX + ground truth)",
-         "value": round(seconds, 1), "unit": "s", "target": "< 60 s"},
+                   "+ MKV + MVNX + ground truth; the stand-in body model cached)",
+         "value": round(seconds, 1), "unit": "s", "target": "< 30 s"},
+        {"figure": "building the stand-in body model, once per machine"
+                   + ("" if cold else " (it was cached: load only)"),
+         "value": round(build, 1), "unit": "s"},
         {"figure": "that session on disk", "value": round(size / 2**20, 1), "unit": "MiB"},
         {"figure": "of which MKV (raw 16-bit depth and IR, as the Azure Kinect records)",
          "value": round(mkv_size / 2**20, 1), "unit": "MiB"},
