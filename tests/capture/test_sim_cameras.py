@@ -79,6 +79,29 @@ def test_depth_pixels_are_the_distance_to_the_known_floor():
     np.testing.assert_array_equal(depth, again)  # seeded
 
 
+def test_ir_amplitude_falls_off_with_range_and_incidence():
+    """The active-IR image of a known floor: IR_GAIN x cos(incidence) / range^2 within
+    5 sigma of its shot noise (sigma = sqrt(amplitude + 1)), at that noise's size, and 0
+    where the ray meets nothing."""
+    from capture.sim.depth import IR_GAIN
+
+    cam = lab_rig(scale=0.5, seed=1)[0]
+    floor_v = np.array([[-10, 0, -10], [10, 0, -10], [10, 0, 10], [-10, 0, 10.0]])
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])
+    _, _, ir = render_depth(cam.depth, cam.world_from_depth, [(floor_v, floor_f)],
+                            np.random.default_rng(3), DepthNoise(), ir=True)
+    rays = cam.depth.pixel_rays() @ cam.world_from_depth[:3, :3].T  # unit, world
+    t = -cam.world_from_depth[1, 3] / rays[..., 1]
+    hit = t > 0
+    hit &= np.all(np.abs(cam.world_from_depth[:3, 3] + np.where(hit, t, 0)[..., None] * rays)
+                  [..., [0, 2]] <= 10, axis=-1)  # within the floor's 20 m square
+    a = IR_GAIN * np.abs(rays[..., 1][hit]) / t[hit] ** 2
+    z = (ir[hit] - a) / np.sqrt(a + 1.0)
+    assert hit.mean() > 0.3 and not ir[~hit].any()
+    assert np.all(np.abs(z) < 5.0 + 0.5 / np.sqrt(a + 1.0))  # rounding adds 0.5
+    assert 0.8 < np.std(z) < 1.2 and abs(np.mean(z)) < 0.05
+
+
 def test_flying_pixels_lie_between_the_silhouette_and_the_background():
     """With flying pixels off, depth edges are invalid; on, that share of edge pixels
     reports a depth between the box's front and the floor behind it."""
