@@ -22,7 +22,10 @@ def test_calibration_meets_its_targets(calibrated_session):
     assert res["camera_position_error_mm"] < 5.0
     assert res["camera_rotation_error_deg"] < 0.2
     assert res["up_axis_error_deg"] < 0.5
-    assert res["sync_offset_error_ms"] is None            # no sync run yet
+    # the shared session may have been synced by an earlier test (in any order): the
+    # sync's figure is reported exactly when a sync ran
+    synced = (calibrated_session / "synced" / "sync.json").is_file()
+    assert (res["sync_offset_error_ms"] is None) == (not synced)
     report = json.loads((calibrated_session / "calibrated" / "calibration_report.json").read_text())
     for serial, cam in report["cameras"].items():
         assert cam["intrinsics"]["source"] == "charuco"
