@@ -256,8 +256,8 @@ def render_depth(intr: Intrinsics, world_from_depth: np.ndarray,
         illumination falling off with the squared range, times the cosine of incidence,
         with shot noise (0 where nothing is hit)
 
-    The arrays are float32 throughout (a millimetre is a 1e-4 part of the range: float32
-    resolves it 500 times over).
+    The arrays are float32 throughout: at the 5.46 m range a float32 resolves 0.5 um,
+    far below the millimetres stored.
     """
     scene = meshes if isinstance(meshes, Scene) else Scene.of(meshes)
     hit, dirs = scene.cast_camera(intr, world_from_depth)

@@ -4,7 +4,7 @@ every writer (image sequences, MKV, MVNX, ground truth); the same without MKV.
 
 The stand-in body model is built first and timed on its own: a machine builds it once
 (into ``$FORCEKIT_CACHE``), and every later session loads it. Before 2026-12-24 the
-session's figure included that build (about 4.4 s on the AVX2 host) because the
+session's figure included that build (about 4 s on the AVX2 host) because the
 benchmark starts from an empty cache."""
 
 import os
