@@ -33,11 +33,15 @@ with centre ``c`` and radius ``r`` therefore lies within ``r + sum_k w_k (...)``
 ``S_d c``, and :meth:`~core.sdf.DistanceField.lower_bound` gives a value the field
 cannot undercut within that distance. The answer is exactly that of looking up
 every vertex (tested), at a small part of the cost.
+
+Two implementations make the same decisions: array passes per level over all
+(frame, group) pairs of a batch (numpy), and one loop per frame compiled by numba
+(:mod:`benchmark.collision_kernel`, which also does the forward kinematics), about
+four times faster. The tester uses the compiled one where numba is installed.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import threading
 from dataclasses import dataclass
@@ -109,9 +113,26 @@ def _bins(points: np.ndarray, cell_m: float) -> np.ndarray:
     return inverse.ravel()
 
 
-@functools.lru_cache(maxsize=8)
+_HIERARCHY: dict[tuple, SkinHierarchy] = {}   # per model id (its content) and cell sizes
+_HIERARCHY_LOCK = threading.Lock()
+
+
 def skin_hierarchy(model: BodyModel, patch_m: float, cluster_m: float) -> SkinHierarchy:
-    """Split the rest skin of ``model`` (cached: once per model and cell sizes)."""
+    """Split the rest skin of ``model`` (cached per model content and cell sizes, so
+    that a model loaded again, as every scoring run does, is not split again)."""
+    key = (model.id, patch_m, cluster_m)
+    with _HIERARCHY_LOCK:
+        h = _HIERARCHY.get(key)
+    if h is None:
+        h = _split_skin(model, patch_m, cluster_m)
+        with _HIERARCHY_LOCK:
+            _HIERARCHY[key] = h
+            while len(_HIERARCHY) > 8:
+                _HIERARCHY.pop(next(iter(_HIERARCHY)))
+    return h
+
+
+def _split_skin(model: BodyModel, patch_m: float, cluster_m: float) -> SkinHierarchy:
     idx, w = model.top_weights(4)
     dom = idx[:, 0]
     rest_v = model.v_template
@@ -282,6 +303,21 @@ def _rigid(skin: np.ndarray, level: _Level, fr: np.ndarray, g: np.ndarray) -> np
             + a[:, 2::4] * c[:, 2:3])
 
 
+def _kernel(required: bool):
+    """:mod:`benchmark.collision_kernel` (imports numba, compiling on first use), or
+    None where numba is missing and not ``required``."""
+    try:
+        from benchmark import collision_kernel
+    except ImportError as exc:
+        if required:
+            from core.errors import MissingDependencyError
+
+            raise MissingDependencyError("numba", "the compiled collision test",
+                                         "pip install numba (or: make setup)") from exc
+        return None
+    return collision_kernel
+
+
 _GEOMETRY: dict[tuple, _Geometry] = {}   # the skin measured per model, cells and rest shape
 _GEOMETRY_LOCK = threading.Lock()
 
@@ -290,27 +326,35 @@ class CollisionTester:
     """Penetration of a body model's skin into an object (see the module text).
 
     model : the body model; field : the object's distance field (object frame);
-    tolerance_m : the depth a vertex may reach before the frame collides.
+    tolerance_m : the depth a vertex may reach before the frame collides;
+    backend : ``"compiled"`` (the same tests as one compiled loop per frame,
+    :mod:`benchmark.collision_kernel`, which needs numba), ``"numpy"`` (array passes
+    per level) or ``"auto"`` (compiled where numba is installed).
     """
 
     PATCH_M = 0.10
     CLUSTER_M = 0.03
+    BACKENDS = ("auto", "compiled", "numpy")
 
-    def __init__(self, model: BodyModel, field: DistanceField, tolerance_m: float = 0.02):
+    def __init__(self, model: BodyModel, field: DistanceField, tolerance_m: float = 0.02,
+                 backend: str = "auto"):
+        if backend not in self.BACKENDS:
+            raise ValueError(f"collision backend {backend!r}: expected one of {self.BACKENDS}")
         self.model = model
         self.field = field
         self.tolerance = tolerance_m
+        self.kernel = _kernel(required=backend == "compiled") if backend != "numpy" else None
         self.h = skin_hierarchy(model, self.PATCH_M, self.CLUSTER_M)
         lo, hi = field.bounds
         self.centre = 0.5 * (lo + hi)
         self.radius = 0.5 * float(np.linalg.norm(hi - lo))
 
-    def _measure(self, kin) -> _Geometry:
-        """The skin's geometry on this batch's rest mesh (cached per shape); a batch
-        with one shape per frame is measured on its first frame, grown by the
-        farthest any vertex or joint of another frame lies from it."""
-        rest_v = np.asarray(kin.rest_vertices)
-        rest_j = np.asarray(kin.rest_joints)
+    def _measure(self, rest_v: np.ndarray, rest_j: np.ndarray) -> _Geometry:
+        """The skin's geometry on this batch's rest mesh, rest_v (B, V, 3) and rest_j
+        (B, J, 3) metres (cached per shape); a batch with one shape per frame is
+        measured on its first frame, grown by the farthest any vertex or joint of
+        another frame lies from it."""
+        rest_v, rest_j = np.asarray(rest_v), np.asarray(rest_j)
         v0, j0 = rest_v[0], rest_j[0]
         grow = 0.0
         if not (rest_v.shape[0] == 1 or rest_v.strides[0] == 0):
@@ -348,8 +392,18 @@ class CollisionTester:
         """One batch of frames -> depth (t,) metres (exact where over the tolerance) and
         the number of skin lookups."""
         h, field, tol = self.h, self.field, self.tolerance
+        if self.kernel is not None:   # poses the joints and moves them itself, per frame
+            pose, trans, rest_v, rest_j = self.model.rest_pose(poses, betas, trans)
+            geo = self._measure(rest_v, rest_j)
+            one = rest_v.shape[0] == 1 or rest_v.strides[0] == 0
+            idx, w = self.model.top_weights(4)
+            return self.kernel.depth_per_frame(
+                pose, trans, self.model.parents, rot, tr, rest_j[:1] if one else rest_j,
+                rest_v[:1] if one else rest_v, idx, w, h.pairs, geo.anchor,
+                (geo.joints, geo.patches, geo.clusters), h, field, self.centre, self.radius,
+                tol)
         kin = self.model.kinematics(poses, betas, trans)
-        geo = self._measure(kin)
+        geo = self._measure(kin.rest_vertices, kin.rest_joints)
         depth = np.zeros(poses.shape[0])
         # the skinning transforms in the object frame, once: (t, J, 3, 4)
         skin = np.einsum("tji,tajk->taik", rot, kin.skin)

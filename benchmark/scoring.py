@@ -333,15 +333,21 @@ def score_table(path: str | Path, data_root: str | Path, split: str = "test",
     betas = dataset_num_betas(dataset)
     # the server's checker first (headers, then values one array at a time), so that
     # what it passes is what the scorer takes
-    _, errors = check_file(path, lambda p: protocol_targets(dataset, p, split)[1],
-                           num_betas=betas)
+    loaded = {}   # the protocol's targets, read once for the checker and the scorer
+
+    def expected(p: str) -> dict[str, int]:
+        loaded[p] = loaded.get(p) or protocol_targets(dataset, p, split)
+        return loaded[p][1]
+
+    _, errors = check_file(path, expected, num_betas=betas)
     if errors:
         raise errors[0]
     data, errors = submission.CONTRACT.load(path)  # checked above: read only
     if errors:
         raise errors[0]
     protocol = str(data["meta/protocol"])
-    targets, _ = protocol_targets(dataset, protocol, split)
+    expected(protocol)
+    targets = loaded[protocol][0]
     if protocol == "offline":
         table = offline_table(data, dataset, targets, tolerance_m, workers)
         res = summarise(table, protocol)

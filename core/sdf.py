@@ -46,23 +46,27 @@ class DistanceField:
 
     def lower_bound(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) -> (...,) metres: a value ``b(p)`` with ``query(x) >= b(p) - |x - p|``
-        for every x in the grid (for culling). Trilinear interpolation of a
-        1-Lipschitz distance is within half a cell diagonal (``sqrt(3) / 2`` voxels)
-        of it, so ``b`` is the interpolated value less a cell diagonal (the error at
-        p and at x); a point beyond the grid reads its nearest border point q (which
-        is nearer every grid point), or, where larger, its distance to the grid's box
-        (the mesh lies inside) less half a diagonal."""
-        from scipy.ndimage import map_coordinates
+        for every x in the grid (for culling).
 
+        The grid holds a 1-Lipschitz signed distance d at its points, and trilinear
+        interpolation of it is within half a cell diagonal h (``sqrt(3) / 2`` voxels) of
+        d, so ``query(x) >= d(x) - h >= d(q) - |x - q| - h`` for any grid point q. With
+        q the grid point nearest p (one read, no interpolation) and ``|x - q| <= |x -
+        p| + |p - q|``: ``b(p) = sdf[q] - h - |p - q|`` (``|p - q| <= h``). A point
+        beyond the grid is first moved to its nearest point c on the grid's box, which
+        is nearer every grid point than p is; there ``b`` is also at least its distance
+        to the box less h (the mesh lies inside)."""
         half = 0.5 * np.sqrt(3.0) * self.voxel
         g = self._grid(points)
-        out = map_coordinates(self.sdf, g, order=1, mode="nearest").astype(np.float64)
-        out -= 2 * half
         top = np.array(self.sdf.shape, dtype=np.float64)[:, None] - 1
+        c = np.clip(g, 0.0, top)
+        q = np.minimum(np.floor(c + 0.5), top).astype(np.intp)
+        off = c - q
+        out = (self.sdf[q[0], q[1], q[2]].astype(np.float64) - half
+               - self.voxel * np.sqrt(np.einsum("ij,ij->j", off, off)))
         beyond = np.flatnonzero(((g < 0) | (g > top)).any(axis=0))
         if beyond.size:
-            gap = self.voxel * np.linalg.norm(g[:, beyond] - np.clip(g[:, beyond], 0, top),
-                                              axis=0)
+            gap = self.voxel * np.linalg.norm(g[:, beyond] - c[:, beyond], axis=0)
             out[beyond] = np.maximum(out[beyond], gap - half)
         return out.reshape(np.shape(points)[:-1])
 

@@ -264,20 +264,32 @@ class BodyModel:
         v = a["v_template"] + xp.reshape(betas @ a["shapedirs"][:s], (betas.shape[0], -1, 3))
         return v, a["J_regressor"] @ v
 
+    def rest_pose(self, pose, betas=None, trans=None):
+        """The inputs of forward kinematics, checked and broadcast (batched only).
+
+        Arguments as :meth:`forward`. Returns pose (B, J, 3) axis-angle radians (this
+        model's J joints), trans (B, 3) metres, and the shaped rest pose:
+        rest_vertices (B, V, 3) and rest_joints (B, J, 3) metres. One shape for the
+        whole batch (the usual case) is shaped once and broadcast (zero stride).
+        """
+        pose, betas, trans, _, xp = self._prepare(pose, betas, trans)
+        b = pose.shape[0]
+        shared = betas.shape[-1] == 0 or b == 1 or _broadcast_rows(betas) or (
+            not is_torch_array(betas) and bool(np.all(betas == betas[:1])))
+        v_shaped, rest_j = self.shaped(betas[:1] if shared else betas, like=pose)
+        if v_shaped.shape[0] != b:
+            v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
+            rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
+        return pose, trans, v_shaped, rest_j
+
     def kinematics(self, pose, betas=None, trans=None) -> Kinematics:
         """Forward kinematics only (no skin): see :class:`Kinematics`.
 
         Arguments as :meth:`forward` (batched only).
         """
-        pose, betas, trans, _, xp = self._prepare(pose, betas, trans)
-        b, j = pose.shape[0], self.num_joints
-        shared = betas.shape[-1] == 0 or b == 1 or _broadcast_rows(betas) or (
-            not is_torch_array(betas) and bool(np.all(betas == betas[:1])))
-        # one shape for the whole batch (the usual case): shape it once, broadcast
-        v_shaped, rest_j = self.shaped(betas[:1] if shared else betas, like=pose)
-        if v_shaped.shape[0] != b:
-            v_shaped = xp.broadcast_to(v_shaped, (b, *v_shaped.shape[1:]))
-            rest_j = xp.broadcast_to(rest_j, (b, *rest_j.shape[1:]))
+        pose, trans, v_shaped, rest_j = self.rest_pose(pose, betas, trans)
+        xp = namespace(pose)
+        j = self.num_joints
         rot = axis_angle_to_matrix(pose)
         parents = self.parents
         rel = xp.concat([rest_j[:, :1], rest_j[:, 1:] - rest_j[:, parents[1:]]], axis=1)

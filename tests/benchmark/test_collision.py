@@ -10,6 +10,7 @@ from core.rotations import axis_angle_to_matrix
 from core.sdf import build_distance_field
 
 TOL = 0.02
+BACKENDS = pytest.mark.parametrize("backend", ["numpy", "compiled"])
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +49,11 @@ def _every_vertex(standin, field, poses, betas, trans, rot, obj_trans) -> np.nda
     return np.maximum(-field.query(local).reshape(t, v), 0.0).max(axis=1)
 
 
-def test_same_answer_as_every_vertex(standin, box_field):
+@BACKENDS
+def test_same_answer_as_every_vertex(standin, box_field, backend):
     poses, trans, rot, obj = _posed_scene(standin, 160, seed=0)
-    pen = collision.CollisionTester(standin, box_field, TOL).run(poses, None, trans, rot, obj)
+    pen = collision.CollisionTester(standin, box_field, TOL, backend).run(poses, None, trans,
+                                                                          rot, obj)
     deepest = _every_vertex(standin, box_field, poses, None, trans, rot, obj)
     truth = deepest > TOL
     assert 0.2 < truth.mean() < 0.8                       # a real mix of frames
@@ -60,10 +63,12 @@ def test_same_answer_as_every_vertex(standin, box_field):
     assert pen.vertices_tested < 0.1 * poses.shape[0] * standin.num_vertices
 
 
-def test_per_frame_shapes(standin, box_field):
+@BACKENDS
+def test_per_frame_shapes(standin, box_field, backend):
     poses, trans, rot, obj = _posed_scene(standin, 60, seed=1)
     betas = np.random.default_rng(2).normal(scale=1.5, size=(60, standin.num_betas))
-    pen = collision.CollisionTester(standin, box_field, TOL).run(poses, betas, trans, rot, obj)
+    pen = collision.CollisionTester(standin, box_field, TOL, backend).run(poses, betas, trans,
+                                                                          rot, obj)
     deepest = _every_vertex(standin, box_field, poses, betas, trans, rot, obj)
     assert pen.colliding.tolist() == (deepest > TOL).tolist()
     np.testing.assert_allclose(pen.depth, np.where(deepest > TOL, deepest, 0.0), atol=1e-6)
@@ -74,7 +79,7 @@ def test_every_cluster_bound_holds(standin, box_field):
     poses, trans, rot, obj = _posed_scene(standin, 40, seed=3)
     tester = collision.CollisionTester(standin, box_field, TOL)
     kin = standin.kinematics(poses, None, trans)
-    geo = tester._measure(kin)
+    geo = tester._measure(kin.rest_vertices, kin.rest_joints)
     skin = np.einsum("tji,tajk->taik", rot, kin.skin)
     skin[..., 3] -= np.einsum("tji,tj->ti", rot, obj)[:, None]
     motion = collision._pair_motion(skin, geo, tester.h.pairs)
@@ -93,8 +98,51 @@ def test_every_cluster_bound_holds(standin, box_field):
     assert np.median(most[inside] - member_max[inside]) < 0.05  # and it is not vacuous
 
 
-def test_far_object_costs_no_lookups(standin, box_field):
+@BACKENDS
+def test_far_object_costs_no_lookups(standin, box_field, backend):
     poses, trans, rot, obj = _posed_scene(standin, 10, seed=4)
-    pen = collision.CollisionTester(standin, box_field, TOL).run(poses, None, trans, rot,
-                                                                 obj + [5.0, 0.0, 0.0])
+    pen = collision.CollisionTester(standin, box_field, TOL, backend).run(
+        poses, None, trans, rot, obj + [5.0, 0.0, 0.0])
     assert pen.vertices_tested == 0 and not pen.colliding.any()
+
+
+def test_backends_agree_group_by_group(standin, box_field):
+    """The compiled loop makes the numpy path's decisions: the same lookups on every
+    frame (so the same groups kept at every level) and the same depths, on a long
+    batch split in chunks, with a shared shape and with betas given once."""
+    poses, trans, rot, obj = _posed_scene(standin, 300, seed=5)
+    poses[::2, 9:90] *= 1e-4     # rotations under 1e-3 rad: Rodrigues' series in the kernel
+    poses[::3, 90:] = 0.0
+    betas = np.random.default_rng(6).normal(scale=1.0, size=standin.num_betas)
+    for b in (None, betas):
+        out = [collision.CollisionTester(standin, box_field, TOL, k).run(
+            poses, b, trans, rot, obj, chunk=128) for k in ("numpy", "compiled")]
+        assert out[0].vertices_tested == out[1].vertices_tested > 0
+        assert out[0].colliding.tolist() == out[1].colliding.tolist()
+        np.testing.assert_allclose(out[0].depth, out[1].depth, atol=1e-7)
+
+
+def test_unknown_backend_is_refused(standin, box_field):
+    with pytest.raises(ValueError, match="collision backend 'gpu'"):
+        collision.CollisionTester(standin, box_field, TOL, "gpu")
+
+
+def test_without_numba(standin, box_field, monkeypatch):
+    """Where numba is missing, ``auto`` keeps the numpy path (same answer) and
+    ``compiled`` says what to install."""
+    import sys
+
+    import benchmark
+    from core.errors import MissingDependencyError
+
+    monkeypatch.setitem(sys.modules, "numba", None)          # import numba -> ImportError
+    monkeypatch.delitem(sys.modules, "benchmark.collision_kernel", raising=False)
+    monkeypatch.delattr(benchmark, "collision_kernel", raising=False)
+    tester = collision.CollisionTester(standin, box_field, TOL)
+    assert tester.kernel is None
+    poses, trans, rot, obj = _posed_scene(standin, 40, seed=7)
+    deepest = _every_vertex(standin, box_field, poses, None, trans, rot, obj)
+    assert tester.run(poses, None, trans, rot, obj).colliding.tolist() == (
+        deepest > TOL).tolist()
+    with pytest.raises(MissingDependencyError, match="pip install numba"):
+        collision.CollisionTester(standin, box_field, TOL, "compiled")

@@ -61,8 +61,39 @@ def _crop_dataset(src: Path, dst: Path, only: list[str] | None = None) -> list[s
     return names
 
 
+_KERNEL_START = """
+import sys
+import time
+t = time.perf_counter()
+import numpy as np
+from benchmark.collision import CollisionTester
+from core.body.standin import load_standin
+from core.sdf import DistanceField
+field = DistanceField(np.zeros(3), 0.01, np.ones((8, 8, 8), np.float32))
+tester = CollisionTester(load_standin(), field, backend=sys.argv[1])
+tester.run(np.zeros((1, 156)), None, np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 3)))
+print(time.perf_counter() - t)
+"""
+
+
+def _kernel_start() -> tuple[float, float, float]:
+    """Seconds a fresh process takes to import, compile and run the collision kernel on
+    one frame with an empty numba cache; then with the cache that run wrote (what every
+    scoring subprocess of the server pays); and the numpy path's start, for the
+    imports' share."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp())
+    return tuple(float(subprocess.run([sys.executable, "-c", _KERNEL_START, backend],
+                                      env=env, check=True, capture_output=True, text=True
+                                      ).stdout.split()[-1])
+                 for backend in ("compiled", "compiled", "numpy"))
+
+
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
+    compile_s, load_s, numpy_s = _kernel_start()
     from benchmark import collision
     from benchmark.controller import GroundTruthReplay, offline_episode, run_protocol
     from benchmark.data import Dataset
@@ -126,8 +157,11 @@ def run():
          "target": "< 3 s / < 10 s"},
         {"figure": "the same, warm, on one thread (every sample sequence / contact-heavy)",
          "value": f"{timings['all'][2]:.2f} / {timings['heavy'][2]:.2f}", "unit": "s"},
-        {"figure": "collision metric, culled + distance field", "value": round(1e3 * culled, 3),
-         "unit": "ms/frame"},
+        {"figure": "collision metric, culled + distance field (compiled kernel)",
+         "value": round(1e3 * culled, 3), "unit": "ms/frame"},
+        {"figure": "  a fresh process's first frame: kernel compiled (empty numba cache) / "
+                   "loaded from the cache / numpy path", "value": f"{compile_s:.2f} / "
+                   f"{load_s:.2f} / {numpy_s:.2f}", "unit": "s"},
         {"figure": "  skin vertices looked up per frame (of the model's)",
          "value": f"{tested / FRAMES:.0f} of {model.num_vertices}", "unit": ""},
         {"figure": f"collision metric, naive trimesh (all vertices, {NAIVE_FRAMES} frames)",
