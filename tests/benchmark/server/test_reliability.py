@@ -80,8 +80,11 @@ def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submissio
             return job if job.state == "running" else None
 
     job = _wait(running, 60, "the first worker to claim the job")
-    kill_after_s = 1.0
-    time.sleep(kill_after_s)  # inside scoring (imports done, mesh metrics running)
+    # kill the worker while its scoring subprocess runs (how long scoring takes varies
+    # with the host, so the kill waits for the subprocess, not for a fixed time)
+    child = _wait(lambda: _score_job_of(first.pid), 60, "the worker's scoring subprocess")
+    time.sleep(0.3)
+    assert _score_job_of(first.pid) == child      # still scoring when the worker dies
     live.kill(first)
     with live.db.read() as s:
         assert s.scalar(select(func.count()).select_from(Score)) == 0
@@ -93,9 +96,21 @@ def test_a_worker_killed_mid_scoring_has_its_job_rerun(live, reference_submissio
         sub = s.get(Submission, sid)
     assert sub.state == "scored" and len(scores) == 1
     assert job2.attempts == 2 and job2.worker_id != job.worker_id
-    # scoring takes longer than the wait between the claim and the kill, so the kill came
-    # mid-scoring (an AVX-512 host scores this in 1.9 s, an AVX2 one in about 4)
-    assert scores[0].seconds > kill_after_s
+    assert scores[0].seconds > 0
+
+
+def _score_job_of(pid: int) -> int | None:
+    """The pid of the scoring subprocess (``benchmark.server.score_job``) that process
+    ``pid`` runs, or None (read from /proc)."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid and b"benchmark.server.score_job" in cmd:
+            return int(stat.parent.name)
+    return None
 
 
 @pytest.mark.slow
