@@ -113,23 +113,40 @@ def _bins(points: np.ndarray, cell_m: float) -> np.ndarray:
     return inverse.ravel()
 
 
-_HIERARCHY: dict[tuple, SkinHierarchy] = {}   # per model id (its content) and cell sizes
-_HIERARCHY_LOCK = threading.Lock()
+class _Cache:
+    """A small thread-safe cache: ``get(key, make)`` builds a missing value outside the
+    lock and keeps the ``size`` newest keys."""
+
+    def __init__(self, size: int):
+        self.size, self.items, self.lock = size, {}, threading.Lock()
+
+    def get(self, key, make):
+        with self.lock:
+            value = self.items.get(key)
+        if value is None:
+            value = make()
+            with self.lock:
+                self.items[key] = value
+                while len(self.items) > self.size:
+                    self.items.pop(next(iter(self.items)))
+        return value
+
+
+_HIERARCHY = _Cache(8)    # the skin split per model id (its content) and cell sizes
+_GEOMETRY = _Cache(16)    # the skin measured per model, cells and rest shape
 
 
 def skin_hierarchy(model: BodyModel, patch_m: float, cluster_m: float) -> SkinHierarchy:
     """Split the rest skin of ``model`` (cached per model content and cell sizes, so
     that a model loaded again, as every scoring run does, is not split again)."""
-    key = (model.id, patch_m, cluster_m)
-    with _HIERARCHY_LOCK:
-        h = _HIERARCHY.get(key)
-    if h is None:
-        h = _split_skin(model, patch_m, cluster_m)
-        with _HIERARCHY_LOCK:
-            _HIERARCHY[key] = h
-            while len(_HIERARCHY) > 8:
-                _HIERARCHY.pop(next(iter(_HIERARCHY)))
-    return h
+    return _HIERARCHY.get((model.id, patch_m, cluster_m),
+                          lambda: _split_skin(model, patch_m, cluster_m))
+
+
+def _one_shape(rest_v: np.ndarray) -> bool:
+    """Whether a batch's rest vertices (B, V, 3) are one shape for every frame (one
+    row, or one broadcast with zero stride)."""
+    return rest_v.shape[0] == 1 or rest_v.strides[0] == 0
 
 
 def _split_skin(model: BodyModel, patch_m: float, cluster_m: float) -> SkinHierarchy:
@@ -318,10 +335,6 @@ def _kernel(required: bool):
     return collision_kernel
 
 
-_GEOMETRY: dict[tuple, _Geometry] = {}   # the skin measured per model, cells and rest shape
-_GEOMETRY_LOCK = threading.Lock()
-
-
 class CollisionTester:
     """Penetration of a body model's skin into an object (see the module text).
 
@@ -357,20 +370,13 @@ class CollisionTester:
         rest_v, rest_j = np.asarray(rest_v), np.asarray(rest_j)
         v0, j0 = rest_v[0], rest_j[0]
         grow = 0.0
-        if not (rest_v.shape[0] == 1 or rest_v.strides[0] == 0):
+        if not _one_shape(rest_v):
             grow = float(np.linalg.norm(rest_v - v0, axis=-1).max()
                          + np.linalg.norm(rest_j - j0, axis=-1).max())
         key = (self.model.id, self.PATCH_M, self.CLUSTER_M,
                hashlib.sha1(v0.tobytes()).hexdigest(), grow)
-        with _GEOMETRY_LOCK:
-            geo = _GEOMETRY.get(key)
-        if geo is None:
-            geo = _geometry(self.h, self.model.top_weights(4), v0, j0, grow)
-            with _GEOMETRY_LOCK:
-                _GEOMETRY[key] = geo
-                while len(_GEOMETRY) > 16:
-                    _GEOMETRY.pop(next(iter(_GEOMETRY)))
-        return geo
+        return _GEOMETRY.get(key, lambda: _geometry(self.h, self.model.top_weights(4), v0,
+                                                      j0, grow))
 
     def run(self, poses: np.ndarray, betas: np.ndarray | None, trans: np.ndarray,
             obj_rot: np.ndarray, obj_trans: np.ndarray, chunk: int = 1024) -> Penetration:
@@ -395,7 +401,7 @@ class CollisionTester:
         if self.kernel is not None:   # poses the joints and moves them itself, per frame
             pose, trans, rest_v, rest_j = self.model.rest_pose(poses, betas, trans)
             geo = self._measure(rest_v, rest_j)
-            one = rest_v.shape[0] == 1 or rest_v.strides[0] == 0
+            one = _one_shape(rest_v)
             idx, w = self.model.top_weights(4)
             return self.kernel.depth_per_frame(
                 pose, trans, self.model.parents, rot, tr, rest_j[:1] if one else rest_j,
