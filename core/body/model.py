@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from array_api_compat import is_torch_array
+from array_api_compat import device, is_torch_array
 
 from core.array_ns import as_array, eye, namespace, to_numpy
 from core.body import anthropometry
@@ -187,6 +187,34 @@ class BodyModel:
     def landmarks(self) -> dict[str, int]:
         return anthropometry.landmark_vertices(self.v_template, self.weights)
 
+    @functools.cached_property
+    def body_only(self) -> BodyModel:
+        """This model cut to its 22 body joints (SMPL's order), for poses whose other joints
+        (SMPL's hand joints 22 / 23, SMPL-H's fingers) do not turn.
+
+        The cut joints' skinning weights go to their nearest body ancestor (the wrist);
+        their pose blend shapes are dropped. For such poses it gives exactly the skin and
+        body joints of the whole model: a joint whose chain from the wrist does not turn
+        has the wrist's skinning transform, and a joint that does not turn adds no pose
+        blend shape. Posing it walks 22 joints instead of 24 or 52, which is what body
+        fitting needs. The model itself when it has 22 joints already.
+        """
+        n = NUM_BODY_JOINTS
+        if self.num_joints == n:
+            return self
+        if self.num_joints < n:
+            raise BodyModelError(f"{self.name}: {self.num_joints} joints, fewer than the "
+                                 f"{n} body joints")
+        owner = np.arange(self.num_joints)
+        for j in range(n, self.num_joints):
+            owner[j] = owner[self.parents[j]]  # parents precede their children
+        weights = np.zeros((self.num_vertices, n))
+        np.add.at(weights.T, owner, self.weights.T)
+        posedirs = None if self.posedirs is None else self.posedirs[:, :, :9 * (n - 1)]
+        return BodyModel(f"{self.name}-body", self.kind, self.gender, self.v_template,
+                         self.shapedirs, posedirs, self.J_regressor[:n], weights,
+                         self.parents[:n], self.faces, self.source, self.joint_names[:n])
+
     # ---------------------------------------------------------------- arrays
     def _arrays(self, like: Any) -> dict[str, Any]:
         if not is_torch_array(like):
@@ -333,6 +361,39 @@ class BodyModel:
             out = BodyOutput(*(x[0] for x in (out.vertices, out.joints, out.transforms,
                                               out.rest_joints, out.rest_vertices)))
         return out
+
+    def skin_at(self, kin: Kinematics, vertex_ids):
+        """Exactly the vertices :meth:`forward` gives, at chosen vertices of each frame
+        (numpy or torch, differentiable, as ``kin``).
+
+        kin : from :meth:`kinematics`; vertex_ids : (B, K) int, the vertices of each
+        frame (an int array or tensor of ``kin``'s library).
+        Returns (B, K, 3) metres, world. Costs O(B K J) instead of O(B V J): what a fit
+        needs whose residuals touch a few vertices of each frame.
+        """
+        xp = namespace(kin.skin)
+        a = self._arrays(kin.skin)
+        b, j = kin.skin.shape[:2]
+        k = vertex_ids.shape[1]
+        flat = xp.reshape(vertex_ids, (-1,))
+        t = xp.reshape(xp.reshape(xp.take(a["weights"], flat, axis=0), (b, k, j))
+                       @ xp.reshape(kin.skin, (b, j, 12)), (b, k, 3, 4))
+        rest_v = kin.rest_vertices
+        shared = rest_v.shape[0] == 1 or _broadcast_rows(rest_v)
+        if shared:
+            rest = xp.reshape(xp.take(rest_v[0], flat, axis=0), (b, k, 3))
+        else:
+            rows = xp.reshape(xp.reshape(xp.arange(b, device=device(flat)), (b, 1))
+                              * rest_v.shape[1] + vertex_ids, (-1,))
+            rest = xp.reshape(xp.take(xp.reshape(rest_v, (-1, 3)), rows, axis=0), (b, k, 3))
+        if "posedirs" in a:
+            feat = xp.reshape(kin.rotations[:, 1:] - eye(3, like=kin.rotations),
+                              (b, 1, 9 * (j - 1)))
+            dirs = xp.reshape(a["posedirs"], (9 * (j - 1), -1, 3))
+            cols = xp.take(dirs, flat, axis=1)                  # (P, B K, 3)
+            cols = xp.permute_dims(xp.reshape(cols, (9 * (j - 1), b, k * 3)), (1, 0, 2))
+            rest = rest + xp.reshape(feat @ cols, (b, k, 3))
+        return (t[..., :3] @ rest[..., None])[..., 0] + t[..., 3]
 
     def _posed_rest(self, kin: Kinematics, vertex_ids: np.ndarray | None = None) -> np.ndarray:
         """Rest vertices with the pose blend shapes, (B or 1, N, 3) numpy (all vertices

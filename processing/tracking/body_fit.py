@@ -22,7 +22,7 @@ The human points are the fused foreground with the object's points taken out
    - a pose prior (small joint rotations), and
    - temporal smoothness (joint accelerations, across batch borders too),
 
-   with L-BFGS in torch.
+   with L-BFGS (scipy's, on torch's gradients: :mod:`processing.tracking.lbfgs`).
 
 Everything is in the calibrated world: metres, y up.
 """
@@ -40,6 +40,7 @@ from core.mesh import ObjectMesh
 from core.optional import require
 from core.rotations import matrix_to_axis_angle
 from processing.tracking.imu_body import local_rotations, rot_y
+from processing.tracking.lbfgs import minimize
 
 NUM = 22
 
@@ -98,8 +99,14 @@ def human_points(points: np.ndarray, world_from_object: np.ndarray, mesh: Object
     points = points[points[:, 1] > floor_m]
     if np.isfinite(world_from_object).all() and len(points):
         r, t = world_from_object[:3, :3], world_from_object[:3, 3]
-        d, _ = mesh.closest((points - t) @ r)
-        points = points[d > margin_m]
+        local = (points - t) @ r
+        # only points in the mesh's box grown by the margin can lie within it
+        lo, hi = mesh.vertices.min(axis=0) - margin_m, mesh.vertices.max(axis=0) + margin_m
+        near = np.flatnonzero(((local >= lo) & (local <= hi)).all(axis=1))
+        keep = np.ones(len(points), bool)
+        if len(near):
+            keep[near] = mesh.closest(local[near])[0] > margin_m
+        points = points[keep]
     high = points[points[:, 1] > 0.3]
     if len(high):
         c = np.median(high[:, [0, 2]], axis=0)
@@ -160,7 +167,9 @@ class BodyFitter:
 
     def __init__(self, model: BodyModel, cfg: BodyFitConfig):
         self.torch = require("torch", "body fitting")
-        self.model = model
+        # the fit turns the 22 body joints only: the model cut to them poses the same skin
+        # and walks 22 joints instead of 52 (SMPL-H, the stand-in)
+        self.model = model.body_only
         self.cfg = cfg
         self.skin = _Skin(model.faces, model.num_vertices)
         self.parents = model.parents[:NUM]
@@ -172,11 +181,16 @@ class BodyFitter:
         out = self.model.forward(pose, betas, trans)
         return out.vertices, out.joints[:, :NUM], out.transforms[:, :NUM, :3, :3]
 
-    def _data_term(self, verts, pts, w, ids, normals):
-        torch = self.torch
-        b = verts.shape[0]
-        v = torch.gather(verts, 1, ids[..., None].expand(-1, -1, 3))
-        n = torch.gather(normals, 1, ids[..., None].expand(-1, -1, 3))
+    def _forward_at(self, pose, betas, trans, ids):
+        """The skin at each frame's vertices ``ids`` (B, K) only, with the joints and their
+        global rotations: what the L-BFGS rounds differentiate (a fifth of the skin)."""
+        kin = self.model.kinematics(pose, betas, trans)
+        return (self.model.skin_at(kin, ids), kin.transforms[:, :NUM, :3, 3],
+                kin.transforms[:, :NUM, :3, :3])
+
+    def _data_term(self, v, pts, w, n):
+        """v, n : (B, N, 3) the skin points and normals matched to pts (B, N, 3)."""
+        b = v.shape[0]
         d = pts - v
         r2 = (d * n).sum(-1) ** 2 + 0.1 * (d * d).sum(-1)
         s2 = self._scale ** 2
@@ -197,24 +211,22 @@ class BodyFitter:
                 vn = verts.numpy()
                 normals = self.skin.normals(vn)
                 ids, _ = _correspond(vn, normals, pts_np)
-            ids_t = torch.from_numpy(ids)
-            normals_t = torch.from_numpy(normals.astype(np.float32))
-            opt = torch.optim.LBFGS(params, lr=1.0, max_iter=self.cfg.iterations,
-                                    line_search_fn="strong_wolfe")
+            n = ids.shape[1]
+            # the matched vertices of each frame, then the feet's
+            at = torch.cat([torch.from_numpy(ids), self.feet.expand(len(ids), -1)], 1)
+            normals_t = torch.from_numpy(np.take_along_axis(
+                normals, ids[..., None], 1).astype(np.float32))
 
-            def closure(opt=opt, ids_t=ids_t, normals_t=normals_t):
-                opt.zero_grad()
-                verts, joints, rots = self._forward(*closure_terms["pose"](), betas,
-                                                    closure_terms["trans"]())
-                loss = self._data_term(verts, pts, w, ids_t, normals_t)
+            def closure(at=at, normals_t=normals_t, n=n):
+                verts, joints, rots = self._forward_at(*closure_terms["pose"](), betas,
+                                                       closure_terms["trans"](), at)
+                loss = self._data_term(verts[:, :n], pts, w, normals_t)
                 loss = loss + closure_terms["extra"](joints, rots)
                 # the feet stand on the floor (y = 0): the lowest foot point on it
-                low = verts[:, self.feet, 1].min(dim=1).values
-                loss = loss + self.cfg.w_floor * (low ** 2).sum()
-                loss.backward()
-                return loss
+                low = verts[:, n:, 1].min(dim=1).values
+                return loss + self.cfg.w_floor * (low ** 2).sum()
 
-            loss = float(opt.step(closure).detach())
+            loss = minimize(params, closure, self.cfg.iterations)
         return loss
 
     # ------------------------------------------------------------- start

@@ -11,7 +11,8 @@ its joint rotations from the suit and solves, over the whole take, for
 
 minimising a robust distance between the fused joints and the fitted joints
 plus strong penalties on the second differences of ``d`` and ``dpsi`` (so the
-suit's smoothness stays) and a small one on ``c``. L-BFGS in torch.
+suit's smoothness stays) and a small one on ``c``. L-BFGS (scipy's, on torch's
+gradients: :mod:`processing.tracking.lbfgs`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from core.config import option
 from core.optional import require
 from core.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from processing.tracking.imu_body import rot_y
+from processing.tracking.lbfgs import minimize
 
 NUM = 22
 
@@ -66,6 +68,7 @@ def fuse(model: BodyModel, betas: np.ndarray, heading_rad: float, imu_rot: np.nd
     fit_weight : (T,) how much each frame's fit counts (0: ignore the frame)
     """
     torch = require("torch", "IMU fusion")
+    model = model.body_only  # the 22 body joints: the same joints, a shorter chain
     f64 = torch.float64
     t = len(imu_rot)
     parents = model.parents[:NUM]
@@ -94,21 +97,16 @@ def fuse(model: BodyModel, betas: np.ndarray, heading_rad: float, imu_rot: np.nd
         return model.kinematics(p, betas_t.expand(t, -1), tr).transforms[:, :NUM, :3, 3]
 
     s2 = cfg.robust_m ** 2
-    opt = torch.optim.LBFGS([d, dpsi, c], lr=1.0, max_iter=cfg.iterations,
-                            line_search_fn="strong_wolfe")
 
     def closure():
-        opt.zero_grad()
         e2 = ((joints() - target) ** 2).sum(-1)
         loss = ((e2 / (e2 + s2)).mean(-1) * wt).sum()
         if t >= 3:
             loss = loss + cfg.w_translation * ((d[2:] - 2 * d[1:-1] + d[:-2]) ** 2).sum()
             loss = loss + cfg.w_heading * ((dpsi[2:] - 2 * dpsi[1:-1] + dpsi[:-2]) ** 2).sum()
-        loss = loss + cfg.w_joint * (c ** 2).sum()
-        loss.backward()
-        return loss
+        return loss + cfg.w_joint * (c ** 2).sum()
 
-    opt.step(closure)
+    minimize([d, dpsi, c], closure, cfg.iterations)
     with torch.no_grad():
         p, tr = pose()
         j = joints()

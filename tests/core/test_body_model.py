@@ -89,6 +89,54 @@ def test_partial_skinning_equals_the_whole_mesh(which, tiny_model, standin):
         np.testing.assert_allclose(m.skin_coordinate(kin, axis), whole[..., axis], atol=1e-12)
 
 
+@pytest.mark.parametrize("which", ["tiny", "standin"])
+@pytest.mark.parametrize("shared", [True, False])
+def test_skin_at_equals_forward_and_is_differentiable(which, shared, tiny_model, standin):
+    """skin_at (what body fitting skins: each frame's own vertices) gives the vertices of
+    forward(), pose blend shapes (tiny) and per-frame shapes included, in numpy and in
+    torch, and its gradient is forward()'s."""
+    m = tiny_model if which == "tiny" else standin
+    pose, trans = _poses(6, m.num_joints, seed=7), RNG.normal(size=(6, 3))
+    betas = np.random.default_rng(8).normal(size=(6, 3))
+    if shared:
+        betas = betas[0]
+    ids = np.random.default_rng(9).integers(0, m.num_vertices, size=(6, 11))
+    whole = m.forward(pose, betas, trans).vertices
+    np.testing.assert_allclose(m.skin_at(m.kinematics(pose, betas, trans), ids),
+                               np.take_along_axis(whole, ids[..., None], 1), atol=1e-12)
+    weights = torch.tensor(RNG.normal(size=(6, 11, 3)))
+    grads = []
+    for part in (True, False):
+        p = torch.tensor(pose, requires_grad=True)
+        args = (p, torch.tensor(betas), torch.tensor(trans))
+        if part:
+            v = m.skin_at(m.kinematics(*args), torch.from_numpy(ids))
+        else:
+            v = torch.gather(m.forward(*args).vertices, 1,
+                             torch.from_numpy(ids)[..., None].expand(-1, -1, 3))
+        (v * weights).sum().backward()
+        grads.append(p.grad.numpy())
+    np.testing.assert_allclose(grads[0], grads[1], atol=1e-10)
+
+
+@pytest.mark.parametrize("which", ["tiny", "standin"])
+def test_body_only_model_poses_the_body_as_the_whole_model(which, tiny_model, standin):
+    """The 22-joint cut (body fitting's) gives the whole model's skin and body joints for
+    poses whose hand joints do not turn, pose blend shapes (tiny) included; and it
+    differs where they do turn (the cut is not the whole model)."""
+    m = tiny_model if which == "tiny" else standin
+    body = m.body_only
+    assert body.num_joints == 22 and body.body_only is body
+    np.testing.assert_allclose(body.weights.sum(1), 1.0, atol=1e-12)
+    pose, trans = _poses(5, 22, seed=11), RNG.normal(size=(5, 3))
+    betas = RNG.normal(size=(5, 3))
+    whole, cut = m.forward(pose, betas, trans), body.forward(pose, betas, trans)
+    np.testing.assert_allclose(cut.vertices, whole.vertices, atol=1e-12)
+    np.testing.assert_allclose(cut.joints, whole.joints[:, :22], atol=1e-12)
+    turned = np.concatenate([pose, _poses(5, m.num_joints - 22, seed=12)], axis=1)
+    assert np.abs(m.forward(turned, betas, trans).vertices - cut.vertices).max() > 1e-3
+
+
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 1e-5)])
 def test_numpy_and_torch_agree(standin, dtype, tol):
     pose, betas, trans = _poses(4, 52), RNG.normal(size=(4, 5)), RNG.normal(size=(4, 3))

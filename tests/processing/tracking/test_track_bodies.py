@@ -210,3 +210,38 @@ def test_the_start_refines_once_between_neighbouring_headings_and_twice_front_an
     scores = [(0.2 + wrapped(h, np.radians(350.0)) ** 2, h) for h in heads]
     (yaw, _), = start_headings(scores, shifts)
     assert abs(np.degrees(wrapped(yaw, np.radians(350.0)))) < 1e-6
+
+
+def test_human_points_drop_the_objects_points_as_the_whole_query_does():
+    """human_points asks the mesh only about the points in its box grown by the margin;
+    it keeps exactly the points that the distance to every point keeps (a box turned
+    and moved, points on it, near it, beyond the margin and on a person beside it)."""
+    from core.mesh import ObjectMesh
+    from core.rotations import axis_angle_to_matrix
+    from processing.tracking.body_fit import human_points
+
+    v = np.array([[x, y, z] for x in (-0.2, 0.2) for y in (-0.15, 0.15) for z in (-0.1, 0.1)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    mesh = ObjectMesh(v + 0.05, faces)  # off its centre: the box comes from the vertices
+    rng = np.random.default_rng(0)
+    wfo = np.eye(4)
+    wfo[:3, :3] = axis_angle_to_matrix(np.array([0.3, 1.1, -0.2]))
+    wfo[:3, 3] = (0.4, 0.6, 1.0)
+    half = np.array([0.2, 0.15, 0.1])
+    on = rng.uniform(-1, 1, (3000, 3)) * half  # near the faces, either side
+    axis = rng.integers(0, 3, 3000)
+    on[np.arange(3000), axis] = rng.choice([-1, 1], 3000) * half[axis] + rng.normal(
+        0, 0.04, 3000)
+    on += 0.05
+    scene = np.concatenate([on @ wfo[:3, :3].T + wfo[:3, 3],
+                            rng.normal([0.0, 1.0, 1.2], 0.3, (3000, 3))])
+    margin = 0.03
+    kept = human_points(scene, wfo, mesh, margin, floor_m=0.03, radius_m=1.0)
+    ref = scene[scene[:, 1] > 0.03]
+    ref = ref[mesh.closest((ref - wfo[:3, 3]) @ wfo[:3, :3])[0] > margin]
+    high = ref[ref[:, 1] > 0.3]
+    c = np.median(high[:, [0, 2]], axis=0)
+    ref = ref[np.linalg.norm(ref[:, [0, 2]] - c, axis=1) < 1.0]
+    assert 1000 < len(kept) < len(scene) - 1000
+    np.testing.assert_array_equal(kept, ref)
