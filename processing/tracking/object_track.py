@@ -696,14 +696,15 @@ def track_object(clouds, mesh: ObjectMesh, cfg: ObjectTrackConfig | None = None,
     (object points, world points), each (K >= 3, 3) metres, annotated in the first
     frame."""
     cfg = cfg or ObjectTrackConfig()
-    clouds = list(clouds)
+    scenes, frames = [], []
     with open3d_threads(cfg.threads):
         template = template_cloud(mesh, cfg.samples)
         forward = _Pass(mesh, template, cfg)
-        frames = [forward.step(scene, keypoints if k == 0 else None)
-                  for k, scene in enumerate(clouds)]
+        for k, scene in enumerate(clouds):  # taken as they come (a generator may make them)
+            scenes.append(scene)
+            frames.append(forward.step(scene, keypoints if k == 0 else None))
         if cfg.backward:
-            _backward(clouds, frames, mesh, template, cfg)
+            _backward(scenes, frames, mesh, template, cfg)
     return ObjectTrack(np.array([f.pose for f in frames]),
                        np.array([f.fitness for f in frames]),
                        np.array([f.rmse_m for f in frames]),

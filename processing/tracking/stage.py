@@ -16,6 +16,9 @@ from. Run by
 from __future__ import annotations
 
 import json
+import queue
+import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +52,49 @@ class TrackObjectsConfig:
     run: RunOptions = run_options(workers=0)
 
 
+def ahead(items: Iterator, depth: int = 8) -> Iterator:
+    """``items`` made on a thread of their own, up to ``depth`` ahead of the loop that
+    takes them, in their order; an error there is raised here, and leaving the loop
+    early stops the thread. A take's frames are read and fused (much of it in OpenCV and
+    numpy, which let go of the GIL) while the tracker works on the frames before."""
+    done = object()
+    box: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(x) -> bool:
+        while not stop.is_set():
+            try:
+                box.put(x, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def make() -> None:
+        try:
+            for x in items:
+                if not put((True, x)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            put((False, exc))
+            return
+        put((True, done))
+
+    thread = threading.Thread(target=make, name="forcekit-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            ok, x = box.get()
+            if not ok:
+                raise x
+            if x is done:
+                return
+            yield x
+    finally:
+        stop.set()
+        thread.join()
+
+
 def read_clouds(path: Path) -> list[np.ndarray]:
     """The per-frame clouds of a ``clouds.npz``: T arrays (N_k, 3) float64, metres."""
     with np.load(path, allow_pickle=False) as z:
@@ -74,12 +120,6 @@ class TrackObjectsStage:
         tdir = Path(item.params["take"])
         tdoc = json.loads((tdir / "take.json").read_text())
         background = session / session_doc(session).get("background", "background")
-        stamps, clouds = [], []
-        track_cfg = ObjectTrackConfig()
-        with open3d_threads(track_cfg.threads):  # the voxel filter's point order as well
-            for _, t_us, pts in fused_clouds(tdir, load_rig(session), background, cfg.voxel_m):
-                stamps.append(t_us)
-                clouds.append(pts)
         keys = tdoc.get("object_keypoints")
         keypoints = None
         if keys is not None:
@@ -89,14 +129,27 @@ class TrackObjectsStage:
                                   "points as object points, three or more",
                                   f"{len(keypoints[0])} object and {len(keypoints[1])} world "
                                   "points")
-        tr = track_object(clouds, object_mesh(session, tdoc["object_id"]), track_cfg,
-                          keypoints)
+        mesh = object_mesh(session, tdoc["object_id"])
+        stamps, clouds = [], []
+        track_cfg = ObjectTrackConfig()
+
+        def frames():
+            for _, t_us, pts in ahead(fused_clouds(tdir, load_rig(session), background,
+                                                   cfg.voxel_m)):
+                stamps.append(t_us)
+                clouds.append(pts)
+                yield pts
+
+        with open3d_threads(track_cfg.threads):  # the voxel filter's point order as well
+            tr = track_object(frames(), mesh, track_cfg, keypoints)
         summary = {"object_id": tdoc["object_id"], "frames": len(clouds),
                    "valid": int(tr.valid.sum()), "reinitialised": tr.reinitialised,
                    "mean_fitness": round(float(np.mean(tr.fitness)), 4)}
+        # stored: deflate shrinks the points (float noise) by 7 % in 0.65 s per 5 s take
         atomic_save_npz(item.outputs[1], {
             "points": np.concatenate(clouds).astype(np.float32),
-            "offsets": np.cumsum([0] + [len(c) for c in clouds]).astype(np.int64)})
+            "offsets": np.cumsum([0] + [len(c) for c in clouds]).astype(np.int64)},
+            compress=False)
         atomic_save_npz(item.outputs[0], {
             "device_time_us": np.array(stamps, np.int64), "world_from_object": tr.poses,
             "fitness": tr.fitness, "rmse_m": tr.rmse_m, "valid": tr.valid,

@@ -326,3 +326,41 @@ def test_the_rest_of_a_wrong_track_is_dropped_below_the_floor():
     frames = [frame(f, f > 0) for f in fits[:4]]
     _drop_below(frames, 4, like)  # back to the lost frame 2, which stops it
     assert [f.valid for f in frames] == [True, True, False, False]
+
+
+def test_frames_made_ahead_come_in_order_errors_and_all():
+    """stage.ahead: the frames of a slow producer come in their order while the consumer
+    works (the producer is ahead by then), an error in the producer is raised in the
+    consumer after the frames before it, and leaving early stops the producer's thread."""
+    import threading
+    import time
+
+    from processing.tracking.stage import ahead
+
+    made = []
+
+    def slow(n, fail_at=None):
+        for k in range(n):
+            if k == fail_at:
+                raise ValueError(f"frame {k}: unreadable")
+            time.sleep(0.01)
+            made.append(k)
+            yield k
+
+    got = []
+    for k in ahead(slow(20), depth=4):
+        if k == 0:
+            time.sleep(0.2)  # the consumer is busy: the producer runs on, up to the depth
+            assert len(made) >= 4, made
+        got.append(k)
+    assert got == list(range(20))
+    got.clear()
+    with pytest.raises(ValueError, match="frame 5: unreadable"):
+        for k in ahead(slow(20, fail_at=5)):
+            got.append(k)
+    assert got == [0, 1, 2, 3, 4]
+    before = threading.active_count()
+    it = ahead(slow(1000), depth=2)
+    assert next(it) == 0
+    it.close()  # leaving the loop: the thread ends
+    assert threading.active_count() <= before
