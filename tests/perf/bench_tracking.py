@@ -54,7 +54,7 @@ def run():
     return figures + [
         {"figure": "tracking end to end (forcekit track: the four stages in one process, "
                    "start-up included)", "value": round(frames / total, 2), "unit": "frames/s",
-         "target": ">= 5 frames/s"},
+         "target": ">= 15 frames/s (throughput issue; tracking issue: >= 5)"},
         {"figure": "tracking: peak resident memory of forcekit track", "value":
          round(peak_mib, 1), "unit": "MiB"},
         {"figure": "that run: body MPJPE after fusion", "value": ev["body_mpjpe_cm"],

@@ -55,7 +55,7 @@ def run():
         out.append({"figure": f"body {body}: forcekit track, {frames} camera frames "
                               f"({steps})",
                     "value": round(frames / track, 2), "unit": "frames/s",
-                    "target": ">= 5 frames/s"})
+                    "target": ">= 15 frames/s (throughput issue; tracking issue: >= 5)"})
         for key, (unit, target) in FIGURES.items():
             w = ev["worst_take"].get(key, {})
             pooled = key in ("contact_f1", "force_error_pct")  # pooled over every take
