@@ -20,6 +20,7 @@ A failing item does not stop the others; the runner raises one
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import logging
 import os
@@ -170,9 +171,20 @@ def accepted_hashes(config: Any) -> set[str]:
 EXECUTORS = ("local", "ray")
 
 
+def process_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """A local pool of ``workers`` processes as :func:`run_stage` makes one, each process
+    limited to its share of the CPUs' threads. Pass it to several :func:`run_stage` calls
+    (``pool=``) to run their stages on the same processes: a chain of stages then starts
+    the processes and imports their libraries once, not once per stage. The caller shuts
+    it down (``with process_pool(n) as pool:``)."""
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    return cf.ProcessPoolExecutor(max_workers=workers, initializer=_limit_threads,
+                                  initargs=(threads,))
+
+
 def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
               on_item: Callable[[str, str], None] | None = None,
-              retries: int = 2) -> RunReport:
+              retries: int = 2, pool: cf.ProcessPoolExecutor | None = None) -> RunReport:
     """Run ``stage`` over its planned items; see the module docstring.
 
     run : how to run (default: the config's ``run`` field, else :class:`RunOptions`'s
@@ -183,6 +195,9 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
         ``progress`` bar
     on_item : called with (item id, "ran" | "skipped" | "failed") as items finish
     retries : Ray only: times a task is retried after its worker died or it raised OSError
+    pool : the local executor's processes (:func:`process_pool`), shared with other
+        stages; used where the stage would start a pool of its own (more than one item
+        to run and more than one worker), and left running
     """
     run = run or getattr(config, "run", None) or RunOptions()
     workers, force, progress, executor = run.workers, run.rerun, run.progress, run.executor
@@ -248,10 +263,19 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
             except Exception as exc:  # one item's failure must not stop the others
                 finish(it, None, reason(exc), exc)
     else:
-        threads = max(1, (os.cpu_count() or 1) // workers)
-        with cf.ProcessPoolExecutor(max_workers=workers, initializer=_limit_threads,
-                                    initargs=(threads,)) as pool:
-            futures = {pool.submit(_execute, stage, it, config): it for it in todo}
+        def submit(to: cf.ProcessPoolExecutor) -> dict:
+            return {to.submit(_execute, stage, it, config): it for it in todo}
+
+        with contextlib.ExitStack() as stack:
+            futures = None
+            if pool is not None:
+                try:
+                    futures = submit(pool)
+                except cf.BrokenExecutor:  # a process of it died before
+                    log.warning("%s: the shared worker pool is broken; starting another",
+                                stage.name)
+            if futures is None:
+                futures = submit(stack.enter_context(process_pool(workers)))
             for fut in cf.as_completed(futures):
                 it = futures[fut]
                 try:

@@ -4,14 +4,16 @@ all four in order. ``forcekit track ...`` prints what these return."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.atomic_io import atomic_write_json
 from core.config import RunOptions, option, run_options
-from core.runner import RunReport, run_stage
+from core.runner import RunReport, process_pool, run_stage
 from processing.tracking.body_fit import BodyFitConfig
 from processing.tracking.body_stage import (
     LABEL_SUMMARY,
@@ -26,12 +28,13 @@ from processing.tracking.body_stage import (
 )
 from processing.tracking.fusion import FusionConfig
 from processing.tracking.stage import TrackObjectsConfig, TrackObjectsStage
-from processing.tracking.takes import SUMMARY_KEY, summaries
+from processing.tracking.takes import SUMMARY_KEY, session_takes, summaries
 
 
-def _run(stage, cfg, key: str = SUMMARY_KEY) -> dict:
-    """Run ``stage``; its report and the per-take summaries (with frames per second)."""
-    report: RunReport = run_stage(stage, cfg)
+def _run(stage, cfg, key: str = SUMMARY_KEY, pool=None) -> dict:
+    """Run ``stage`` (on ``pool``'s processes where given: :func:`core.runner.process_pool`);
+    its report and the per-take summaries (with frames per second)."""
+    report: RunReport = run_stage(stage, cfg, pool=pool)
     items = {it.id: it for it in stage.plan(cfg)}
     summary = summaries({k: it.outputs[0] for k, it in items.items()}, report.skipped, key)
     for tid, row in summary.items():
@@ -48,23 +51,23 @@ def _stamp_seconds(item, stage: str) -> float | None:
         return None
 
 
-def run_track_objects(cfg: TrackObjectsConfig) -> dict:
-    res = _run(TrackObjectsStage(), cfg)
+def run_track_objects(cfg: TrackObjectsConfig, pool=None) -> dict:
+    res = _run(TrackObjectsStage(), cfg, pool=pool)
     out = Path(cfg.out) if cfg.out else Path(cfg.session) / "tracked"
     res["objects_report"] = atomic_write_json(out / "objects.json", res["summary"])
     return res
 
 
-def run_fit_bodies(cfg: FitBodiesConfig) -> dict:
-    return _run(FitBodiesStage(), cfg)
+def run_fit_bodies(cfg: FitBodiesConfig, pool=None) -> dict:
+    return _run(FitBodiesStage(), cfg, pool=pool)
 
 
-def run_fuse(cfg: FuseConfig) -> dict:
-    return _run(FuseStage(), cfg)
+def run_fuse(cfg: FuseConfig, pool=None) -> dict:
+    return _run(FuseStage(), cfg, pool=pool)
 
 
-def run_label(cfg: LabelConfig) -> dict:
-    res = _run(LabelStage(class_maxima(cfg)), cfg, LABEL_SUMMARY)
+def run_label(cfg: LabelConfig, pool=None) -> dict:
+    res = _run(LabelStage(class_maxima(cfg)), cfg, LABEL_SUMMARY, pool=pool)
     return {**res, **finish_labels(cfg, res["summary"])}
 
 
@@ -92,9 +95,17 @@ def run_track(cfg: TrackConfig) -> dict:
         ("label", run_label, LabelConfig(**common, model=cfg.model)),
     ]
     out, times = {}, {}
-    for name, step, step_cfg in steps:
-        t0 = time.perf_counter()
-        out[name] = step(step_cfg)
-        times[name] = round(time.perf_counter() - t0, 3)
+    with contextlib.ExitStack() as stack:
+        pool = None
+        workers = cfg.run.workers or os.cpu_count() or 1
+        if cfg.run.executor == "local" and workers > 1 and \
+                len(session_takes(Path(cfg.session))) > 1:
+            # the four stages on the same worker processes: they start and import their
+            # libraries once (each stage's own pool paid that four times: 1.5-3 s a stage)
+            pool = stack.enter_context(process_pool(workers))
+        for name, step, step_cfg in steps:
+            t0 = time.perf_counter()
+            out[name] = step(step_cfg, pool)
+            times[name] = round(time.perf_counter() - t0, 3)
     out["seconds"] = times
     return out

@@ -101,6 +101,31 @@ def test_process_pool_gives_the_same_outputs(cfg, tmp_path):
     assert (cfg.out / "take4.out").read_text() == "TAKE 4"
 
 
+def test_stages_given_one_pool_run_on_its_processes_and_a_broken_one_is_replaced(cfg):
+    """process_pool: two stages run with the same pool execute in the same (at most two)
+    processes, not this one, and the pool stays usable after them; a shared pool whose
+    process died is replaced by a pool of the stage's own, and the stage still runs."""
+    from dataclasses import replace
+
+    from core.runner import process_pool
+
+    run = RunOptions(workers=2, progress=False)
+    second = replace(cfg, out=cfg.out.parent / "out2")
+    with process_pool(2) as pool:
+        a = run_stage(CountingStage(), cfg, run=run, pool=pool)
+        b = run_stage(CountingStage(), second, run=run, pool=pool)
+        assert len(a.ran) == len(b.ran) == 5
+        pids = {line.split()[1] for line in (cfg.out.parent / "executions.log").read_text()
+                .splitlines()}
+        assert 1 <= len(pids) <= 2 and str(os.getpid()) not in pids
+        assert pool.submit(os.getpid).result() in {int(p) for p in pids}
+        os.kill(pool.submit(os.getpid).result(), signal.SIGKILL)  # the pool breaks
+        time.sleep(0.5)
+        c = run_stage(CountingStage(), replace(cfg, out=cfg.out.parent / "out3"), run=run,
+                      pool=pool)
+    assert len(c.ran) == 5 and (cfg.out.parent / "out3" / "take4.out").read_text() == "TAKE 4"
+
+
 def test_pool_workers_share_the_cpus_and_zero_means_one_per_cpu(cfg, monkeypatch):
     """Each of N pool workers gets cpu_count // N BLAS threads (not one per CPU each,
     which spin against each other); ``workers=0`` is one worker per CPU; a negative
