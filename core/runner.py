@@ -171,12 +171,22 @@ def accepted_hashes(config: Any) -> set[str]:
 EXECUTORS = ("local", "ray")
 
 
+def _workers(workers: int) -> int:
+    """``workers`` as the local pool's size: 0 is one per CPU; a negative count is refused."""
+    if workers < 0:
+        raise ConfigError(f"workers {workers}: expected 0 (one per CPU) or more")
+    return workers or os.cpu_count() or 1
+
+
 def process_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A local pool of ``workers`` processes as :func:`run_stage` makes one, each process
-    limited to its share of the CPUs' threads. Pass it to several :func:`run_stage` calls
-    (``pool=``) to run their stages on the same processes: a chain of stages then starts
-    the processes and imports their libraries once, not once per stage. The caller shuts
-    it down (``with process_pool(n) as pool:``)."""
+    """A local pool of ``workers`` processes (0: one per CPU) as :func:`run_stage` makes
+    one, each process limited to its share of the CPUs' threads. Pass it to several
+    :func:`run_stage` calls (``pool=``) to run their stages on the same processes: a
+    chain of stages then starts the processes and imports their libraries once, not once
+    per stage. Its processes start with the first stage that uses it (none starts for
+    stages that run in this process). The caller shuts it down
+    (``with process_pool(n) as pool:``)."""
+    workers = _workers(workers)
     threads = max(1, (os.cpu_count() or 1) // workers)
     return cf.ProcessPoolExecutor(max_workers=workers, initializer=_limit_threads,
                                   initargs=(threads,))
@@ -201,9 +211,7 @@ def run_stage(stage: Stage, config: Any, *, run: RunOptions | None = None,
     """
     run = run or getattr(config, "run", None) or RunOptions()
     workers, force, progress, executor = run.workers, run.rerun, run.progress, run.executor
-    if workers < 0:
-        raise ConfigError(f"workers {workers}: expected 0 (one per CPU) or more")
-    workers = workers or os.cpu_count() or 1
+    workers = _workers(workers)
     if executor not in EXECUTORS:
         raise ConfigError(f"executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
     from core.progress import bar as progress_bar

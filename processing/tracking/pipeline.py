@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +27,7 @@ from processing.tracking.body_stage import (
 )
 from processing.tracking.fusion import FusionConfig
 from processing.tracking.stage import TrackObjectsConfig, TrackObjectsStage
-from processing.tracking.takes import SUMMARY_KEY, session_takes, summaries
+from processing.tracking.takes import SUMMARY_KEY, summaries
 
 
 def _run(stage, cfg, key: str = SUMMARY_KEY, pool=None) -> dict:
@@ -97,12 +96,10 @@ def run_track(cfg: TrackConfig) -> dict:
     out, times = {}, {}
     with contextlib.ExitStack() as stack:
         pool = None
-        workers = cfg.run.workers or os.cpu_count() or 1
-        if cfg.run.executor == "local" and workers > 1 and \
-                len(session_takes(Path(cfg.session))) > 1:
+        if cfg.run.executor == "local":
             # the four stages on the same worker processes: they start and import their
             # libraries once (each stage's own pool paid that four times: 1.5-3 s a stage)
-            pool = stack.enter_context(process_pool(workers))
+            pool = stack.enter_context(process_pool(cfg.run.workers))
         for name, step, step_cfg in steps:
             t0 = time.perf_counter()
             out[name] = step(step_cfg, pool)

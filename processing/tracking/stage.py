@@ -16,9 +16,6 @@ from. Run by
 from __future__ import annotations
 
 import json
-import queue
-import threading
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +26,7 @@ from core.config import RunOptions, option, run_options
 from core.errors import SchemaError
 from core.stage import WorkItem
 from processing.tracking.object_track import ObjectTrackConfig, open3d_threads, track_object
+from processing.tracking.prefetch import ahead
 from processing.tracking.segment import fused_clouds, load_rig
 from processing.tracking.takes import (
     SUMMARY_KEY,
@@ -50,49 +48,6 @@ class TrackObjectsConfig:
     out: Path | None = option(None, "tracked folder (default <session>/tracked)")
     voxel_m: float = option(0.01, "voxel size of the fused clouds (m)")
     run: RunOptions = run_options(workers=0)
-
-
-def ahead(items: Iterator, depth: int = 8) -> Iterator:
-    """``items`` made on a thread of their own, up to ``depth`` ahead of the loop that
-    takes them, in their order; an error there is raised here, and leaving the loop
-    early stops the thread. A take's frames are read and fused (much of it in OpenCV and
-    numpy, which let go of the GIL) while the tracker works on the frames before."""
-    done = object()
-    box: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-
-    def put(x) -> bool:
-        while not stop.is_set():
-            try:
-                box.put(x, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def make() -> None:
-        try:
-            for x in items:
-                if not put((True, x)):
-                    return
-        except BaseException as exc:  # handed to the consumer, raised there
-            put((False, exc))
-            return
-        put((True, done))
-
-    thread = threading.Thread(target=make, name="forcekit-ahead", daemon=True)
-    thread.start()
-    try:
-        while True:
-            ok, x = box.get()
-            if not ok:
-                raise x
-            if x is done:
-                return
-            yield x
-    finally:
-        stop.set()
-        thread.join()
 
 
 def read_clouds(path: Path) -> list[np.ndarray]:
