@@ -62,8 +62,10 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "7"
-    """7: online, the approach blends 0.8 of the planned path into the root update (was
+    version = "8"
+    """8: FORCE sees and predicts its force in units of the episode's resistance
+    (``features.force_unit``; checkpoint format 3, so format-2 checkpoints retrain);
+    7: online, the approach blends 0.8 of the planned path into the root update (was
     0.5: objects 5-6 m away were not reached in 10 s); FORCE's fed-back force is 0 where no
     hand touches the object (as in the data), and during the interaction its force
     window's future samples are the planned force against the trial's resistance (as its
@@ -77,7 +79,7 @@ class BaselinesStage:
     network feels the resistance only while a hand touches the object (as in the data)
     and the planner's interaction holds the trial's hands' future contacts; 3:
     object-relative interaction, observed contacts and reachable contact points
-    (checkpoints of versions 2 to 7 are reused: same training)"""
+    (checkpoints of versions 2 to 7 were reused: same training)"""
 
     def __init__(self, trials: Path):
         self.trials = Path(trials)

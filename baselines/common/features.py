@@ -21,12 +21,15 @@ Inputs at frame t (``input_layout``)
     phase       4 phase channels x (A sin, A cos)
     physics     human force at the 13 samples (13 x 3), resistance (1), binary
                 hand contacts at the 13 samples (13 x 2); which of these a method
-                sees is its ``physics`` mode
+                sees is its ``physics`` mode. A method given the resistance and the
+                force (FORCE) sees and predicts the force in units of the episode's
+                resistance (:func:`force_unit`), so a 10 N box's lift is as precise as
+                a 300 N one's
 Outputs for frame t+1 (``output_layout``)
     pose, rotations (as the inputs), root update (x/z in frame t, yaw change), future
     trajectory (6 samples x position/direction in frame t+1), joints and the future
     trajectory's positions in the object frame, object pose, phase; with physics also the force and
-    contacts at t+1 and 6 future samples.
+    contacts at t+1 and 6 future samples (the force in the inputs' units).
 """
 
 from __future__ import annotations
@@ -48,6 +51,9 @@ SENSOR_M = 2.0
 """object position and root-to-voxel vectors are capped at this length (m)"""
 GOALS = ("carry", "push", "pull")
 """the goal channels (the task of an episode)"""
+FORCE_UNIT_FLOOR_N = 5.0
+"""the smallest force unit (N): an episode whose resistance is below it (or 0, no
+contact at all) has its force in units of this many newtons"""
 PHYSICS_MODES = ("none", "full", "no-resistance", "resistance-contacts")
 """none: no physics; full: force + resistance + contacts (FORCE); no-resistance: force +
 contacts; resistance-contacts: resistance + contacts without force (NSM+, SAMP+)."""
@@ -87,6 +93,32 @@ def has_resistance(physics: str) -> bool:
 
 def has_contacts(physics: str) -> bool:
     return physics != "none"
+
+
+def relative_force(physics: str) -> bool:
+    """Whether the network's force is in units of the episode's resistance (a method
+    given both: FORCE); else it is in newtons."""
+    return has_force(physics) and has_resistance(physics)
+
+
+def resistance_unit(resistance: np.ndarray) -> np.ndarray:
+    """resistance : (..., T) N, per frame (0 off contact)  ->  (...,) N: the episode's
+    resistance (it is constant over its contact frames in the FORCE release), at least
+    ``FORCE_UNIT_FLOOR_N``."""
+    r = np.asarray(resistance, dtype=np.float64)
+    return np.maximum(r.max(axis=-1) if r.shape[-1] else 0.0, FORCE_UNIT_FLOOR_N)
+
+
+def force_unit(tr: Tracks, ep: np.ndarray, physics: str) -> np.ndarray:
+    """(N,) newtons per unit of the network's force for episodes ``ep`` (N,): the
+    episode's resistance (``tr.force_scale``, else :func:`resistance_unit` of its
+    resistance track) for a method with :func:`relative_force`, else 1."""
+    ep = np.asarray(ep)
+    if not relative_force(physics):
+        return np.ones(len(ep))
+    if tr.force_scale is not None:
+        return np.asarray(tr.force_scale, np.float64)[ep]
+    return resistance_unit(tr.resistance[ep])
 
 
 def input_layout(physics: str) -> Layout:
@@ -163,6 +195,9 @@ class Tracks:
     velocity: np.ndarray | None = None
     """(B, T, 22, 3) m/s world joint velocities, where known (a rollout's own predicted
     velocities); None: finite differences of ``joints``"""
+    force_scale: np.ndarray | None = None
+    """(B,) N, each episode's force unit (:func:`force_unit`) where it is known ahead
+    (an online trial's resistance, before any hand feels it); None: from ``resistance``"""
 
 
 def sensed(vectors: np.ndarray) -> np.ndarray:
@@ -227,7 +262,8 @@ def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
                                       1)
     vals["phase"] = tr.phase[ep, t]
     if "force" in layout:
-        vals["force"] = _rotate(tr.force[e2, s], yw)
+        unit = force_unit(tr, ep, physics)[:, None, None]
+        vals["force"] = _rotate(tr.force[e2, s], yw) / unit
     if "resistance" in layout:
         vals["resistance"] = tr.resistance[ep, t][:, None]
     if "contacts" in layout:
@@ -265,7 +301,7 @@ def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     vals["phase"] = tr.phase[ep, t1]
     s1 = np.concatenate([t1[:, None], s], axis=1)
     if "force" in layout:
-        vals["force"] = _rotate(tr.force[e2, s1], y1)
+        vals["force"] = _rotate(tr.force[e2, s1], y1) / force_unit(tr, ep, physics)[:, None, None]
     if "contacts" in layout:
         vals["contacts"] = tr.contacts[e2, s1]
     return layout.assemble(vals)

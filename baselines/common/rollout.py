@@ -70,11 +70,13 @@ from baselines.common.features import (
     GOALS,
     Tracks,
     build_inputs,
+    force_unit,
     has_contacts,
     has_force,
     has_resistance,
     input_layout,
     output_layout,
+    resistance_unit,
 )
 from baselines.common.frames import from_root, orient_yaw, to_root, yaw_matrix
 from baselines.common.ik import ARMS, SPINE, axis_rotation, bend, bend_axis, bend_for_reach, reach
@@ -309,7 +311,10 @@ class Rollout:
                     length=np.array([e.frames for e in eps]), fps=np.full(n, MODEL_FPS),
                     geometry=[geometry_for(self.ds, e.ep.object) for e in eps],
                     rotations=np.zeros((n, t, 22, 6)), goal=np.stack([e.goal for e in eps]),
-                    velocity=np.zeros((n, t, 22, 3)))
+                    velocity=np.zeros((n, t, 22, 3)),
+                    force_scale=np.array([resistance_unit(
+                        e.ctrl["resistance"] if e.ctrl is not None
+                        else np.array([e.ep.trial.resistance_N])) for e in eps]))
         self._windows = None
         sub_trans, sub_rot = np.zeros((n, t, 3)), np.tile(np.eye(3), (n, t, 1, 1))
         still = windows_for(np.repeat(self.b.rest_pose[None], 61, 0), np.zeros((61, 3)),
@@ -554,7 +559,8 @@ class Rollout:
             tr.phase[act, t1] = y[:, lo["phase"]]
             if has_force(self.spec.physics):
                 f = y[:, lo["force"]].reshape(-1, 1 + len(FUTURE), 3)
-                fw = np.einsum("nij,nkj->nki", r1, f)
+                fw = np.einsum("nij,nkj->nki", r1, f) * force_unit(
+                    tr, act, self.spec.physics)[:, None, None]  # N, world
             if has_contacts(self.spec.physics):
                 cp = y[:, lo["contacts"]].reshape(-1, 1 + len(FUTURE), 2)
             obj_local = y[:, lo["object"]]

@@ -13,9 +13,11 @@ import torch
 
 from baselines.common import checkpoint
 from baselines.common.features import (
+    FORCE_UNIT_FLOOR_N,
     FUTURE,
     build_inputs,
     build_outputs,
+    force_unit,
     input_layout,
     output_layout,
 )
@@ -105,6 +107,58 @@ def test_output_pose_is_the_next_input_pose(ds):
         tracks.obj_trans[ep, t1][:, None]
     future = np.clip(t1[:, None] + np.arange(5, 31, 5), 0, tracks.length[ep][:, None] - 1)
     np.testing.assert_allclose(back, tracks.origin[ep[:, None], future], atol=1e-4)
+
+
+def test_force_is_in_units_of_the_resistance_for_a_method_given_both(ds):
+    """FORCE (force and resistance in its inputs) sees and predicts the force in units
+    of the episode's resistance, so an object k times heavier moved by a k times larger
+    force gives the same force features; a method without the resistance (or without
+    the force) keeps newtons. The unit is the episode's resistance, floored."""
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    r = tracks.resistance.max(axis=1)
+    assert (r > FORCE_UNIT_FLOOR_N).any()
+    np.testing.assert_allclose(force_unit(tracks, ep, "full"),
+                               np.maximum(r[ep], FORCE_UNIT_FLOOR_N))
+    assert (force_unit(tracks, ep, "no-resistance") == 1).all()
+    heavy = dataclasses.replace(tracks, force=tracks.force * 7.0,
+                                resistance=tracks.resistance * 7.0)
+    keep = r[ep] * 7.0 > FORCE_UNIT_FLOOR_N  # (the floor is not scaled)
+    for physics, factor in (("full", 1.0), ("no-resistance", 7.0)):
+        lin, lout = input_layout(physics), output_layout(physics)
+        x, y = build_inputs(tracks, ep, t, physics), build_outputs(tracks, ep, t, physics)
+        xh, yh = build_inputs(heavy, ep, t, physics), build_outputs(heavy, ep, t, physics)
+        assert np.abs(x[keep, lin["force"]]).max() > 0
+        np.testing.assert_allclose(xh[keep, lin["force"]], factor * x[keep, lin["force"]],
+                                   rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(yh[keep, lout["force"]], factor * y[keep, lout["force"]],
+                                   rtol=1e-5, atol=1e-5)
+    # in newtons again: the unit times the features is the data's force (root frame)
+    x = build_inputs(tracks, ep, t, "full")
+    xn = build_inputs(tracks, ep, t, "no-resistance")
+    sl, sln = input_layout("full")["force"], input_layout("no-resistance")["force"]
+    np.testing.assert_allclose(x[:, sl] * force_unit(tracks, ep, "full")[:, None], xn[:, sln],
+                               rtol=1e-5, atol=1e-3)
+
+
+def test_a_rollout_knows_each_episodes_force_unit(ds, force_bundle):
+    """Online the unit is the trial's resistance from the first frame (the network's
+    resistance input stays 0 until a hand touches); offline the given resistance
+    signal's, as in training."""
+    from baselines.common.features import resistance_unit
+
+    roll = Rollout(force_bundle, ds)
+    trials = [t for t in online_trials(ds).trials if t.action == "carry"][:2]
+    seq = ds.sequences("test")[0]
+    eps = [roll._episode(online_episode(t)) for t in trials] + [
+        roll._episode(offline_episode(seq))]
+    tr, _, _ = roll._tracks(eps)
+    assert not tr.resistance[:2].any()
+    expect = [max(t.resistance_N, FORCE_UNIT_FLOOR_N) for t in trials] + [
+        float(resistance_unit(eps[2].ctrl["resistance"]))]
+    np.testing.assert_allclose(force_unit(tr, np.arange(3), "full"), expect)
+    assert expect[2] == pytest.approx(max(float(np.max(eps[2].ctrl["resistance"])),
+                                          FORCE_UNIT_FLOOR_N))
 
 
 def test_arm_ik_reaches_and_keeps_bone_lengths(ds):
