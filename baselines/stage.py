@@ -64,7 +64,10 @@ class BaselinesStage:
     name = "baselines"
     version = "8"
     """8: FORCE sees and predicts its force in units of the episode's resistance
-    (``features.force_unit``; checkpoint format 3, so format-2 checkpoints retrain);
+    (``features.force_unit``), and every method with a force has a fourth channel per
+    force sample, the horizontal part's length (``features.force_features``: the data's
+    push / pull directions spread over every angle and their mean is short); checkpoint
+    format 4, so older checkpoints retrain;
     7: online, the approach blends 0.8 of the planned path into the root update (was
     0.5: objects 5-6 m away were not reached in 10 s); FORCE's fed-back force is 0 where no
     hand touches the object (as in the data), and during the interaction its force

@@ -24,10 +24,11 @@ from baselines.networks import ContactVAE
 from core.atomic_io import atomic_path
 from core.errors import SchemaError
 
-FORMAT = "forcekit.baseline/3"
-"""3: a method given the resistance and the force (FORCE) has its force in units of the
-episode's resistance (``features.force_unit``); 2: joint rotations in the features,
-``rest_rotations``, constant output dimensions"""
+FORMAT = "forcekit.baseline/4"
+"""4: each force sample has a fourth channel, its horizontal part's length
+(``features.force_features``); 3: a method given the resistance and the force (FORCE)
+has its force in units of the episode's resistance (``features.force_unit``); 2: joint
+rotations in the features, ``rest_rotations``, constant output dimensions"""
 
 
 @dataclass

@@ -19,7 +19,8 @@ Inputs at frame t (``input_layout``)
                 and voxel vectors are capped at ``SENSOR_M`` (an interaction
                 sensor's range, as NSM's)
     phase       4 phase channels x (A sin, A cos)
-    physics     human force at the 13 samples (13 x 3), resistance (1), binary
+    physics     human force at the 13 samples (13 x 4: x, y, z and the horizontal
+                part's length, :func:`force_features`), resistance (1), binary
                 hand contacts at the 13 samples (13 x 2); which of these a method
                 sees is its ``physics`` mode. A method given the resistance and the
                 force (FORCE) sees and predicts the force in units of the episode's
@@ -51,6 +52,8 @@ SENSOR_M = 2.0
 """object position and root-to-voxel vectors are capped at this length (m)"""
 GOALS = ("carry", "push", "pull")
 """the goal channels (the task of an episode)"""
+FORCE_CHANNELS = 4
+"""per force sample: x, y, z (root frame) and the length of the horizontal part"""
 FORCE_UNIT_FLOOR_N = 5.0
 """the smallest force unit (N): an episode whose resistance is below it (or 0, no
 contact at all) has its force in units of this many newtons"""
@@ -109,6 +112,31 @@ def resistance_unit(resistance: np.ndarray) -> np.ndarray:
     return np.maximum(r.max(axis=-1) if r.shape[-1] else 0.0, FORCE_UNIT_FLOOR_N)
 
 
+def force_features(force: np.ndarray) -> np.ndarray:
+    """force : (..., 3) in the root frame (units of :func:`force_unit`)  ->  (..., 4):
+    x, y, z and the length of the horizontal part (x, z).
+
+    The data's push / pull force points along the object's acceleration (the paper's
+    ``m g eta a/|a| + m a``), so its horizontal direction in the root frame is spread
+    over every angle: a network fitting the vector alone predicts a mean of vectors
+    that cancel, about half the resistance, while the object-motion test reads the
+    horizontal length. Its own channel is predicted unshrunk (:func:`force_vectors`)."""
+    f = np.asarray(force, dtype=np.float64)
+    return np.concatenate([f, np.linalg.norm(f[..., [0, 2]], axis=-1, keepdims=True)], -1)
+
+
+def force_vectors(features: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`force_features` for predicted features (..., 4) ->
+    (..., 3): the horizontal part scaled to the predicted length (at least 0), its
+    direction the predicted x, z (+z, the facing, where those are 0)."""
+    f = np.asarray(features, dtype=np.float64)
+    h = f[..., [0, 2]]
+    n = np.linalg.norm(h, axis=-1, keepdims=True)
+    unit = np.where(n > 1e-12, h / np.maximum(n, 1e-12), np.array([0.0, 1.0]))
+    h = unit * np.maximum(f[..., 3:4], 0.0)
+    return np.stack([h[..., 0], f[..., 1], h[..., 1]], axis=-1)
+
+
 def force_unit(tr: Tracks, ep: np.ndarray, physics: str) -> np.ndarray:
     """(N,) newtons per unit of the network's force for episodes ``ep`` (N,): the
     episode's resistance (``tr.force_scale``, else :func:`resistance_unit` of its
@@ -126,7 +154,7 @@ def input_layout(physics: str) -> Layout:
              ("goal", len(GOALS)), ("object", len(OFFSETS) * 9),
              ("geometry", VOXELS ** 3 * 4), ("phase", PHASE_DIM)]
     if has_force(physics):
-        parts.append(("force", len(OFFSETS) * 3))
+        parts.append(("force", len(OFFSETS) * FORCE_CHANNELS))
     if has_resistance(physics):
         parts.append(("resistance", 1))
     if has_contacts(physics):
@@ -140,7 +168,7 @@ def output_layout(physics: str) -> Layout:
              ("object_joints", J * 3), ("object_trajectory", len(FUTURE) * 3),
              ("object", 9), ("phase", PHASE_DIM)]
     if has_force(physics):
-        parts.append(("force", (1 + len(FUTURE)) * 3))
+        parts.append(("force", (1 + len(FUTURE)) * FORCE_CHANNELS))
     if has_contacts(physics):
         parts.append(("contacts", (1 + len(FUTURE)) * 2))
     return Layout(parts)
@@ -263,7 +291,7 @@ def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     vals["phase"] = tr.phase[ep, t]
     if "force" in layout:
         unit = force_unit(tr, ep, physics)[:, None, None]
-        vals["force"] = _rotate(tr.force[e2, s], yw) / unit
+        vals["force"] = force_features(_rotate(tr.force[e2, s], yw) / unit)
     if "resistance" in layout:
         vals["resistance"] = tr.resistance[ep, t][:, None]
     if "contacts" in layout:
@@ -301,7 +329,8 @@ def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     vals["phase"] = tr.phase[ep, t1]
     s1 = np.concatenate([t1[:, None], s], axis=1)
     if "force" in layout:
-        vals["force"] = _rotate(tr.force[e2, s1], y1) / force_unit(tr, ep, physics)[:, None, None]
+        vals["force"] = force_features(_rotate(tr.force[e2, s1], y1)
+                                       / force_unit(tr, ep, physics)[:, None, None])
     if "contacts" in layout:
         vals["contacts"] = tr.contacts[e2, s1]
     return layout.assemble(vals)

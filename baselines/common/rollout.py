@@ -66,11 +66,13 @@ from baselines.common.data import (
     resample_times,
 )
 from baselines.common.features import (
+    FORCE_CHANNELS,
     FUTURE,
     GOALS,
     Tracks,
     build_inputs,
     force_unit,
+    force_vectors,
     has_contacts,
     has_force,
     has_resistance,
@@ -558,7 +560,8 @@ class Rollout:
             tr.rotations[act, t1] = matrix_to_rot6d(rot)
             tr.phase[act, t1] = y[:, lo["phase"]]
             if has_force(self.spec.physics):
-                f = y[:, lo["force"]].reshape(-1, 1 + len(FUTURE), 3)
+                f = force_vectors(y[:, lo["force"]].reshape(-1, 1 + len(FUTURE),
+                                                            FORCE_CHANNELS))
                 fw = np.einsum("nij,nkj->nki", r1, f) * force_unit(
                     tr, act, self.spec.physics)[:, None, None]  # N, world
             if has_contacts(self.spec.physics):

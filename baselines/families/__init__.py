@@ -72,12 +72,18 @@ def fed_back_slices(spec: Any) -> list[tuple[slice, slice]]:
     joint rotations and phase, and for methods with a force input the force window's
     current and future samples (offsets 0 to 30), which the next frame's outputs are
     (the rollout writes them there online)."""
-    from baselines.common.features import FUTURE, has_force, input_layout, output_layout
+    from baselines.common.features import (
+        FORCE_CHANNELS,
+        FUTURE,
+        has_force,
+        input_layout,
+        output_layout,
+    )
 
     lin, lout = input_layout(spec.physics), output_layout(spec.physics)
     pairs = [(lin[k], lout[k]) for k in ("pose", "rotations", "phase")]
     if has_force(spec.physics):  # the window's last 1 + len(FUTURE) samples: offsets 0..30
-        ahead = 3 * (1 + len(FUTURE))
+        ahead = FORCE_CHANNELS * (1 + len(FUTURE))
         pairs.append((slice(lin["force"].stop - ahead, lin["force"].stop), lout["force"]))
     return pairs
 

@@ -17,7 +17,9 @@ from baselines.common.features import (
     FUTURE,
     build_inputs,
     build_outputs,
+    force_features,
     force_unit,
+    force_vectors,
     input_layout,
     output_layout,
 )
@@ -139,6 +141,27 @@ def test_force_is_in_units_of_the_resistance_for_a_method_given_both(ds):
     sl, sln = input_layout("full")["force"], input_layout("no-resistance")["force"]
     np.testing.assert_allclose(x[:, sl] * force_unit(tracks, ep, "full")[:, None], xn[:, sln],
                                rtol=1e-5, atol=1e-3)
+    # per sample x, y, z and the horizontal length; the window is the data's force
+    f = xn[:, sln].reshape(len(t), len(FUTURE) * 2 + 1, 4)
+    np.testing.assert_allclose(f[..., 3], np.linalg.norm(f[..., [0, 2]], axis=-1), atol=1e-3)
+    np.testing.assert_allclose(np.linalg.norm(force_vectors(f), axis=-1),
+                               np.linalg.norm(tracks.force[ep[:, None], np.clip(
+                                   t[:, None] + np.arange(-30, 31, 5), 0, tracks.length[
+                                       ep][:, None] - 1)], axis=-1), rtol=1e-4, atol=1e-3)
+
+
+def test_a_predicted_horizontal_length_sets_the_force_a_rollout_feeds_back():
+    """force_vectors inverts force_features, and where a prediction's x, z and its
+    horizontal length disagree (the mean of spread directions is short), the length
+    wins and the direction is kept; a negative length is none; no direction: +z."""
+    rng = np.random.default_rng(0)
+    f = rng.normal(size=(50, 7, 3)) * 40.0
+    np.testing.assert_allclose(force_vectors(force_features(f)), f, atol=1e-9)
+    pred = np.array([[3.0, -2.0, 4.0, 10.0], [1.0, 5.0, 0.0, -1.0], [0.0, 7.0, 0.0, 2.0]])
+    out = force_vectors(pred)
+    np.testing.assert_allclose(out[0], [6.0, -2.0, 8.0])
+    np.testing.assert_allclose(out[1], [0.0, 5.0, 0.0])
+    np.testing.assert_allclose(out[2], [0.0, 7.0, 2.0])
 
 
 def test_a_rollout_knows_each_episodes_force_unit(ds, force_bundle):
@@ -878,7 +901,7 @@ def test_fed_back_inputs_are_the_prediction_in_input_units(ds):
     lin, lout = input_layout(spec.physics), output_layout(spec.physics)
     force = lin["force"]
     parts = {k: (lin[k], lout[k]) for k in ("pose", "rotations", "phase")}
-    parts["force"] = (slice(force.stop - 21, force.stop), lout["force"])  # offsets 0..30
+    parts["force"] = (slice(force.stop - 28, force.stop), lout["force"])  # offsets 0..30
     assert sorted(fed_back_slices(spec), key=lambda p: p[0].start) == sorted(
         parts.values(), key=lambda p: p[0].start)
     assert len(fed_back_slices(method("nsm"))) == 3  # no force input: none fed back
@@ -938,7 +961,7 @@ def test_a_scheduled_mixture_of_experts_trains_through_its_own_predictions(ds):
             cur = x[idx + k + 1].clone()
             for part in ("pose", "rotations", "phase"):
                 cur[:, lin[part]] = conv.convert(pred, lin[part], lout[part])
-            ahead = slice(lin["force"].stop - 21, lin["force"].stop)
+            ahead = slice(lin["force"].stop - 28, lin["force"].stop)
             cur[:, ahead] = conv.convert(pred, ahead, lout["force"])
     assert torch.isclose(free, manual, rtol=1e-5)
     assert not torch.isclose(free, teacher, rtol=1e-5)
