@@ -132,9 +132,22 @@ def force_vectors(features: np.ndarray) -> np.ndarray:
     f = np.asarray(features, dtype=np.float64)
     h = f[..., [0, 2]]
     n = np.linalg.norm(h, axis=-1, keepdims=True)
-    unit = np.where(n > 1e-12, h / np.maximum(n, 1e-12), np.array([0.0, 1.0]))
-    h = unit * np.maximum(f[..., 3:4], 0.0)
+    direction = np.where(n > 1e-12, h / np.maximum(n, 1e-12), np.array([0.0, 1.0]))
+    h = direction * np.maximum(f[..., 3:4], 0.0)
     return np.stack([h[..., 0], f[..., 1], h[..., 1]], axis=-1)
+
+
+def encode_force(force: np.ndarray, yaw: np.ndarray, unit: np.ndarray) -> np.ndarray:
+    """force : (N, K, 3) N, world; yaw : (N,) the root frames' facing; unit : (N,) N
+    (:func:`force_unit`)  ->  (N, K, 4) the network's force features."""
+    return force_features(_rotate(force, yaw) / np.asarray(unit)[:, None, None])
+
+
+def decode_force(features: np.ndarray, yaw: np.ndarray, unit: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`encode_force` for predicted features (N, K, 4) -> (N, K, 3)
+    N, world (:func:`force_vectors`)."""
+    f = force_vectors(features) * np.asarray(unit)[:, None, None]
+    return np.einsum("nij,nkj->nki", yaw_matrix(yaw), f)
 
 
 def force_unit(tr: Tracks, ep: np.ndarray, physics: str) -> np.ndarray:
@@ -290,8 +303,7 @@ def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
                                       1)
     vals["phase"] = tr.phase[ep, t]
     if "force" in layout:
-        unit = force_unit(tr, ep, physics)[:, None, None]
-        vals["force"] = force_features(_rotate(tr.force[e2, s], yw) / unit)
+        vals["force"] = encode_force(tr.force[e2, s], yw, force_unit(tr, ep, physics))
     if "resistance" in layout:
         vals["resistance"] = tr.resistance[ep, t][:, None]
     if "contacts" in layout:
@@ -329,8 +341,7 @@ def build_outputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     vals["phase"] = tr.phase[ep, t1]
     s1 = np.concatenate([t1[:, None], s], axis=1)
     if "force" in layout:
-        vals["force"] = force_features(_rotate(tr.force[e2, s1], y1)
-                                       / force_unit(tr, ep, physics)[:, None, None])
+        vals["force"] = encode_force(tr.force[e2, s1], y1, force_unit(tr, ep, physics))
     if "contacts" in layout:
         vals["contacts"] = tr.contacts[e2, s1]
     return layout.assemble(vals)

@@ -71,8 +71,8 @@ from baselines.common.features import (
     GOALS,
     Tracks,
     build_inputs,
+    decode_force,
     force_unit,
-    force_vectors,
     has_contacts,
     has_force,
     has_resistance,
@@ -560,10 +560,9 @@ class Rollout:
             tr.rotations[act, t1] = matrix_to_rot6d(rot)
             tr.phase[act, t1] = y[:, lo["phase"]]
             if has_force(self.spec.physics):
-                f = force_vectors(y[:, lo["force"]].reshape(-1, 1 + len(FUTURE),
-                                                            FORCE_CHANNELS))
-                fw = np.einsum("nij,nkj->nki", r1, f) * force_unit(
-                    tr, act, self.spec.physics)[:, None, None]  # N, world
+                fw = decode_force(y[:, lo["force"]].reshape(-1, 1 + len(FUTURE),
+                                                            FORCE_CHANNELS),
+                                  y1, force_unit(tr, act, self.spec.physics))  # N, world
             if has_contacts(self.spec.physics):
                 cp = y[:, lo["contacts"]].reshape(-1, 1 + len(FUTURE), 2)
             obj_local = y[:, lo["object"]]
