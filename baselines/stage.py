@@ -188,8 +188,12 @@ def reusable_checkpoint(path: Path, spec, data_hash: str, train_cfg: TrainConfig
 
 
 def _settings(train: dict) -> dict:
-    """Training settings that decide what is learnt (not where or on how many threads)."""
-    return {k: v for k, v in train.items() if k not in ("device", "threads")}
+    """Training settings that decide what is learnt (not where or on how many threads);
+    a setting a checkpoint predates counts at its default (what it trained with)."""
+    from dataclasses import asdict
+
+    full = {**asdict(TrainConfig()), **train}
+    return {k: v for k, v in full.items() if k not in ("device", "threads")}
 
 
 def split_names(ds, split: str) -> list[str]:

@@ -774,6 +774,18 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
                                train_cfg) is None  # another method's checkpoint
 
 
+
+def test_a_training_setting_a_checkpoint_predates_counts_at_its_default():
+    # a checkpoint written before a setting existed trained as its default says, so a new
+    # setting left at its default does not retrain every checkpoint
+    from baselines.stage import _settings
+
+    full = dataclasses.asdict(TrainConfig())
+    older = {k: v for k, v in full.items() if k != "force_input_jitter"}
+    assert _settings(older) == _settings(full)
+    assert _settings(older) != _settings({**full, "force_input_jitter": 0.5})
+    assert _settings({**full, "threads": 3, "device": "cuda"}) == _settings(full)
+
 def test_a_gpu_device_without_a_gpu_is_a_clear_error(bench_data, tmp_path, capsys):
     from baselines.common.trainer import resolve_device
     from core.errors import ConfigError
