@@ -62,8 +62,17 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "8"
-    """8: FORCE sees and predicts its force in units of the episode's resistance
+    version = "9"
+    """9: the rollout's object-motion test sets an object at rest moving by the current
+    frame's force and keeps it moving by the mean since it started (at most the 0.5 s
+    window; ``rollout.gate_start``): in the data the static contact frames' force ramps
+    up from zero, so the trailing mean let under half of the ground truth's objects
+    start when they did; online, the force of a frame is the mean of the network's
+    predictions for it made within the last 0.5 s (``rollout.ensemble_force``: a
+    network at an object at rest predicts little force now and the lift 0.3-0.5 s
+    ahead, as the data's static frames ramp up to it); methods without the physics
+    encoding roll out as before (FORCE seed 1: 55.0 -> 81.7 % online success);
+    8: FORCE sees and predicts its force in units of the episode's resistance
     (``features.force_unit``), and every method with a force has a fourth channel per
     force sample, the horizontal part's length (``features.force_features``: the data's
     push / pull directions spread over every angle and their mean is short); checkpoint

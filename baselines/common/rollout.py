@@ -11,7 +11,10 @@ network, and writes frame t+1:
   prediction, moved only while the hands touch it (and, for methods with the
   physics encoding, while the force passes the benchmark's object-motion test,
   :mod:`benchmark.physics`: offline the given ground-truth force, online the
-  predicted one capped at the strongest force in the training data);
+  predicted one capped at the strongest force in the training data; an object at rest
+  is set moving by the current frame's force and kept moving by the mean since it
+  started, at most the test's 0.5 s: :func:`gate_start`; online, a frame's force is
+  the mean of the network's predictions for it, :func:`ensemble_force`);
 - online: a task planner (approach the object at a brisk walk, then carry / push /
   pull it) gives the trajectory, action channels and the object window; the root
   moves by the predicted root update blended with the planned path (``CONTROL_BLEND``
@@ -72,7 +75,9 @@ from baselines.common.features import (
     Tracks,
     build_inputs,
     decode_force,
+    force_features,
     force_unit,
+    force_vectors,
     has_contacts,
     has_force,
     has_resistance,
@@ -160,9 +165,18 @@ class _Episode:
     """online: where the pelvis stands during the interaction, m from the object's centre
     (horizontally; fixed when the approach ends)"""
     held: bool = False
-    """online: the object passed the object-motion test at the last step"""
+    """the object passed the object-motion test at the last step"""
+    held_since: int = 0
+    """the model frame the object's current run of passed tests began"""
     interact_yaw: float = 0.0
     interact_t: int = 0
+    force_sum: np.ndarray | None = None
+    """online, methods with a force: (T, 4) N, world, force features
+    (:func:`features.force_features`) summed over every force predicted
+    for each frame so far (its own step's current sample and earlier steps' future
+    samples; :meth:`Rollout.run`)"""
+    force_n: np.ndarray | None = None
+    """(T,) how many predictions ``force_sum`` holds per frame"""
     trace: dict[str, np.ndarray] | None = None
     """online: per frame what the object-motion test saw (:meth:`Rollout.run`'s
     ``traces``)"""
@@ -170,6 +184,66 @@ class _Episode:
 
 def _seed(seed: int, name: str) -> int:
     return (seed * 1_000_003 + zlib.crc32(name.encode())) % (2 ** 32)
+
+
+ENSEMBLED = np.r_[0, FUTURE] <= round(GATE.window_s * MODEL_FPS)
+"""online: which of a step's force samples (current, then the future ones) count towards
+the force of the frames they land on: those at most the object-motion test's window
+(0.5 s) ahead. The network's farther samples fall back towards the data's mean (on seed
+1's online pushes a median 0.74 and 0.57 of the resistance at 0.83 and 1 s, against
+0.99 now)"""
+
+
+def ensemble_force(force_sum: np.ndarray, force_n: np.ndarray, t1: int,
+                   samples: np.ndarray) -> np.ndarray:
+    """Add one step's predicted force samples to the running sums and return the force
+    at frame t1: the mean of every prediction for it so far (temporal ensembling).
+
+    force_sum : (T, 4) force features (:func:`features.force_features`) summed per frame,
+    force_n : (T,) counts, both updated in place; samples : (1 + len(FUTURE), 3) N, world,
+    the force predicted at t1 (current, then at t1 + FUTURE). Only the ``ENSEMBLED``
+    samples that land within the episode count; the mean is taken over the features (the
+    vertical part and the horizontal length each), so horizontal directions that differ
+    do not shorten the force. Returns (3,) N, world."""
+    at = t1 + np.r_[0, FUTURE]
+    keep = (at < len(force_n)) & ENSEMBLED
+    np.add.at(force_sum, at[keep], force_features(samples[keep]))
+    np.add.at(force_n, at[keep], 1.0)
+    return force_vectors(force_sum[t1] / force_n[t1])
+
+
+def gate_start(t: int, window: int, held: bool, held_since: int) -> int:
+    """The first frame of the force history the object-motion test reads at frame t:
+    the trailing ``window`` frames, but no further back than the frame the object last
+    began to move (``held_since``, while it moved at the last step: ``held``), and only
+    frame t itself for an object at rest. So the force that sets an object moving is the
+    current frame's, and the mean over the frames since then keeps it moving.
+
+    Why, measured on the full release's train split (:func:`replay_gate`): in the data
+    the static contact frames' force ramps up from zero (processing.forces), so at the
+    first moving frame the trailing 0.5 s mean passes the test in 45 % (carry), 42 %
+    (pull) and 39 % (push) of sequences within 0.1 s, and a method that reproduces the
+    data's force cannot set the object moving; with this rule 91 / 97 / 77 %, and the
+    moving frames pass 99.1 / 99.0 / 98.2 % of the time (trailing mean: 97.3 / 94.9 /
+    95.2 %)."""
+    lo = max(0, t + 1 - window)
+    return max(lo, held_since) if held else t
+
+
+def replay_gate(drive: np.ndarray, resistance: np.ndarray, fps: float) -> np.ndarray:
+    """(T,) bool: the rollout's object-motion test (:func:`gate_start`,
+    :func:`benchmark.physics.can_move_now`) replayed over a whole motion.
+
+    drive : (T,) N, the driving force (:func:`benchmark.physics.driving_force`);
+    resistance : (T,) N; fps : frames per second of both."""
+    w = max(1, int(round(GATE.window_s * fps)))
+    out = np.zeros(len(drive), bool)
+    held, since = False, 0
+    for t in range(len(drive)):
+        ok = can_move_now(drive[gate_start(t, w, held, since):t + 1], float(resistance[t]))
+        since = t if ok and not held else since
+        held = out[t] = ok
+    return out
 
 
 def surface_distance(field, points: np.ndarray) -> np.ndarray:
@@ -572,13 +646,20 @@ class Rollout:
                 last = e.frames - 1
                 future_f = np.minimum(t1 + FUTURE, last)
                 if has_force(self.spec.physics) and online[i]:
-                    tr.force[i, t1] = fw[n, 0]
+                    # the force at t1: the mean of the network's predictions for it (this
+                    # step's current sample, earlier steps' future samples landing on it)
+                    if e.force_sum is None:
+                        e.force_sum = np.zeros((e.frames, FORCE_CHANNELS))
+                        e.force_n = np.zeros(e.frames)
+                    tr.force[i, t1] = ensemble_force(e.force_sum, e.force_n, t1, fw[n])
                     # during the interaction the plan's intent, as its trajectory: the
                     # force that moves the object against the resistance the method is given
-                    tr.force[i, future_f] = planned_force(
+                    # (only at frames after t1: near the end the samples clamp to it)
+                    later = future_f > t1
+                    tr.force[i, future_f[later]] = planned_force(
                         e.action, e.ep.trial.resistance_N, e.interact_yaw) if (
                         e.mode == "interact" and has_resistance(self.spec.physics)
-                    ) else fw[n, 1:]
+                    ) else fw[n, 1:][later]
                 if has_contacts(self.spec.physics) and online[i]:
                     tr.contacts[i, t1] = cp[n, 0] > 0.5
                     tr.contacts[i, future_f] = cp[n, 1:] > 0.5
@@ -627,7 +708,7 @@ class Rollout:
             cls = self.table.get(e.ep.object, "carry")
             cap = self.b.capacity.get(cls, max(self.b.capacity.values(), default=0.0))
             w = max(1, int(round(GATE.window_s * MODEL_FPS)))
-            f = tr.force[i, max(0, t1 + 1 - w):t1 + 1]
+            f = tr.force[i, gate_start(t1, w, e.held, e.held_since):t1 + 1]
             mag = np.linalg.norm(f, axis=1, keepdims=True)
             f = f * (np.minimum(mag, cap) / np.maximum(mag, 1e-9))
             drive = driving_force(f, e.action)
@@ -635,6 +716,8 @@ class Rollout:
             if e.trace is not None:
                 e.trace["drive_n"][t1] = float(drive.mean())
         new = cur_t.copy()
+        if gate and not e.held:
+            e.held_since = t1
         e.held = gate
         if e.trace is not None:
             e.trace["resistance_n"][t1] = resistance
