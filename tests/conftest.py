@@ -235,6 +235,16 @@ def imported_sample(force_sample, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def sample_sequences(imported_sample):
+    """The imported FORCE sample: (Dataset, its sequences sorted by name)."""
+    from benchmark.data import Dataset
+
+    ds = Dataset(imported_sample["root"])
+    names = sorted(p.stem for p in (ds.root / "sequences").glob("*.npz"))
+    return ds, [ds.sequence(n) for n in names]
+
+
+@pytest.fixture(scope="session")
 def bench_data(tmp_path_factory) -> Path:
     """A small processed dataset (5 synthetic sequences, 200 frames at 60 Hz) with
     splits: the benchmark's and the baselines' tests score and train on it."""

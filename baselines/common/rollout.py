@@ -361,8 +361,11 @@ class Rollout:
             n = ep.frames
             trace = {"drive_n": np.full(n, np.nan), "resistance_n": np.zeros(n),
                      "touching": np.zeros((n, 2), bool), "held": np.zeros(n, bool)}
+            sums = (np.zeros((n, FORCE_CHANNELS)), np.zeros(n)) if has_force(
+                self.spec.physics) else (None, None)
             return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
-                            self.ds.distance_field(ep.object), rng, goal=goal, trace=trace)
+                            self.ds.distance_field(ep.object), rng, goal=goal, trace=trace,
+                            force_sum=sums[0], force_n=sums[1])
         times = resample_times(ep.frames, ep.fps)
         c = ep.control
         ctrl = {k: interp(c[k], ep.fps, times) for k in ("trans", "actions", "obj_trans",
@@ -648,9 +651,6 @@ class Rollout:
                 if has_force(self.spec.physics) and online[i]:
                     # the force at t1: the mean of the network's predictions for it (this
                     # step's current sample, earlier steps' future samples landing on it)
-                    if e.force_sum is None:
-                        e.force_sum = np.zeros((e.frames, FORCE_CHANNELS))
-                        e.force_n = np.zeros(e.frames)
                     tr.force[i, t1] = ensemble_force(e.force_sum, e.force_n, t1, fw[n])
                     # during the interaction the plan's intent, as its trajectory: the
                     # force that moves the object against the resistance the method is given

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from baselines.common.rollout import gate_start, replay_gate
-from benchmark.data import Dataset
 from benchmark.physics import GATE, can_move, driving_force
 from processing.kinematics import butterworth_derivatives
 
@@ -29,15 +28,8 @@ def test_a_force_that_ramps_up_sets_the_object_moving_when_it_reaches_the_resist
     assert np.flatnonzero(trailing)[0] > 27 + 5     # the trailing mean alone lags
 
 
-@pytest.fixture(scope="module")
-def sample(imported_sample):
-    ds = Dataset(imported_sample["root"])
-    names = sorted(p.stem for p in (ds.root / "sequences").glob("*.npz"))
-    return ds, [ds.sequence(n) for n in names]
-
-
-def test_ground_truth_force_starts_and_keeps_its_objects_moving(sample):
-    ds, seqs = sample
+def test_ground_truth_force_starts_and_keeps_its_objects_moving(sample_sequences):
+    ds, seqs = sample_sequences
     table = {o["name"]: o["action"] for o in ds.object_table()["objects"]}
     moving_ok, onset_ok, onset_trailing = [], [], []
     for s in seqs:

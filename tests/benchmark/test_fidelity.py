@@ -7,22 +7,14 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
 
-from benchmark.data import Dataset
 from benchmark.footslide import foot_slide_steps
 from benchmark.physics import can_move
 from benchmark.scoring import detect_success
 from processing.kinematics import butterworth_derivatives
 
 
-@pytest.fixture(scope="module")
-def sample(imported_sample):
-    ds = Dataset(imported_sample["root"])
-    names = sorted(p.stem for p in (ds.root / "sequences").glob("*.npz"))
-    return ds, [ds.sequence(n) for n in names]
-
-
-def test_ground_truth_foot_slide_is_small_and_stable(sample):
-    _, seqs = sample
+def test_ground_truth_foot_slide_is_small_and_stable(sample_sequences):
+    _, seqs = sample_sequences
     assert len(seqs) == 24
     travel = steps = 0.0
     for s in seqs:
@@ -40,8 +32,8 @@ def test_ground_truth_foot_slide_is_small_and_stable(sample):
     assert 100 * travel / steps < 6.0     # measured: 4.1 cm per step, pooled
 
 
-def test_success_detector_agrees_with_the_release(sample):
-    ds, seqs = sample
+def test_success_detector_agrees_with_the_release(sample_sequences):
+    ds, seqs = sample_sequences
     found = {}
     for s in seqs:
         found.setdefault(str(s["outcome"]), []).append(detect_success(ds, s) is not None)
@@ -51,8 +43,8 @@ def test_success_detector_agrees_with_the_release(sample):
     assert "dropped" in found   # reported apart: the release does not say what it means
 
 
-def test_ground_truth_force_passes_the_object_motion_test(sample):
-    ds, seqs = sample
+def test_ground_truth_force_passes_the_object_motion_test(sample_sequences):
+    ds, seqs = sample_sequences
     table = {o["name"]: o["action"] for o in ds.object_table()["objects"]}
     passed: dict[str, list] = {}
     for s in seqs:
@@ -74,11 +66,11 @@ def test_ground_truth_force_passes_the_object_motion_test(sample):
     assert np.mean(f[r > 0] >= r[r > 0]) < 0.6
 
 
-def test_ground_truth_hand_contacts_match_their_labels(sample):
+def test_ground_truth_hand_contacts_match_their_labels(sample_sequences):
     from benchmark import metrics
     from benchmark.scoring import CONTACT_THRESHOLD_M
 
-    ds, seqs = sample
+    ds, seqs = sample_sequences
     tp = fp = fn = 0
     for s in seqs:
         j = np.asarray(s["joints"], np.float64)
@@ -91,14 +83,14 @@ def test_ground_truth_hand_contacts_match_their_labels(sample):
     assert f1 > 0.8
 
 
-def test_ground_truth_replay_succeeds_online(sample, tmp_path):
+def test_ground_truth_replay_succeeds_online(sample_sequences, tmp_path):
     """Replayed recordings pass the online success test unless the recording itself
     succeeds after the 10 s limit or shows another object (measured: 79 %)."""
     from benchmark.controller import GroundTruthReplay, online_episode, run_protocol
     from benchmark.scoring import online_trials, score
     from core.atomic_io import atomic_save_npz
 
-    ds, _ = sample
+    ds, _ = sample_sequences
     eps = [online_episode(t) for t in online_trials(ds).trials]
     path = atomic_save_npz(tmp_path / "gt_online.npz",
                            run_protocol(GroundTruthReplay(ds), eps, "online"))
