@@ -292,25 +292,54 @@ CLAIMS = (("offline", "mpjpe_cm"), ("offline", "non_collision_pct"),
 BASELINE_NAMES = ("nsm", "samp", "interdiff")
 
 
-def _paired(out: Path, data: Path, a: str, b: str, protocol: str) -> dict:
+def rows_file(folder: Path, name: str, protocol: str) -> Path | None:
+    """A method's scoring rows under a run's or a results folder: ``tables/`` (saved
+    by the stage), else its submission under ``submissions/`` (scored again); None if
+    neither is there."""
     from baselines.stage import slug
+
+    for p in (folder / "tables" / f"{slug(name)}_{protocol}.npz",
+              folder / "submissions" / f"{slug(name)}_{protocol}.npz"):
+        if p.exists():
+            return p
+    return None
+
+
+def _paired(a_rows: Path, b_rows: Path, data: Path) -> dict:
     from benchmark.scoring import compare
 
-    sub = out / "submissions"
-    return compare(sub / f"{slug(a)}_{protocol}.npz", sub / f"{slug(b)}_{protocol}.npz",
-                   data)["metrics"]
+    return compare(a_rows, b_rows, data)["metrics"]
 
 
 def findings(cfg, scores: dict) -> tuple[list[str], dict]:
-    """The paper's orderings, each as FORCE - baseline with its paired 95 % interval."""
+    """The paper's orderings, each as FORCE - baseline with its paired 95 % interval.
+
+    A baseline this run did not score is paired through the scoring rows an earlier run
+    left in the results folder (``<results>/tables``), where they were scored on this
+    ground truth (else the note says why it was not paired)."""
     from benchmark import registry
+    from core.errors import SchemaError
 
     notes, pairs = [], {}
     if "force" not in scores:
         return notes, pairs
-    for b in (n for n in BASELINE_NAMES if n in scores):
+    out = Path(cfg.out)
+    dest = Path(cfg.results) if cfg.results is not None else out
+    for b in BASELINE_NAMES:
         for proto in ("offline", "online"):
-            m = _paired(Path(cfg.out), Path(cfg.data), "force", b, proto)
+            a_rows = rows_file(out, "force", proto)
+            b_rows = rows_file(out, b, proto) if b in scores else None
+            earlier = ""
+            if b_rows is None and (dest / "tables").is_dir():
+                b_rows = rows_file(dest, b, proto)
+                earlier = f" ({b}'s rows from an earlier run: {b_rows})"
+            if a_rows is None or b_rows is None:
+                continue
+            try:
+                m = _paired(a_rows, b_rows, Path(cfg.data))
+            except SchemaError as err:
+                notes.append(f"FORCE vs {b}, {proto}: not paired: {err}")
+                continue
             pairs[f"force-vs-{b}/{proto}"] = m
             for p, key in CLAIMS:
                 if p != proto or m.get(key, {}).get("difference") is None:
@@ -321,7 +350,7 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
                 notes.append(f"FORCE vs {b}, {proto} {key}: difference {d:+.2f} "
                              f"[{_numstr(ci and ci[0], 2)}, {_numstr(ci and ci[1], 2)}] — "
                              + ("FORCE better (interval excludes 0)" if holds else
-                                "the paper's ordering does NOT hold here"))
+                                "the paper's ordering does NOT hold here") + earlier)
     div = {n: s["online"].get("diversity") for n, s in scores.items()}
     data_div = (scores["force"]["online"].get("dataset") or {}).get("diversity")
     if data_div is not None and div.get("force") is not None:
@@ -381,6 +410,11 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
         for f in figures:
             if f.exists():
                 atomic_write_bytes(dest / "figures" / f.name, f.read_bytes())
+        for n in scores:  # and the scoring rows, to pair later runs with (findings)
+            for proto in ("offline", "online"):
+                f = out / "tables" / f"{slug(n)}_{proto}.npz"
+                if f.exists():
+                    atomic_write_bytes(dest / "tables" / f.name, f.read_bytes())
     atomic_write_json(dest / "results.json", doc)
     atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes, outcomes))
     return {"results": dest / "results.json", "markdown": dest / "RESULTS.md",

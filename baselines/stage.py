@@ -12,6 +12,9 @@ Outputs under ``out``::
     submissions/<method>_offline.npz  its test-split submission
     submissions/<method>_online.npz   its online-trials submission
     scores/<method>.json              both scores (95 % intervals), training record
+    tables/<method>_offline.npz       its scoring rows (one per test sequence), and
+    tables/<method>_online.npz        per online trial: what ``forcekit compare``
+                                      pairs with another method's without rescoring
     curves/<method>.png               train and validation loss against frames seen
 """
 
@@ -113,7 +116,8 @@ class BaselinesStage:
             items.append(WorkItem(name, inputs, [
                 out / "scores" / f"{s}.json", out / "checkpoints" / f"{s}.pt",
                 out / "submissions" / f"{s}_offline.npz",
-                out / "submissions" / f"{s}_online.npz", out / "curves" / f"{s}.png"]))
+                out / "submissions" / f"{s}_online.npz", out / "curves" / f"{s}.png",
+                out / "tables" / f"{s}_offline.npz", out / "tables" / f"{s}_online.npz"]))
         return items
 
     def process(self, item: WorkItem, cfg: BaselinesConfig) -> None:
@@ -125,10 +129,10 @@ class BaselinesStage:
         from benchmark.controller import offline_episode, online_episode
         from benchmark.data import Dataset, split_hash
         from benchmark.protocols import read_trials
-        from benchmark.scoring import score, targets_sha256
+        from benchmark.scoring import save_rows, score_table, targets_sha256
         from core.atomic_io import atomic_save_npz
 
-        scores_path, ckpt, off_path, on_path, curve_path = item.outputs
+        scores_path, ckpt, off_path, on_path, curve_path, off_rows, on_rows = item.outputs
         ds = Dataset(cfg.data)
         spec = method(item.id)
         t0 = time.perf_counter()
@@ -156,7 +160,9 @@ class BaselinesStage:
         bundle.net.cpu()
         t_roll = time.perf_counter() - t1
         t2 = time.perf_counter()
-        s_off, s_on = score(off_path, cfg.data), score(on_path, cfg.data)
+        (s_off, t_off), (s_on, t_on) = (score_table(p, cfg.data) for p in (off_path, on_path))
+        save_rows(s_off, t_off, cfg.data, off_rows)
+        save_rows(s_on, t_on, cfg.data, on_rows)
         t_score = time.perf_counter() - t2
         info = bundle.info
         plot_curve(info["curve"], f"{item.id}: {info['sequences']} training sequences, "

@@ -23,7 +23,7 @@ from benchmark.checker import check_file
 from benchmark.data import Dataset, TestSequence
 from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
-from benchmark.table import Table
+from benchmark.table import Table, is_table_file, load_table, save_table
 from core.atomic_io import atomic_save_npz, atomic_write_json
 from core.errors import ConfigError, SchemaError
 from core.hashing import sha256_file
@@ -368,14 +368,57 @@ def score(path: str | Path, data_root: str | Path, split: str = "test",
     return score_table(path, data_root, split, tolerance_m, workers)[0]
 
 
+def rows_meta(res: dict, data_root: str | Path) -> dict[str, str]:
+    """The meta of a scored submission's saved rows (:func:`save_rows`): what it is
+    and the ground truth it was scored on."""
+    return {"protocol": res["protocol"], "split": res["split"],
+            "method": str(res.get("method")), "tolerance_m": repr(res["tolerance_m"]),
+            "metrics_version": str(metrics.METRICS_VERSION),
+            "targets_sha256": targets_sha256(data_root, res["protocol"], res["split"]),
+            "submission": Path(res["submission"]).name}
+
+
+def save_rows(res: dict, table: Table, data_root: str | Path, path: str | Path) -> Path:
+    """Save the scoring rows of :func:`score_table`'s result (``res``, ``table``), so
+    that :func:`compare` pairs them later without the submission."""
+    return save_table(table, path, rows_meta(res, data_root))
+
+
+def scored_rows(path: str | Path, data_root: str | Path, split: str = "test",
+                tolerance_m: float = 0.02) -> tuple[dict, Table]:
+    """({protocol, method, submission}, the scoring rows) of a submission (scored now)
+    or of a file of saved rows (:func:`save_rows`); saved rows must have been scored on
+    this ground truth (the same ``targets_sha256``, split, tolerance and metrics
+    version), else a SchemaError names what differs."""
+    if not is_table_file(path):
+        res, table = score_table(path, data_root, split, tolerance_m)
+        return {"protocol": res["protocol"], "method": res["method"],
+                "submission": str(path)}, table
+    table, meta = load_table(path)
+    protocol = meta.get("protocol")
+    if protocol not in ("offline", "online"):
+        raise SchemaError(path, "meta/protocol", "offline or online", repr(protocol))
+    scored_split = split if protocol == "offline" else str(meta.get("split"))
+    want = {"split": scored_split, "tolerance_m": repr(tolerance_m),  # online: any split
+            "metrics_version": str(metrics.METRICS_VERSION),
+            "targets_sha256": targets_sha256(data_root, protocol, scored_split)}
+    for key, value in want.items():
+        if meta.get(key) != value:
+            raise SchemaError(path, f"meta/{key}", f"{value} (this ground truth and scorer)",
+                              f"{meta.get(key)}: scored on other data or code; score the "
+                              "submission again")
+    return {"protocol": protocol, "method": meta.get("method"), "submission": str(path)}, table
+
+
 def compare(path_a: str | Path, path_b: str | Path, data_root: str | Path,
             split: str = "test", tolerance_m: float = 0.02,
             resamples: int = bootstrap.RESAMPLES, seed: int = bootstrap.SEED) -> dict:
     """Paired comparison of two submissions of the same protocol: per metric, both
     figures, the difference A - B and its 95 % bootstrap interval over the shared
-    sequences or trials."""
-    res_a, ta = score_table(path_a, data_root, split, tolerance_m)
-    res_b, tb = score_table(path_b, data_root, split, tolerance_m)
+    sequences or trials. Either may be a file of saved scoring rows
+    (:func:`save_rows`) in place of the submission."""
+    res_a, ta = scored_rows(path_a, data_root, split, tolerance_m)
+    res_b, tb = scored_rows(path_b, data_root, split, tolerance_m)
     if res_a["protocol"] != res_b["protocol"]:
         raise ConfigError(f"{path_a} is {res_a['protocol']} but {path_b} is "
                           f"{res_b['protocol']}: only submissions of one protocol compare")

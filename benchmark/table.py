@@ -4,9 +4,17 @@ bootstrap resample of it (an index array that may repeat rows)."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from core.atomic_io import atomic_save_npz
+from core.errors import SchemaError
+
+ROWS_FORMAT = "forcekit-scoring-rows/1"
+"""``format`` of a saved table (:func:`save_table`)"""
 
 
 @dataclass
@@ -38,6 +46,77 @@ class Table:
     def labels(self, key: str) -> np.ndarray:
         """(N,) str column."""
         return np.array([str(r.get(key)) for r in self.rows])
+
+
+def _plain(v):
+    """A row value as JSON: numpy scalars as Python numbers; NaN as None."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+def save_table(table: Table, path: str | Path, meta: dict[str, str]) -> Path:
+    """Write a scored submission's rows (and its motions' pair distances) to ``path``
+    (.npz, atomically), so that it can be paired with another submission later
+    without the first one (:func:`benchmark.scoring.compare` reads either).
+
+    meta : str -> str, at least ``protocol``, ``split``, ``method``,
+    ``targets_sha256`` (the ground truth it was scored on) and ``metrics_version``;
+    stored as ``meta/<key>``. Rows are JSON (``rows``); motions as
+    ``motions/<name>/dist`` (N, N) float64 m and ``motions/<name>/groups`` (N,) str."""
+    arrays = {"format": ROWS_FORMAT,
+              "rows": json.dumps([{k: _plain(v) for k, v in r.items()} for r in table.rows])}
+    arrays.update({f"meta/{k}": str(v) for k, v in meta.items()})
+    for name, (dist, groups) in table.motions.items():
+        arrays[f"motions/{name}/dist"] = np.asarray(dist, dtype=np.float64)
+        arrays[f"motions/{name}/groups"] = np.asarray(groups).astype(str)
+    return atomic_save_npz(path, arrays)
+
+
+def is_table_file(path: str | Path) -> bool:
+    """Whether ``path`` is an .npz written by :func:`save_table` (not a submission)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "format" in z.files and str(z["format"]).startswith("forcekit-scoring-rows/")
+    except (OSError, ValueError):
+        return False
+
+
+def load_table(path: str | Path) -> tuple[Table, dict[str, str]]:
+    """(the Table, its meta) from a file of :func:`save_table`; a SchemaError names
+    the key that is missing or malformed."""
+    path = Path(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise SchemaError(path, None, "an .npz of scoring rows", f"unreadable: {err}") from err
+    with z:
+        fmt = str(z["format"]) if "format" in z.files else None
+        if fmt != ROWS_FORMAT:
+            raise SchemaError(path, "format", ROWS_FORMAT, repr(fmt))
+        try:
+            rows = json.loads(str(z["rows"])) if "rows" in z.files else None
+        except ValueError as err:
+            raise SchemaError(path, "rows", "a JSON list of row objects", str(err)) from err
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            raise SchemaError(path, "rows", "a JSON list of row objects", type(rows).__name__)
+        meta = {k[5:]: str(z[k]) for k in z.files if k.startswith("meta/")}
+        motions = {}
+        for k in z.files:
+            if k.startswith("motions/") and k.endswith("/dist"):
+                name = k[len("motions/"):-len("/dist")]
+                dist = np.asarray(z[k], dtype=np.float64)
+                gk = f"motions/{name}/groups"
+                if gk not in z.files:
+                    raise SchemaError(path, gk, "the motions' action labels", "missing")
+                groups = np.asarray(z[gk]).astype(str)
+                if dist.ndim != 2 or dist.shape != (len(groups), len(groups)):
+                    raise SchemaError(path, k, f"({len(groups)}, {len(groups)}) distances",
+                                      str(dist.shape))
+                motions[name] = (dist, groups)
+    return Table(rows, motions), meta
 
 
 def finite_mean(x: np.ndarray) -> np.ndarray:

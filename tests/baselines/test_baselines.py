@@ -714,7 +714,8 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert "2 ran" in text
     for name in ("nsm", "force"):
         for f in (f"scores/{name}.json", f"checkpoints/{name}.pt", f"curves/{name}.png",
-                  f"submissions/{name}_offline.npz", f"submissions/{name}_online.npz"):
+                  f"submissions/{name}_offline.npz", f"submissions/{name}_online.npz",
+                  f"tables/{name}_offline.npz", f"tables/{name}_online.npz"):
             assert (out / f).stat().st_size > 0, f
         doc = json.loads((out / "scores" / f"{name}.json").read_text())
         curve = doc["training"]["curve"]
@@ -772,6 +773,31 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
                                train_cfg) is None  # other data
     assert reusable_checkpoint(out / "checkpoints" / "force.pt", method("nsm"), ds,
                                train_cfg) is None  # another method's checkpoint
+    # a later run of FORCE alone pairs with the baselines' scoring rows an earlier run
+    # left in the results folder (as the committed baselines/tables): the same pairs
+    import shutil
+
+    dest = tmp_path / "results"
+    shutil.copytree(out / "tables", dest / "tables")
+    (dest / "tables" / "force_offline.npz").unlink()
+    (dest / "tables" / "force_online.npz").unlink()
+    first = json.loads((out / "results.json").read_text())
+    later = [a if a != str(out) else str(tmp_path / "bl2") for a in args]
+    later[later.index("--methods") + 1:later.index("--methods") + 3] = ["force"]
+    assert main(later + ["--results", str(dest)]) == 0
+    capsys.readouterr()
+    res = json.loads((dest / "results.json").read_text())
+    assert set(res["methods"]) == {"force"}
+    for proto in ("offline", "online"):
+        now, before = (r["paired"][f"force-vs-nsm/{proto}"] for r in (res, first))
+        assert now.keys() == before.keys()
+        for key, m in now.items():  # nsm's side read back exactly; FORCE retrained the
+            assert m["b"] == before[key]["b"], key  # same up to torch's threads' rounding
+            assert (m["a"] is None) == (before[key]["a"] is None), key
+            assert m["a"] is None or m["a"] == pytest.approx(before[key]["a"], rel=1e-6,
+                                                             abs=1e-9), key
+        assert (dest / "tables" / f"force_{proto}.npz").exists()  # this run's rows, kept
+    assert any("nsm's rows from an earlier run" in n for n in res["findings"])
 
 
 

@@ -82,3 +82,87 @@ def test_compare_refuses_submissions_of_two_protocols(bench_data, tmp_path, caps
     assert main(["compare", str(off), str(tmp_path / "missing.npz"), "--data",
                  str(bench_data)]) != 0
     assert "missing.npz" in capsys.readouterr().err
+
+
+def _scored_pair(bench_data, tmp_path, protocol):
+    """Two submissions of one protocol on the bench data: the ground truth replayed
+    (offline, joints shifted 1 and 3 cm) or two controllers (online)."""
+    from benchmark.controller import ConstantVelocity, online_episode
+    from benchmark.scoring import online_trials
+
+    ds = Dataset(bench_data)
+    if protocol == "online":
+        eps = [online_episode(t) for t in online_trials(ds).trials]
+        return (atomic_save_npz(tmp_path / "a.npz", run_protocol(GroundTruthReplay(ds), eps,
+                                                                 "online")),
+                atomic_save_npz(tmp_path / "b.npz", run_protocol(ConstantVelocity(), eps,
+                                                                 "online")))
+    base = run_protocol(GroundTruthReplay(ds), [offline_episode(s) for s in ds.sequences("test")],
+                        "offline")
+    subs = []
+    for name, off in (("a", 0.01), ("b", 0.03)):
+        arrays = dict(base)
+        for k in [k for k in arrays if k.endswith("/joints")]:
+            arrays[k] = (arrays[k] + np.array([off, 0.0, 0.0])).astype(np.float32)
+        subs.append(atomic_save_npz(tmp_path / f"{name}.npz", arrays))
+    return tuple(subs)
+
+
+@pytest.mark.parametrize("protocol", ["offline", "online"])
+def test_saved_scoring_rows_pair_exactly_as_their_submission(bench_data, tmp_path, protocol):
+    """A's rows saved (save_rows) and compared with B give every figure and interval
+    the two submissions give, diversity (the motions' pair distances) included; the
+    saved file is recognised by compare from its contents, not its name."""
+    from benchmark.scoring import save_rows, score_table
+
+    a, b = _scored_pair(bench_data, tmp_path, protocol)
+    res, table = score_table(a, bench_data)
+    rows = save_rows(res, table, bench_data, tmp_path / "a_rows.npz")
+    direct = compare(a, b, bench_data)
+    via_rows = compare(rows, b, bench_data)
+    assert via_rows["rows"] == direct["rows"] == len(table) > 0
+    assert via_rows["metrics"] == direct["metrics"]
+    assert compare(b, rows, bench_data)["metrics"] == compare(b, a, bench_data)["metrics"]
+    if protocol == "online":
+        assert direct["metrics"]["diversity"]["a"] is not None
+    else:
+        assert direct["metrics"]["mpjpe_cm"]["difference"] == pytest.approx(-2.0, abs=1e-4)
+    out = tmp_path / "cmp.json"
+    assert main(["compare", str(rows), str(b), "--data", str(bench_data), "--json",
+                 str(out)]) == 0
+    assert json.loads(out.read_text())["metrics"] == json.loads(json.dumps(direct["metrics"]))
+
+
+def test_saved_scoring_rows_of_other_ground_truth_or_code_are_refused(bench_data, tmp_path,
+                                                                      capsys):
+    """Rows scored on other data, another scorer version or with another penetration
+    tolerance would pair with rows of a different question: refused, naming the key;
+    a damaged file is a SchemaError too, not a crash."""
+    from benchmark.scoring import save_rows, score_table
+    from core.errors import SchemaError
+
+    a, b = _scored_pair(bench_data, tmp_path, "offline")
+    res, table = score_table(a, bench_data)
+    good = save_rows(res, table, bench_data, tmp_path / "a_rows.npz")
+    with np.load(good, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for key, value in (("meta/targets_sha256", "0" * 64), ("meta/metrics_version", "0"),
+                       ("meta/tolerance_m", "0.05")):
+        bad = atomic_save_npz(tmp_path / "bad.npz", {**arrays, key: value})
+        with pytest.raises(SchemaError, match=key) as err:
+            compare(bad, b, bench_data)
+        assert "score the submission again" in str(err.value)
+    with pytest.raises(SchemaError, match="tolerance_m"):  # asked with another tolerance
+        compare(good, b, bench_data, tolerance_m=0.05)
+    for key, value in (("rows", "{not json"), ("rows", json.dumps({"a": 1})),
+                       ("format", "forcekit-scoring-rows/9")):
+        bad = atomic_save_npz(tmp_path / "bad.npz", {**arrays, key: value})
+        with pytest.raises(SchemaError, match=f"{key}"):
+            compare(bad, b, bench_data)
+    dist = {**arrays, "motions/pred/dist": np.zeros((2, 3)),
+            "motions/pred/groups": np.array(["carry", "push"])}
+    with pytest.raises(SchemaError, match="motions/pred/dist"):
+        compare(atomic_save_npz(tmp_path / "bad.npz", dist), b, bench_data)
+    assert main(["compare", str(atomic_save_npz(tmp_path / "bad.npz", {
+        **arrays, "meta/targets_sha256": "0" * 64})), str(b), "--data", str(bench_data)]) != 0
+    assert "targets_sha256" in capsys.readouterr().err
