@@ -64,12 +64,18 @@ def save_table(table: Table, path: str | Path, meta: dict[str, str]) -> Path:
 
     meta : str -> str, at least ``protocol``, ``split``, ``method``,
     ``targets_sha256`` (the ground truth it was scored on) and ``metrics_version``;
-    stored as ``meta/<key>``. Rows are JSON (``rows``); motions as
-    ``motions/<name>/dist`` (N, N) float64 m and ``motions/<name>/groups`` (N,) str."""
+    stored as ``meta/<key>``. Rows are JSON (``rows``); the motions aligned with the
+    rows (one per row: the submission's, which the metrics pair) as
+    ``motions/<name>/dist`` (N, N) float64 m and ``motions/<name>/groups`` (N,) str. A
+    set of another size is the data's own (online: every train sequence, 278 for the
+    full release) and is left out: it is the same for every submission and only
+    summaries read it."""
     arrays = {"format": ROWS_FORMAT,
               "rows": json.dumps([{k: _plain(v) for k, v in r.items()} for r in table.rows])}
     arrays.update({f"meta/{k}": str(v) for k, v in meta.items()})
     for name, (dist, groups) in table.motions.items():
+        if len(groups) != len(table.rows):
+            continue
         arrays[f"motions/{name}/dist"] = np.asarray(dist, dtype=np.float64)
         arrays[f"motions/{name}/groups"] = np.asarray(groups).astype(str)
     return atomic_save_npz(path, arrays)
