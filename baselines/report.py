@@ -80,20 +80,26 @@ def _cell(entry: dict, key: str) -> str:
     return _fmt(v)
 
 
-def _reference_row(scores: dict[str, dict], proto: str, keys: list[str]) -> str | None:
+def _reference_row(methods: dict[str, dict], proto: str, keys: list[str]) -> str | None:
     """The data's own figures (the ground truth, by each metric's definition)."""
-    any_s = next(iter(scores.values()), None)
+    any_s = next(iter(methods.values()), None)
     ref = {} if any_s is None else (any_s[proto].get("dataset") or {})
     if not any(ref.get(k) is not None for k in keys):
         return None
     return "| data (ground truth) | " + " | ".join(_fmt(ref.get(k)) for k in keys) + " |"
 
 
-def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str],
-                     outcomes: dict | None = None) -> str:
+ANALYSES_MARKER = ("<!-- forcekit baselines --merge keeps what follows this line: "
+                   "analyses written beside the generated tables -->")
+"""RESULTS.md's last generated line; a merge (:func:`write_results`) keeps the text after
+it"""
+
+
+def results_markdown(doc: dict[str, dict], settings: dict, notes: list[str],
+                     outcomes: dict | None = None, analyses: str = "") -> str:
     """RESULTS.md: settings, the offline and online tables (95 % intervals in brackets),
-    the paper's figures, the online trials' outcomes, the training record and ``notes``."""
-    doc = results_doc(scores)
+    the paper's figures, the online trials' outcomes, the training record and ``notes``,
+    then :data:`ANALYSES_MARKER` and ``analyses``. doc : :func:`results_doc`'s entries."""
     lines = ["# Baseline results", "",
              "Produced by `make baselines RESULTS=baselines` (`forcekit baselines`): every "
              "method trained from scratch with the same budget on the train split, scored on "
@@ -108,7 +114,7 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str],
         for name, entry in doc.items():
             lines.append(f"| {name} | " + " | ".join(_cell(entry[proto], k) for k in keys)
                          + " |")
-        ref = _reference_row(scores, proto, keys)
+        ref = _reference_row(doc, proto, keys)
         if ref:
             lines.append(ref)
         lines.append("| FORCE paper | " + " | ".join(PAPER[proto].get(k, "") for k in keys)
@@ -128,7 +134,44 @@ def results_markdown(scores: dict[str, dict], settings: dict, notes: list[str],
               "the paper's Figure 5: `figures/figure5_com_resistance.png`.", ""]
     if notes:
         lines += ["## Findings", ""] + [f"- {n}" for n in notes] + [""]
-    return "\n".join(lines)
+    lines.append(ANALYSES_MARKER)
+    return "\n".join(lines) + ("\n" + analyses.lstrip("\n") if analyses.strip() else "\n")
+
+
+def merge_earlier(dest: Path, doc: dict, data_hash: str) -> str:
+    """Keep in ``doc`` (this run's results.json) the methods of ``dest/results.json``
+    that this run did not score, with their online outcomes, each recorded under
+    ``settings.separate_calls`` (the code and data it was scored at; an entry the earlier
+    file already had is kept as it was); the pairs of two methods neither of which ran
+    here are kept too. Returns the analyses after the earlier RESULTS.md's
+    :data:`ANALYSES_MARKER` ('' where there are none)."""
+    old_path = dest / "results.json"
+    if not old_path.exists():
+        return ""
+    old = json.loads(old_path.read_text())
+    ran = set(doc["methods"])
+    earlier = old.get("settings", {}).get("separate_calls", {})
+    calls = {}
+    for name, entry in old.get("methods", {}).items():
+        if name in ran:
+            continue
+        doc["methods"][name] = entry
+        if name in old.get("online_outcomes", {}):
+            doc["online_outcomes"][name] = old["online_outcomes"][name]
+        tr = entry.get("training", {})
+        calls[name] = earlier.get(name) or {
+            "code_version": tr.get("code_version"),
+            "data_hash_differs": tr.get("data_hash") != data_hash,
+            "note": f"kept from the earlier results (code {old['settings'].get('code_version')})"}
+    for key, m in old.get("paired", {}).items():
+        pair = key.split("/")[0].split("-vs-")
+        if key not in doc["paired"] and not ran.intersection(pair):
+            doc["paired"][key] = m
+    if calls:
+        doc["settings"]["separate_calls"] = calls
+    md = dest / "RESULTS.md"
+    text = md.read_text() if md.exists() else ""
+    return text.split(ANALYSES_MARKER, 1)[1] if ANALYSES_MARKER in text else ""
 
 
 REQUIRED_HANDS = {"both": [0, 1], "left": [0], "right": [1]}
@@ -415,8 +458,14 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
                 f = out / "tables" / f"{slug(n)}_{proto}.npz"
                 if f.exists():
                     atomic_write_bytes(dest / "tables" / f.name, f.read_bytes())
+    analyses = ""
+    if getattr(cfg, "merge", False):
+        from benchmark.data import split_hash
+
+        analyses = merge_earlier(dest, doc, split_hash(ds, "train"))
     atomic_write_json(dest / "results.json", doc)
-    atomic_write_text(dest / "RESULTS.md", results_markdown(scores, settings, notes, outcomes))
+    atomic_write_text(dest / "RESULTS.md", results_markdown(
+        doc["methods"], doc["settings"], notes, doc["online_outcomes"], analyses))
     return {"results": dest / "results.json", "markdown": dest / "RESULTS.md",
             "report": paths["markdown"], "figure5": fig5}
 

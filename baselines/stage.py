@@ -58,6 +58,10 @@ class BaselinesConfig:
     train: TrainConfig = option(default_factory=lambda: TrainConfig(**DEFAULT_TRAIN),
                                 help="training (the same for every method)")
     seed: int = option(0, "seed of the sampling noise at run time")
+    merge: bool = option(False, "keep the methods of the results folder's results.json that "
+                         "this run does not score (each recorded with the code and data it "
+                         "was scored at) and RESULTS.md's analyses after its marker",
+                         affects_output=False)
     run: RunOptions = run_options()
 
 

@@ -777,17 +777,33 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     # left in the results folder (as the committed baselines/tables): the same pairs
     import shutil
 
+    from baselines.report import ANALYSES_MARKER
+
     dest = tmp_path / "results"
     shutil.copytree(out / "tables", dest / "tables")
     (dest / "tables" / "force_offline.npz").unlink()
     (dest / "tables" / "force_online.npz").unlink()
     first = json.loads((out / "results.json").read_text())
+    (dest / "results.json").write_text(json.dumps(first))
+    md = (out / "RESULTS.md").read_text()
+    assert md.rstrip().endswith(ANALYSES_MARKER)
+    analysis = "\n## An analysis written by hand\n\nkept across merges\n"
+    (dest / "RESULTS.md").write_text(md + analysis)
     later = [a if a != str(out) else str(tmp_path / "bl2") for a in args]
     later[later.index("--methods") + 1:later.index("--methods") + 3] = ["force"]
-    assert main(later + ["--results", str(dest)]) == 0
-    capsys.readouterr()
-    res = json.loads((dest / "results.json").read_text())
-    assert set(res["methods"]) == {"force"}
+    for _ in range(2):  # the second merge keeps the same (nothing doubles)
+        assert main(later + ["--results", str(dest), "--merge"]) == 0
+        capsys.readouterr()
+        res = json.loads((dest / "results.json").read_text())
+        assert set(res["methods"]) == {"force", "nsm"}  # nsm kept from the earlier run
+        assert res["methods"]["nsm"] == first["methods"]["nsm"]
+        assert res["online_outcomes"]["nsm"] == first["online_outcomes"]["nsm"]
+        assert res["settings"]["separate_calls"]["nsm"]["data_hash_differs"] is False
+        assert "force" not in res["settings"]["separate_calls"]
+        text = (dest / "RESULTS.md").read_text()
+        assert text.count("| nsm |") == md.count("| nsm |") > 0  # its table rows, once
+        assert text.count("kept across merges") == 1
+        assert text.index(ANALYSES_MARKER) < text.index("An analysis written by hand")
     for proto in ("offline", "online"):
         now, before = (r["paired"][f"force-vs-nsm/{proto}"] for r in (res, first))
         assert now.keys() == before.keys()
