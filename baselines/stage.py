@@ -146,6 +146,7 @@ class BaselinesStage:
                              cfg.run.progress)
             bundle = train(spec, ds, "train", cfg.train, cfg.run.progress, pae)
             t_train = time.perf_counter() - t0
+            bundle.info["train_seconds"] = round(t_train, 1)  # with the shared PAE's
             checkpoint.save(bundle, ckpt)
         else:  # trained before with the same data and settings: only roll out and score
             t_train = float(bundle.info.get("train_seconds", bundle.info["seconds"]))

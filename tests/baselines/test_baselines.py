@@ -749,11 +749,15 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     from baselines.stage import BaselinesStage
 
     score_stamp = (out / "scores" / "force.json").stat().st_mtime_ns
+    trained_s = json.loads((out / "scores" / "force.json").read_text())["training"]["seconds"]
     monkeypatch.setattr(BaselinesStage, "version", BaselinesStage.version + "-test")
     assert main(args) == 0
     assert "2 ran" in capsys.readouterr().out
     assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
     assert (out / "scores" / "force.json").stat().st_mtime_ns != score_stamp
+    # the training's seconds (with the shared autoencoder's) travel with the checkpoint
+    assert json.loads((out / "scores" / "force.json").read_text())["training"]["seconds"] \
+        == trained_s
     # other training settings do retrain (the stage keeps a checkpoint only when
     # reusable_checkpoint accepts it; the retraining path itself ran in the first call)
     from baselines.stage import DEFAULT_TRAIN, reusable_checkpoint
