@@ -131,7 +131,7 @@ class BaselinesStage:
         from baselines.methods import method
         from baselines.plots import plot_curve
         from benchmark.controller import offline_episode, online_episode
-        from benchmark.data import Dataset, split_hash
+        from benchmark.data import Dataset, legacy_split_hash, split_hash
         from benchmark.protocols import read_trials
         from benchmark.scoring import save_rows, score_table, targets_sha256
         from core.atomic_io import atomic_save_npz
@@ -140,7 +140,9 @@ class BaselinesStage:
         ds = Dataset(cfg.data)
         spec = method(item.id)
         t0 = time.perf_counter()
-        bundle = reusable_checkpoint(ckpt, spec, split_hash(ds, "train"), cfg.train)
+        data_hash = split_hash(ds, "train")
+        bundle = reusable_checkpoint(ckpt, spec, {data_hash, legacy_split_hash(ds, "train")},
+                                     cfg.train)
         if bundle is None:
             pae = shared_pae(ds, "train", cfg.train, Path(cfg.out) / "checkpoints",
                              cfg.run.progress)
@@ -152,7 +154,7 @@ class BaselinesStage:
             t_train = float(bundle.info.get("train_seconds", bundle.info["seconds"]))
         bundle.info["train_seconds"] = round(t_train, 1)
         meta = {"split": "test", "baseline": "true", "paper": spec.paper,
-                "description": spec.description, "data_hash": bundle.info["data_hash"],
+                "description": spec.description, "data_hash": data_hash,  # this data's
                 "code_version": bundle.info["code_version"]}
         t1 = time.perf_counter()
         atomic_save_npz(off_path, rollout_arrays(
@@ -177,7 +179,7 @@ class BaselinesStage:
             "training": {"seconds": round(t_train, 1), "motion_frames_per_s":
                          info["frames_per_s"], "samples": info["samples"],
                          "sequences": info["sequences"], "curve": info["curve"],
-                         "final_loss": info["loss"][-1], "data_hash": info["data_hash"],
+                         "final_loss": info["loss"][-1], "data_hash": data_hash,
                          "code_version": info["code_version"], "settings": info["train"],
                          "device": info["device"]},
             "scored_on": {"offline": targets_sha256(cfg.data, "offline", "test"),
@@ -185,11 +187,13 @@ class BaselinesStage:
             "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
 
 
-def reusable_checkpoint(path: Path, spec, data_hash: str, train_cfg: TrainConfig):
+def reusable_checkpoint(path: Path, spec, data_hash: str | set[str], train_cfg: TrainConfig):
     """The checkpoint at ``path`` if it holds ``spec`` trained on the train split of
-    hash ``data_hash`` with ``train_cfg``'s settings (so a change to the rollout or the
-    scoring need not retrain); the device and thread count it trained with do not count
-    (a GPU's checkpoint from ``forcekit baselines-train`` is reused); else None."""
+    hash ``data_hash`` (or any of a set: the split's hash and its legacy form,
+    :func:`benchmark.data.legacy_split_hash`) with ``train_cfg``'s settings (so a change
+    to the rollout or the scoring need not retrain); the device and thread count it
+    trained with do not count (a GPU's checkpoint from ``forcekit baselines-train`` is
+    reused); else None."""
     from dataclasses import asdict
 
     from baselines.common import checkpoint
@@ -203,7 +207,8 @@ def reusable_checkpoint(path: Path, spec, data_hash: str, train_cfg: TrainConfig
         return None
     same = (asdict(bundle.spec) == asdict(spec)
             and _settings(bundle.info.get("train") or {}) == _settings(asdict(train_cfg))
-            and bundle.info.get("data_hash") == data_hash)
+            and bundle.info.get("data_hash") in ({data_hash} if isinstance(data_hash, str)
+                                                 else data_hash))
     return bundle if same else None
 
 

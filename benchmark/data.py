@@ -108,10 +108,60 @@ class Dataset:
         return load_body_model_by_id(model_id, gender, self.root)
 
 
+NOT_CONTENT = ("provenance",)
+"""A processed sequence's keys that record how it was made (the importer's code version,
+the source's path), not what it holds: left out of :func:`content_sha256`"""
+
+_CONTENT: dict[tuple[str, int, int], tuple[str, str]] = {}
+"""(path, mtime ns, size) -> (content hash, obj_id): each file hashed once per process"""
+
+
+def content_sha256(path: str | Path) -> tuple[str, str]:
+    """(SHA-256 of a processed sequence's content, its ``obj_id``): every array but
+    :data:`NOT_CONTENT`, by key, dtype, shape and bytes, in key order. Two imports of
+    the same release at different commits hash alike (their files differ in the
+    recorded code version); a change to anything a method trains on or is scored
+    against changes it."""
+    import hashlib
+
+    path = Path(path)
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _CONTENT:
+        h = hashlib.sha256()
+        with np.load(path, allow_pickle=False) as z:
+            for k in sorted(z.files):
+                if k in NOT_CONTENT:
+                    continue
+                a = np.ascontiguousarray(z[k])
+                h.update(f"{k}:{a.dtype.str}:{a.shape}\n".encode())
+                h.update(a.tobytes())
+            obj = str(z["obj_id"]) if "obj_id" in z.files else ""
+        _CONTENT[key] = (h.hexdigest(), obj)
+    return _CONTENT[key]
+
+
 def split_hash(dataset: Dataset, split: str) -> str:
-    """SHA-256 over ``split``'s sequence files and their object meshes (names and
-    bytes): what a method was trained or scored on, so that results from other data are
-    recognised (``forcekit admin seed-baselines`` refuses them)."""
+    """SHA-256 over ``split``'s sequences' content (:func:`content_sha256`) and their
+    object meshes (names and bytes): what a method was trained or scored on, so that
+    results from other data are recognised (``forcekit admin seed-baselines`` refuses
+    them) and results from another import of the same data are not."""
+    import hashlib
+
+    names = dataset.split(split)
+    seqs = {n: content_sha256(dataset.root / "sequences" / f"{n}.npz") for n in names}
+    doc = {n: h for n, (h, _) in seqs.items()}
+    objs = sorted({o for _, o in seqs.values()})
+    doc.update({f"object:{o}": sha256_file(dataset.root / "objects" / f"{o}.ply")
+                for o in objs})
+    return hashlib.sha256(json.dumps({"content": doc}, sort_keys=True).encode()).hexdigest()
+
+
+def legacy_split_hash(dataset: Dataset, split: str) -> str:
+    """:func:`split_hash` as it was until 2026-12-24: over the sequence files' bytes,
+    provenance included, so it changes with the importer's commit. Checkpoints and
+    results recorded with it are still recognised (``baselines.stage.reusable_checkpoint``,
+    the server's baseline seeding)."""
     import hashlib
 
     names = dataset.split(split)

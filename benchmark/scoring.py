@@ -20,7 +20,7 @@ import numpy as np
 from benchmark import bootstrap, collision, metrics, registry
 from benchmark.apd import canonical_motion, pair_distances
 from benchmark.checker import check_file
-from benchmark.data import Dataset, TestSequence
+from benchmark.data import Dataset, TestSequence, content_sha256
 from benchmark.footslide import foot_slide_steps
 from benchmark.protocols import TrialSet, make_trials
 from benchmark.table import Table, is_table_file, load_table, save_table
@@ -432,10 +432,15 @@ def compare(path_a: str | Path, path_b: str | Path, data_root: str | Path,
                                         seed)}
 
 
-def targets_sha256(data_root: str | Path, protocol: str, split: str = "test") -> str:
-    """SHA-256 over the files a protocol's scores depend on: the split's sequences
+def targets_sha256(data_root: str | Path, protocol: str, split: str = "test",
+                   content: bool = True) -> str:
+    """SHA-256 over what a protocol's scores depend on: the split's sequences
     (offline) or the train split that sets the trials' capacities (online), plus the
-    object table and meshes. Recorded with every score the server keeps."""
+    object table and meshes. Recorded with every score the server keeps.
+
+    content : a sequence counts by its content (:func:`benchmark.data.content_sha256`:
+    not the importer's code version, so two imports of one release hash alike); False:
+    by its file's bytes, as until 2026-12-24 (results recorded then)."""
     import hashlib
 
     dataset = Dataset(data_root)
@@ -445,7 +450,9 @@ def targets_sha256(data_root: str | Path, protocol: str, split: str = "test") ->
     h = hashlib.sha256(f"{protocol}:{split}\n".encode())
     for p in files:
         if p.is_file():
-            h.update(f"{p.relative_to(dataset.root).as_posix()}:{sha256_file(p)}\n".encode())
+            digest = (content_sha256(p)[0] if content and p.suffix == ".npz"
+                      and p.parent.name == "sequences" else sha256_file(p))
+            h.update(f"{p.relative_to(dataset.root).as_posix()}:{digest}\n".encode())
     return h.hexdigest()
 
 

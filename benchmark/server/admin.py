@@ -121,7 +121,7 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
     Returns ``{"added": n, "refused": {method: reason}}``."""
     from sqlalchemy import select
 
-    from benchmark.data import Dataset, split_hash
+    from benchmark.data import Dataset, legacy_split_hash, split_hash
     from benchmark.scoring import targets_sha256
     from benchmark.server.score_job import numbers_only
     from benchmark.server.worker import scorer_version
@@ -135,6 +135,7 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
         doc = doc["methods"]  # forcekit baselines' results: settings and findings beside
     added, refused = 0, {}
     served = split_hash(Dataset(settings.data), "train")
+    accepted = {served, legacy_split_hash(Dataset(settings.data), "train")}  # older files
     gts: dict[str, str] = {}  # protocol -> the phase's ground-truth hash (read once)
     with db.write() as s:
         p = s.scalar(select(Phase).where(Phase.name == phase))
@@ -146,7 +147,7 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                 raise SchemaError(results, method, "an object of protocol -> figures",
                                   type(entry).__name__)
             trained = str((entry.get("training") or {}).get("data_hash", ""))
-            if trained != served:
+            if trained not in accepted:
                 refused[method] = (f"trained on data {trained[:12] or '(not recorded)'}, not "
                                    f"the served train split ({served[:12]})")
                 continue
@@ -156,7 +157,10 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                 on = (entry.get("scored_on") or {}).get(protocol)
                 gt = gts.get(protocol) or gts.setdefault(
                     protocol, targets_sha256(settings.data, protocol, p.split))
-                if on is not None and on != gt:
+                legacy = gts.get(f"{protocol}:bytes") or gts.setdefault(
+                    f"{protocol}:bytes", targets_sha256(settings.data, protocol, p.split,
+                                                        content=False))
+                if on is not None and on not in (gt, legacy):
                     refused[f"{method} {protocol}"] = (
                         f"scored against ground truth {str(on)[:12]}, not phase {phase!r}'s "
                         f"({gt[:12]})")

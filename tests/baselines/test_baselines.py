@@ -775,6 +775,8 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
                                dataclasses.replace(train_cfg, device="cuda", threads=7))
     assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), "other-hash",
                                train_cfg) is None  # other data
+    assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"),
+                               {"its-legacy-form", ds}, train_cfg) is not None  # either form
     assert reusable_checkpoint(out / "checkpoints" / "force.pt", method("nsm"), ds,
                                train_cfg) is None  # another method's checkpoint
     # a later run of FORCE alone pairs with the baselines' scoring rows an earlier run

@@ -166,3 +166,42 @@ def test_saved_scoring_rows_of_other_ground_truth_or_code_are_refused(bench_data
     assert main(["compare", str(atomic_save_npz(tmp_path / "bad.npz", {
         **arrays, "meta/targets_sha256": "0" * 64})), str(b), "--data", str(bench_data)]) != 0
     assert "targets_sha256" in capsys.readouterr().err
+
+
+def test_another_import_of_the_same_data_hashes_alike(bench_data, tmp_path):
+    """Each import records its code version in every sequence's provenance, so the
+    files' bytes differ between commits: the content hashes (split_hash,
+    targets_sha256, hence the saved rows' check) leave that out and stay equal, the
+    legacy byte hashes do not, and a changed array changes the content hash."""
+    import shutil
+
+    from benchmark.data import content_sha256, legacy_split_hash, split_hash
+    from benchmark.scoring import save_rows, score_table, targets_sha256
+
+    other = tmp_path / "reimported"
+    shutil.copytree(bench_data, other, ignore=shutil.ignore_patterns(".forcekit*"))
+    names = sorted((other / "sequences").glob("*.npz"))
+    for p in names:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        prov = json.loads(str(arrays["provenance"]))
+        prov["code_version"] = "forcekit 0.1.0 (another commit)"
+        atomic_save_npz(p, {**arrays, "provenance": json.dumps(prov)})
+    a, b = Dataset(bench_data), Dataset(other)
+    assert (bench_data / "sequences" / names[0].name).read_bytes() != names[0].read_bytes()
+    assert content_sha256(bench_data / "sequences" / names[0].name) == content_sha256(names[0])
+    assert split_hash(a, "train") == split_hash(b, "train")
+    assert legacy_split_hash(a, "train") != legacy_split_hash(b, "train")
+    for proto in ("offline", "online"):
+        assert targets_sha256(bench_data, proto) == targets_sha256(other, proto)
+        assert targets_sha256(bench_data, proto, content=False) != \
+            targets_sha256(other, proto, content=False)
+    sa, sb = _scored_pair(bench_data, tmp_path, "offline")
+    res, table = score_table(sa, bench_data)
+    rows = save_rows(res, table, bench_data, tmp_path / "rows.npz")
+    assert compare(rows, sb, other)["metrics"] == compare(sa, sb, bench_data)["metrics"]
+    with np.load(names[0], allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["joints"] = arrays["joints"] + np.float32(0.001)
+    atomic_save_npz(names[0], arrays)
+    assert content_sha256(bench_data / "sequences" / names[0].name) != content_sha256(names[0])
