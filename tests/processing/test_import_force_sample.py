@@ -343,3 +343,18 @@ def test_a_resting_hand_labels_contacts_as_the_release_fingers_do(imported_sampl
     assert seen >= 4
     f1 = {k: 2 * tp / (2 * tp + wrong) for k, (tp, wrong) in counts.items()}
     assert f1["resting"] >= 0.97 and f1["resting"] > f1["flat"] + 0.02, f1
+
+
+def test_import_matches_the_reference_made_before_vectorisation(imported_sample):
+    """The sample imported now, array by array, against a fingerprint of its import
+    by the code before the import was vectorised (2fcecd1, one worker): every array
+    within 1e-6 of its units (``tests/processing/import_fingerprint.py``), the
+    integers, flags, strings and meshes exactly; the hand distances up to ``off_m``."""
+    from pathlib import Path
+
+    from tests.processing import import_fingerprint
+
+    ref = import_fingerprint.load(Path(__file__).parent / "data"
+                                  / "force_sample_import_fingerprint.npz")
+    assert import_fingerprint.compare(
+        ref, import_fingerprint.fingerprint(imported_sample["root"])) == []
