@@ -152,7 +152,6 @@ class BaselinesStage:
             checkpoint.save(bundle, ckpt)
         else:  # trained before with the same data and settings: only roll out and score
             t_train = float(bundle.info.get("train_seconds", bundle.info["seconds"]))
-        bundle.info["train_seconds"] = round(t_train, 1)
         meta = {"split": "test", "baseline": "true", "paper": spec.paper,
                 "description": spec.description, "data_hash": data_hash,  # this data's
                 "code_version": bundle.info["code_version"]}

@@ -166,7 +166,7 @@ def legacy_split_hash(dataset: Dataset, split: str) -> str:
 
     names = dataset.split(split)
     doc = {n: sha256_file(dataset.root / "sequences" / f"{n}.npz") for n in names}
-    objs = sorted({str(dataset.sequence(n)["obj_id"]) for n in names})
+    objs = sorted({content_sha256(dataset.root / "sequences" / f"{n}.npz")[1] for n in names})
     doc.update({f"object:{o}": sha256_file(dataset.root / "objects" / f"{o}.ply")
                 for o in objs})
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()

@@ -134,8 +134,9 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
     if isinstance(doc, dict) and isinstance(doc.get("methods"), dict):
         doc = doc["methods"]  # forcekit baselines' results: settings and findings beside
     added, refused = 0, {}
-    served = split_hash(Dataset(settings.data), "train")
-    accepted = {served, legacy_split_hash(Dataset(settings.data), "train")}  # older files
+    dataset = Dataset(settings.data)
+    served = split_hash(dataset, "train")
+    accepted = {served, legacy_split_hash(dataset, "train")}  # older files
     gts: dict[str, str] = {}  # protocol -> the phase's ground-truth hash (read once)
     with db.write() as s:
         p = s.scalar(select(Phase).where(Phase.name == phase))
@@ -157,10 +158,10 @@ def seed_baselines(db: Database, settings: ServerSettings, results: Path, phase:
                 on = (entry.get("scored_on") or {}).get(protocol)
                 gt = gts.get(protocol) or gts.setdefault(
                     protocol, targets_sha256(settings.data, protocol, p.split))
-                legacy = gts.get(f"{protocol}:bytes") or gts.setdefault(
-                    f"{protocol}:bytes", targets_sha256(settings.data, protocol, p.split,
-                                                        content=False))
-                if on is not None and on not in (gt, legacy):
+                if on is not None and on != gt and on != (
+                        gts.get(f"{protocol}:bytes") or gts.setdefault(  # results of before
+                            f"{protocol}:bytes", targets_sha256(settings.data, protocol,
+                                                                p.split, content=False))):
                     refused[f"{method} {protocol}"] = (
                         f"scored against ground truth {str(on)[:12]}, not phase {phase!r}'s "
                         f"({gt[:12]})")
