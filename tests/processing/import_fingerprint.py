@@ -166,6 +166,10 @@ def main(argv: list[str]) -> int:
         print(__doc__.strip().splitlines()[-1].strip(), file=sys.stderr)
         return 2
     root, out = Path(argv[0]), Path(argv[1])
+    if not any((root / "sequences").glob("*.npz")):
+        print(f"{root / 'sequences'}: expected an imported dataset's sequences (*.npz), "
+              "found none", file=sys.stderr)
+        return 2
     fp = fingerprint(root)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez_compressed(tmp, **fp)

@@ -89,3 +89,9 @@ def test_cli_writes_a_fingerprint_that_loads(tmp_path, arrays, capsys):
     assert "1 sequences" in capsys.readouterr().out
     assert fp.compare(fp.load(out), fp.fingerprint(tmp_path / "a")) == []
     assert not list(tmp_path.glob("*.tmp.npz"))
+
+
+def test_cli_names_a_folder_without_sequences(tmp_path, capsys):
+    out = tmp_path / "fp.npz"
+    assert fp.main([str(tmp_path / "missing"), str(out)]) == 2
+    assert "missing/sequences: expected" in capsys.readouterr().err and not out.exists()
