@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -411,7 +412,7 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
     from baselines.stage import slug, split_names
     from benchmark.report import write_reports
     from core.atomic_io import atomic_write_json, atomic_write_text
-    from core.provenance import code_version
+    from core.provenance import code_version, cpu_model
 
     out = Path(cfg.out)
     notes, pairs = findings(cfg, scores)
@@ -437,10 +438,14 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
     paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],
                           out / "report")
     dest = Path(cfg.results) if cfg.results is not None else out
+    model, simd = cpu_model()
     settings = {"data": str(cfg.data), "train": to_dict(cfg.train), "seed": cfg.seed,
+                "force_horizons_s": list(getattr(cfg, "force_horizons_s", [0.5])),
                 "sequences": {s: len(ds.split(s)) for s in ("train", "val", "test")
                               if split_names(ds, s)},
-                "code_version": code_version(), "wall_seconds_this_run": round(seconds, 1),
+                "code_version": code_version(),
+                "processor": {"model": model, "simd": simd, "cpus": os.cpu_count()},
+                "wall_seconds_this_run": round(seconds, 1),
                 "method_seconds_total": round(sum(
                     s["training"]["seconds"] + s.get("rollout_seconds", 0)
                     + s.get("scoring_seconds", 0) for s in scores.values()), 1)}

@@ -58,6 +58,12 @@ class BaselinesConfig:
     train: TrainConfig = option(default_factory=lambda: TrainConfig(**DEFAULT_TRAIN),
                                 help="training (the same for every method)")
     seed: int = option(0, "seed of the sampling noise at run time")
+    force_horizons_s: list[float] = option(
+        default_factory=lambda: [0.5],
+        help="online, methods with a force: the horizons (s) a frame's force is ensembled "
+        "over (the mean of the network's predictions for it made at most that long "
+        "before); with several, the one that drives the object hardest "
+        "(rollout.HORIZONS_S, rollout.strongest)")
     merge: bool = option(False, "keep the methods of the results folder's results.json that "
                          "this run does not score (each recorded with the code and data it "
                          "was scored at) and RESULTS.md's analyses after its marker",
@@ -162,7 +168,8 @@ class BaselinesStage:
         trials = read_trials(self.trials).trials
         atomic_save_npz(on_path, rollout_arrays(
             bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
-            meta={**meta, "split": "online"}, progress=cfg.run.progress, device=cfg.train.device))
+            meta={**meta, "split": "online"}, progress=cfg.run.progress, device=cfg.train.device,
+            horizons_s=tuple(cfg.force_horizons_s)))
         bundle.net.cpu()
         t_roll = time.perf_counter() - t1
         t2 = time.perf_counter()

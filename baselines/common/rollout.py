@@ -93,6 +93,7 @@ from baselines.families import family
 from benchmark.controller import Episode, Step
 from benchmark.data import Dataset
 from benchmark.physics import GATE, can_move_now, driving_force
+from core.errors import ConfigError
 from core.rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -171,12 +172,12 @@ class _Episode:
     interact_yaw: float = 0.0
     interact_t: int = 0
     force_sum: np.ndarray | None = None
-    """online, methods with a force: (T, 4) N, world, force features
+    """online, methods with a force: (H, T, 4) N, world, force features
     (:func:`features.force_features`) summed over every force predicted
     for each frame so far (its own step's current sample and earlier steps' future
-    samples; :meth:`Rollout.run`)"""
+    samples; :meth:`Rollout.run`), one sum per ensemble horizon"""
     force_n: np.ndarray | None = None
-    """(T,) how many predictions ``force_sum`` holds per frame"""
+    """(H, T) how many predictions ``force_sum`` holds per horizon and frame"""
     trace: dict[str, np.ndarray] | None = None
     """online: per frame what the object-motion test saw (:meth:`Rollout.run`'s
     ``traces``)"""
@@ -186,30 +187,50 @@ def _seed(seed: int, name: str) -> int:
     return (seed * 1_000_003 + zlib.crc32(name.encode())) % (2 ** 32)
 
 
-ENSEMBLED = np.r_[0, FUTURE] <= round(GATE.window_s * MODEL_FPS)
+def ensembled(horizon_s: float) -> np.ndarray:
+    """(1 + len(FUTURE),) bool: which of a step's force samples (current, then the future
+    ones) land at most ``horizon_s`` seconds ahead."""
+    return np.r_[0, FUTURE] <= round(horizon_s * MODEL_FPS)
+
+
+ENSEMBLED = ensembled(GATE.window_s)
 """online: which of a step's force samples (current, then the future ones) count towards
-the force of the frames they land on: those at most the object-motion test's window
-(0.5 s) ahead. The network's farther samples fall back towards the data's mean (on seed
-1's online pushes a median 0.74 and 0.57 of the resistance at 0.83 and 1 s, against
+the force of the frames they land on by default: those at most the object-motion test's
+window (0.5 s) ahead. The network's farther samples fall back towards the data's mean (on
+seed 1's online pushes a median 0.74 and 0.57 of the resistance at 0.83 and 1 s, against
 0.99 now)"""
+
+HORIZONS_S: tuple[float, ...] = (GATE.window_s,)
+"""online: the horizons (s) the rollout ensembles a frame's force over by default
+(:class:`Rollout`'s ``horizons_s``); with several, a frame's force is the one of the
+ensembles that drives the object hardest (:func:`strongest`)"""
 
 
 def ensemble_force(force_sum: np.ndarray, force_n: np.ndarray, t1: int,
-                   samples: np.ndarray) -> np.ndarray:
+                   samples: np.ndarray, keep: np.ndarray = ENSEMBLED) -> np.ndarray:
     """Add one step's predicted force samples to the running sums and return the force
     at frame t1: the mean of every prediction for it so far (temporal ensembling).
 
     force_sum : (T, 4) force features (:func:`features.force_features`) summed per frame,
     force_n : (T,) counts, both updated in place; samples : (1 + len(FUTURE), 3) N, world,
-    the force predicted at t1 (current, then at t1 + FUTURE). Only the ``ENSEMBLED``
-    samples that land within the episode count; the mean is taken over the features (the
+    the force predicted at t1 (current, then at t1 + FUTURE); keep : (1 + len(FUTURE),)
+    bool, the samples that count (:func:`ensembled`; by default ``ENSEMBLED``). Only those
+    that land within the episode count; the mean is taken over the features (the
     vertical part and the horizontal length each), so horizontal directions that differ
     do not shorten the force. Returns (3,) N, world."""
     at = t1 + np.r_[0, FUTURE]
-    keep = (at < len(force_n)) & ENSEMBLED
+    keep = (at < len(force_n)) & keep
     np.add.at(force_sum, at[keep], force_features(samples[keep]))
     np.add.at(force_n, at[keep], 1.0)
     return force_vectors(force_sum[t1] / force_n[t1])
+
+
+def strongest(forces: np.ndarray, action: str) -> np.ndarray:
+    """The force of ``forces`` (H, 3) N, world, that drives the object hardest for
+    ``action`` (:func:`benchmark.physics.driving_force`; the first of equals). Returns
+    (3,) N, world: the force of a frame where the rollout ensembles over several
+    horizons (:class:`Rollout`'s ``horizons_s``)."""
+    return forces[int(np.argmax(driving_force(forces, action)))]
 
 
 def gate_start(t: int, window: int, held: bool, held_since: int) -> int:
@@ -255,10 +276,20 @@ def surface_distance(field, points: np.ndarray) -> np.ndarray:
 
 
 class Rollout:
-    """Runs a trained method on episodes in batches."""
+    """Runs a trained method on episodes in batches.
+
+    horizons_s : online, methods with a force: the horizons (s) a frame's force is
+    ensembled over (:func:`ensemble_force`, :func:`ensembled`); with several, the frame's
+    force is the ensemble that drives the object hardest (:func:`strongest`). Default
+    ``HORIZONS_S``, the object-motion test's 0.5 s window."""
 
     def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True,
-                 device: str = "cpu", fold: bool = True):
+                 device: str = "cpu", fold: bool = True,
+                 horizons_s: tuple[float, ...] = HORIZONS_S):
+        if not horizons_s or min(horizons_s) < 0:
+            raise ConfigError(f"force ensemble horizons: expected one or more seconds >= 0, "
+                              f"got {list(horizons_s)}")
+        self.ensembles = [ensembled(h) for h in horizons_s]
         self.device = torch.device(device)
         if self.device.type != "cpu":
             bundle.net.to(self.device)
@@ -361,7 +392,8 @@ class Rollout:
             n = ep.frames
             trace = {"drive_n": np.full(n, np.nan), "resistance_n": np.zeros(n),
                      "touching": np.zeros((n, 2), bool), "held": np.zeros(n, bool)}
-            sums = (np.zeros((n, FORCE_CHANNELS)), np.zeros(n)) if has_force(
+            h = len(self.ensembles)
+            sums = (np.zeros((h, n, FORCE_CHANNELS)), np.zeros((h, n))) if has_force(
                 self.spec.physics) else (None, None)
             return _Episode(ep, ep.frames, hands, tr.action, 0.5 * ext[1],
                             self.ds.distance_field(ep.object), rng, goal=goal, trace=trace,
@@ -651,7 +683,10 @@ class Rollout:
                 if has_force(self.spec.physics) and online[i]:
                     # the force at t1: the mean of the network's predictions for it (this
                     # step's current sample, earlier steps' future samples landing on it)
-                    tr.force[i, t1] = ensemble_force(e.force_sum, e.force_n, t1, fw[n])
+                    # (over each horizon; the one that drives the object hardest)
+                    tr.force[i, t1] = strongest(np.stack([
+                        ensemble_force(e.force_sum[k], e.force_n[k], t1, fw[n], keep)
+                        for k, keep in enumerate(self.ensembles)]), e.action)
                     # during the interaction the plan's intent, as its trajectory: the
                     # force that moves the object against the resistance the method is given
                     # (only at frames after t1: near the end the samples clamp to it)
@@ -792,8 +827,10 @@ def _first_model(dataset: Dataset) -> str | None:
 
 def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], protocol: str,
                    seed: int = 0, batch: int = 120, meta: dict[str, str] | None = None,
-                   progress: bool = False, device: str = "cpu") -> dict[str, np.ndarray]:
-    """Roll out ``episodes`` in batches; returns a benchmark submission's arrays."""
+                   progress: bool = False, device: str = "cpu",
+                   horizons_s: tuple[float, ...] = HORIZONS_S) -> dict[str, np.ndarray]:
+    """Roll out ``episodes`` in batches; returns a benchmark submission's arrays
+    (``horizons_s``: :class:`Rollout`'s)."""
     from core.progress import bar as progress_bar
     from schemas import submission
 
@@ -802,7 +839,7 @@ def rollout_arrays(bundle: Bundle, dataset: Dataset, episodes: list[Episode], pr
                                   "meta/protocol": np.array(protocol)}
     for k, v in (meta or {}).items():
         out[f"meta/{k}"] = np.array(str(v))
-    roll = Rollout(bundle, dataset, seed, device=device)
+    roll = Rollout(bundle, dataset, seed, device=device, horizons_s=tuple(horizons_s))
     for s in progress_bar(range(0, len(episodes), batch), desc=f"{bundle.spec.name} {protocol}",
                   disable=not progress, leave=False):
         chunk = episodes[s:s + batch]

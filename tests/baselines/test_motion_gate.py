@@ -75,3 +75,40 @@ def test_the_fed_back_force_is_the_mean_of_the_predictions_for_its_frame():
     late = np.zeros((frames, FORCE_CHANNELS)), np.zeros(frames)
     ensemble_force(*late, frames - 3, first)             # samples past the end are dropped
     assert late[1].sum() == 1
+
+
+def test_a_frame_ensembled_over_several_horizons_takes_the_force_that_drives_hardest():
+    from baselines.common.features import FORCE_CHANNELS, FUTURE
+    from baselines.common.rollout import ENSEMBLED, HORIZONS_S, ensemble_force, ensembled, strongest
+    from baselines.stage import BaselinesConfig
+
+    assert list(np.r_[0, FUTURE][ensembled(1.0)]) == [0, 5, 10, 15, 20, 25, 30]
+    assert (ensembled(HORIZONS_S[0]) == ENSEMBLED).all()
+    assert BaselinesConfig(data="x").force_horizons_s == list(HORIZONS_S)
+    # a network that predicts the lift late: little now, the full lift 0.67-1 s ahead
+    k = 1 + len(FUTURE)
+    late = np.zeros((k, 3))
+    late[:, 1] = [10, 20, 30, 40, 100, 100, 100]
+    frames = 80
+    sums = [(np.zeros((frames, FORCE_CHANNELS)), np.zeros(frames)) for _ in range(2)]
+    for t in range(0, 31):
+        got = [ensemble_force(s, n, t, late, keep)
+               for (s, n), keep in zip(sums, (ensembled(0.5), ensembled(1.0)), strict=True)]
+    short, long = got   # frame 30: every step from 0 on predicted for it
+    assert long[1] > short[1] + 10
+    assert strongest(np.stack(got), "carry")[1] == long[1]
+    # a push is driven by the horizontal part: the vertical one does not count
+    push = np.array([[80.0, 0.0, 0.0], [10.0, 200.0, 0.0]])
+    assert strongest(push, "push")[0] == 80.0
+    assert strongest(push, "carry")[1] == 200.0
+    equal = np.array([[80.0, 0.0, 0.0], [0.0, 5.0, 80.0]])  # the same horizontal drive
+    assert strongest(equal, "push").tolist() == [80.0, 0.0, 0.0]   # the first of equals
+
+
+def test_the_rollout_refuses_an_empty_or_negative_horizon():
+    from baselines.common.rollout import Rollout
+    from core.errors import ConfigError
+
+    for bad in ((), (-0.5,)):
+        with pytest.raises(ConfigError, match="horizons"):
+            Rollout(None, None, horizons_s=bad)
