@@ -17,9 +17,22 @@ SMPL-H pose parameters (such as the FORCE release's) drive it correctly:
 - 5 shape components (stature, girth, leg length, arm length, torso girth),
   each about one standard deviation per unit; no pose blend shapes.
 
-The model is written in the SMPL ``.npz`` key layout, cached under
-``$FORCEKIT_CACHE`` (default ``~/.cache/forcekit``) and loaded with the same
-loader as real SMPL files. Building takes a few seconds and is deterministic.
+The model is written in the SMPL ``.npz`` key layout and loaded with the same loader
+as real SMPL files. **It ships built** (:data:`STANDIN_FILE`, 0.5 MB), and
+:func:`load_standin` loads that file, so every machine uses the same arrays and every
+output records the same model id (:data:`STANDIN_ID`). Building takes a few seconds and
+is deterministic on one machine, but not across machines in the last bits: numpy's
+AVX-512 paths for ``exp`` and friends round differently from its AVX2 ones, so an AVX-512
+host built a model 1e-16 off with another id, its imports of the FORCE release hashed
+differently (``benchmark.data.split_hash``) and the server refused the committed
+baselines trained on an AVX2 host's import. The shipped file is the AVX2 build (the
+one every committed import and result used); to rebuild it on any host::
+
+    NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" python -c \
+        "from core.body.standin import write_standin as w; w('core/body/data/standin_v1.npz')"
+
+Where the shipped file is missing (a stripped install), the model is built on first use
+and cached under ``$FORCEKIT_CACHE`` (default ``~/.cache/forcekit``) with a warning.
 """
 
 from __future__ import annotations
@@ -37,6 +50,10 @@ from core.optional import require
 
 STANDIN_VERSION = 1
 STANDIN_NAME = "forcekit-standin"
+STANDIN_FILE = Path(__file__).parent / "data" / f"standin_v{STANDIN_VERSION}.npz"
+"""the shipped, canonical build of the stand-in (the module's docstring)"""
+STANDIN_ID = "forcekit-standin@4999c1398d64aa0f"
+"""the shipped stand-in's ``BodyModel.id``: what every import without SMPL files records"""
 SMPL_PELVIS_REST = np.array([0.0, -0.22, 0.02])
 """Pelvis joint of SMPL's mean-shape rest pose (metres, model frame)."""
 
@@ -345,12 +362,21 @@ def write_standin(path: str | Path) -> Path:
 
 
 def load_standin() -> BodyModel:
-    """The stand-in body, built and cached on first use."""
+    """The stand-in body: the shipped build (:data:`STANDIN_FILE`), or, where that file is
+    missing, one built on first use and cached (:func:`standin_path`; its last bits, and so
+    its id, may differ from the shipped one's)."""
+    import warnings
+
     from core.body.loaders import load_model_file
 
-    path = standin_path()
-    if not path.exists():
-        write_standin(path)
+    path = STANDIN_FILE
+    if not path.is_file():
+        path = standin_path()
+        if not path.exists():
+            warnings.warn(f"{STANDIN_FILE} is missing: building the stand-in body into "
+                          f"{path}; its id may differ from {STANDIN_ID} on this machine, "
+                          "and data imported with it hashes differently", stacklevel=2)
+            write_standin(path)
     model = load_model_file(path)
     model.kind = "standin"
     return model

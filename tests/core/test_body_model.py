@@ -241,12 +241,53 @@ def test_standin_shape_components(standin):
     assert out.joints[20, 0] > (standin.J_regressor @ standin.v_template)[20, 0] + 0.01  # arms
 
 
-def test_standin_is_deterministic(standin, tmp_path):
+def test_standin_is_deterministic(tmp_path):
     from core.body.loaders import load_model_file
     from core.body.standin import write_standin
 
-    again = load_model_file(write_standin(tmp_path / "s.npz"))
-    assert again.hash == standin.hash
+    first = load_model_file(write_standin(tmp_path / "a.npz"))
+    again = load_model_file(write_standin(tmp_path / "b.npz"))
+    assert again.hash == first.hash  # on one machine, to the bit
+
+
+def test_the_stand_in_is_the_shipped_build_on_every_machine(standin, tmp_path, monkeypatch):
+    """Every import records the same stand-in, whatever the host's vector extensions (an
+    AVX-512 host's own build is 1e-16 off and has another id) or its cache holds."""
+    from core.body.loaders import load_model_file
+    from core.body.standin import STANDIN_FILE, STANDIN_ID, load_standin, standin_path
+
+    assert STANDIN_FILE.is_file() and standin.id == STANDIN_ID
+    assert load_model_file(STANDIN_FILE).hash == standin.hash
+    monkeypatch.setenv("FORCEKIT_CACHE", str(tmp_path))
+    other = dict(np.load(STANDIN_FILE))
+    other["v_template"] = other["v_template"] + 0.01  # a stale or foreign build in the cache
+    np.savez(standin_path(), **other)
+    assert load_standin().id == STANDIN_ID
+
+
+def test_a_build_here_is_the_shipped_stand_in_up_to_rounding():
+    from core.body.standin import STANDIN_FILE, build_standin_arrays
+
+    built, shipped = build_standin_arrays(), np.load(STANDIN_FILE)
+    assert sorted(built) == sorted(shipped.files)
+    for k, v in built.items():
+        v, ref = np.asarray(v), shipped[k]
+        assert v.shape == ref.shape and v.dtype == ref.dtype, k
+        if v.dtype.kind == "f":  # 2.7e-15 at most on the AVX-512 host (J_regressor)
+            assert np.abs(v - ref).max(initial=0.0) < 1e-12, k
+        else:
+            assert np.array_equal(v, ref), k
+
+
+def test_without_the_shipped_file_the_stand_in_is_built_and_cached(tmp_path, monkeypatch):
+    from core.body import standin as mod
+
+    monkeypatch.setattr(mod, "STANDIN_FILE", tmp_path / "missing.npz")
+    monkeypatch.setenv("FORCEKIT_CACHE", str(tmp_path / "cache"))
+    with pytest.warns(UserWarning, match="missing.npz is missing"):
+        model = mod.load_standin()
+    assert mod.standin_path().is_file() and model.kind == "standin"
+    assert model.num_joints == 52 and model.name == mod.STANDIN_NAME
 
 
 def test_smpl_pose_drives_standin_like_smpl(standin):

@@ -2,10 +2,10 @@
 (target: under 30 s on 2 cores) and its size on disk, with procedural motion and
 every writer (image sequences, MKV, MVNX, ground truth); the same without MKV.
 
-The stand-in body model is built first and timed on its own: a machine builds it once
-(into ``$FORCEKIT_CACHE``), and every later session loads it. Before 2026-12-24 the
-session's figure included that build (about 4 s on the AVX2 host) because the
-benchmark starts from an empty cache."""
+The stand-in body model is loaded first and timed on its own. Since 2026-12-25 it ships
+built (``core.body.standin.STANDIN_FILE``), so this is a load; before, a machine built it
+once into ``$FORCEKIT_CACHE`` (about 4 s on the AVX2 host), and before 2026-12-24 the
+session's figure included that build because the benchmark starts from an empty cache."""
 
 import os
 import tempfile
@@ -26,10 +26,10 @@ def _session(out: Path, mkv: bool):
 
 def run():
     os.environ.setdefault("FORCEKIT_CACHE", tempfile.mkdtemp())
-    from core.body.standin import load_standin, standin_path
+    from core.body.standin import STANDIN_FILE, load_standin, standin_path
 
     t = time.perf_counter()
-    cold = not standin_path().is_file()
+    cold = not STANDIN_FILE.is_file() and not standin_path().is_file()
     load_standin()
     build = time.perf_counter() - t
     tmp = Path(tempfile.mkdtemp())
@@ -41,8 +41,9 @@ def run():
                    "+ 15 close-up calibration stills per camera at full resolution; images "
                    "+ MKV + MVNX + ground truth; the stand-in body model cached)",
          "value": round(seconds, 1), "unit": "s", "target": "< 30 s"},
-        {"figure": "building the stand-in body model, once per machine"
-                   + ("" if cold else " (it was cached: load only)"),
+        {"figure": "the stand-in body model: "
+                   + ("built, once per machine (the shipped file is missing)" if cold
+                      else "loaded (it ships built)"),
          "value": round(build, 1), "unit": "s"},
         {"figure": "that session on disk", "value": round(size / 2**20, 1), "unit": "MiB"},
         {"figure": "of which MKV (raw 16-bit depth and IR, as the Azure Kinect records)",
