@@ -440,7 +440,7 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
     dest = Path(cfg.results) if cfg.results is not None else out
     model, simd = cpu_model()
     settings = {"data": str(cfg.data), "train": to_dict(cfg.train), "seed": cfg.seed,
-                "force_horizons_s": list(getattr(cfg, "force_horizons_s", [0.5])),
+                "force_horizons_s": list(cfg.force_horizons_s),
                 "sequences": {s: len(ds.split(s)) for s in ("train", "val", "test")
                               if split_names(ds, s)},
                 "code_version": code_version(),

@@ -59,11 +59,11 @@ class BaselinesConfig:
                                 help="training (the same for every method)")
     seed: int = option(0, "seed of the sampling noise at run time")
     force_horizons_s: list[float] = option(
-        default_factory=lambda: [0.5],
+        default_factory=lambda: [0.5, 1.0],
         help="online, methods with a force: the horizons (s) a frame's force is ensembled "
         "over (the mean of the network's predictions for it made at most that long "
         "before); with several, the one that drives the object hardest "
-        "(rollout.HORIZONS_S, rollout.strongest)")
+        "(rollout.HORIZONS_S, rollout.strongest; stage 9 used 0.5 alone)")
     merge: bool = option(False, "keep the methods of the results folder's results.json that "
                          "this run does not score (each recorded with the code and data it "
                          "was scored at) and RESULTS.md's analyses after its marker",
@@ -75,8 +75,13 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "9"
-    """9: the rollout's object-motion test sets an object at rest moving by the current
+    version = "10"
+    """10: online, methods with a force ensemble each frame's force over 0.5 s and over
+    1 s and take the one that drives the object hardest (``force_horizons_s``,
+    ``rollout.strongest``; was 0.5 s alone): a network that predicts a lift late still
+    starts the object (FORCE seeds 1-3: 81.7 / 66.7 / 90.0 -> 81.7 / 94.2 / 90.8 %
+    online success; checkpoints are reused, only the rollouts change);
+    9: the rollout's object-motion test sets an object at rest moving by the current
     frame's force and keeps it moving by the mean since it started (at most the 0.5 s
     window; ``rollout.gate_start``): in the data the static contact frames' force ramps
     up from zero, so the trailing mean let under half of the ground truth's objects

@@ -200,10 +200,13 @@ window (0.5 s) ahead. The network's farther samples fall back towards the data's
 seed 1's online pushes a median 0.74 and 0.57 of the resistance at 0.83 and 1 s, against
 0.99 now)"""
 
-HORIZONS_S: tuple[float, ...] = (GATE.window_s,)
+HORIZONS_S: tuple[float, ...] = (GATE.window_s, 1.0)
 """online: the horizons (s) the rollout ensembles a frame's force over by default
-(:class:`Rollout`'s ``horizons_s``); with several, a frame's force is the one of the
-ensembles that drives the object hardest (:func:`strongest`)"""
+(:class:`Rollout`'s ``horizons_s``): the object-motion test's 0.5 s window and 1 s; a
+frame's force is the one of the ensembles that drives the object hardest
+(:func:`strongest`). With the 0.5 s window alone (stage 9's default) FORCE seeds 1-3
+reached 81.7 / 66.7 / 90.0 % online success, with both 81.7 / 94.2 / 90.8 %
+(baselines/experiments/README.md, "force horizons")"""
 
 
 def ensemble_force(force_sum: np.ndarray, force_n: np.ndarray, t1: int,
@@ -281,7 +284,7 @@ class Rollout:
     horizons_s : online, methods with a force: the horizons (s) a frame's force is
     ensembled over (:func:`ensemble_force`, :func:`ensembled`); with several, the frame's
     force is the ensemble that drives the object hardest (:func:`strongest`). Default
-    ``HORIZONS_S``, the object-motion test's 0.5 s window."""
+    ``HORIZONS_S``: the object-motion test's 0.5 s window and 1 s."""
 
     def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True,
                  device: str = "cpu", fold: bool = True,

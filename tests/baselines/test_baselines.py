@@ -726,7 +726,7 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == {"nsm", "force"}
     assert results["settings"]["train"]["budget_frames"] == 192
-    assert results["settings"]["force_horizons_s"] == [0.5]
+    assert results["settings"]["force_horizons_s"] == [0.5, 1.0]   # the default
     from core.provenance import cpu_model
     assert results["settings"]["processor"] == {"model": cpu_model()[0], "simd": cpu_model()[1],
                                                 "cpus": os.cpu_count()}
@@ -828,11 +828,11 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     # other force horizons roll out again without retraining; a method without a force
     # rolls out exactly as before, and the results record the horizons
     before = {n: dict(np.load(out / "submissions" / f"{n}_online.npz")) for n in ("nsm", "force")}
-    assert main(args + ["--force-horizons-s", "0.5", "1.0"]) == 0
+    assert main(args + ["--force-horizons-s", "0.5"]) == 0   # stage 9's rule
     assert "2 ran" in capsys.readouterr().out
     assert (out / "checkpoints" / "force.pt").stat().st_mtime_ns == stamp
     assert json.loads((out / "results.json").read_text())["settings"]["force_horizons_s"] \
-        == [0.5, 1.0]
+        == [0.5]
     after = {n: dict(np.load(out / "submissions" / f"{n}_online.npz")) for n in ("nsm", "force")}
     assert after["nsm"].keys() == before["nsm"].keys()
     assert all(np.array_equal(after["nsm"][k], before["nsm"][k]) for k in before["nsm"])

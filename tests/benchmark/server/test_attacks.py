@@ -382,7 +382,7 @@ def live_sqlite(bench_data, tmp_path):
     from tests.benchmark.server.conftest import LiveServer, make_settings, prepare
 
     settings = make_settings(bench_data, tmp_path / "state", f"sqlite:///{tmp_path / 's.db'}",
-                             upload_grace_s=1.0, upload_min_rate_kbs=10.0, upload_idle_s=5.0,
+                             upload_grace_s=4.0, upload_min_rate_kbs=10.0, upload_idle_s=5.0,
                              max_uploads_per_token=2)
     prep = prepare(settings)
     srv = LiveServer(settings, tmp_path, workers=1)
@@ -397,12 +397,20 @@ class SlowUpload:
 
     def __init__(self, live, token: str, declared: int = 100_000):
         import socket
+        import time
 
         self.sock = socket.create_connection(("127.0.0.1", live.port), timeout=30)
+        self.opened = time.monotonic()
         self.sock.sendall(
             f"POST /api/submissions?phase=test HTTP/1.1\r\nHost: 127.0.0.1\r\n"
             f"Authorization: Bearer {token}\r\nContent-Type: application/octet-stream\r\n"
             f"Content-Length: {declared}\r\n\r\n".encode())
+
+    def answered(self) -> bool:
+        """Whether the server has answered (or closed) the connection yet; no wait."""
+        import select
+
+        return bool(select.select([self.sock], [], [], 0)[0])
 
     def answer(self, interval_s: float = 0.3, within_s: float = 20.0) -> bytes:
         """Trickle bytes until the server answers; its status line and headers."""
@@ -437,10 +445,12 @@ def test_slow_uploads_are_dropped_and_a_token_holds_few_slots(live_sqlite, refer
                        content=path.read_bytes(), headers={"Authorization": f"Bearer {token}"},
                        timeout=30)
     assert third.status_code == 429 and "in flight" in third.json()["detail"]
-    # the leaderboard answers while they trickle
-    t = time.perf_counter()
+    # the leaderboard answers while they are held: a server that the stalled bodies
+    # blocked would answer it only once it had dropped them (upload_grace_s = 4 s)
     assert httpx.get(f"{live_sqlite.url}/api/leaderboard", timeout=5).status_code == 200
-    assert time.perf_counter() - t < 1.0
+    held = [not s.answered() for s in slow]
+    assert all(held), (f"the slow uploads were answered {time.monotonic() - slow[0].opened:.1f}"
+                       " s after they opened, before the leaderboard")
     start = time.monotonic()
     answers = [s.answer() for s in slow]
     assert all(a.startswith(b"HTTP/1.1 408") for a in answers), answers
