@@ -96,6 +96,16 @@ ANALYSES_MARKER = ("<!-- forcekit baselines --merge keeps what follows this line
 it"""
 
 
+def in_registry_order(names) -> list[str]:
+    """``names`` in the order :data:`baselines.methods.METHODS` lists them (FORCE, its
+    ablations, then the baselines), any other name after them alphabetically: the
+    tables' row order, whatever order a merge of separate runs gave."""
+    from baselines.methods import METHODS
+
+    rank = {n: i for i, n in enumerate(METHODS)}
+    return sorted(names, key=lambda n: (rank.get(n, len(rank)), n))
+
+
 def results_markdown(doc: dict[str, dict], settings: dict, notes: list[str],
                      outcomes: dict | None = None, analyses: str = "") -> str:
     """RESULTS.md: settings, the offline and online tables (95 % intervals in brackets),
@@ -112,7 +122,8 @@ def results_markdown(doc: dict[str, dict], settings: dict, notes: list[str],
         keys = _keys(proto, wanted)
         lines += [f"## {proto.capitalize()} protocol", "",
                   "| method | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-        for name, entry in doc.items():
+        for name in in_registry_order(doc):
+            entry = doc[name]
             lines.append(f"| {name} | " + " | ".join(_cell(entry[proto], k) for k in keys)
                          + " |")
         ref = _reference_row(doc, proto, keys)
@@ -124,7 +135,8 @@ def results_markdown(doc: dict[str, dict], settings: dict, notes: list[str],
     lines += outcomes_markdown(outcomes or {})
     lines += ["## Training", "", "| method | frames | frames/s | seconds | final train loss "
               "| final val loss | rollout s | scoring s |", "|---" * 8 + "|"]
-    for name, entry in doc.items():
+    for name in in_registry_order(doc):
+        entry = doc[name]
         tr = entry["training"]
         lines.append(f"| {name} | {tr['frames']:,} | {_fmt(tr['motion_frames_per_s'])} | "
                      f"{_fmt(tr['seconds'])} | {_fmt(tr['final_loss'])} | "
@@ -322,8 +334,8 @@ def outcomes_markdown(outcomes: dict[str, dict[str, dict[str, int]]]) -> list[st
              "force did not pass the object-motion test), or moved it too little or too "
              "late.", "", "| method | kind | " + " | ".join(OUTCOMES) + " |",
              "|---" * (len(OUTCOMES) + 2) + "|"]
-    for name, per in outcomes.items():
-        for kind, counts in per.items():
+    for name in in_registry_order(outcomes):
+        for kind, counts in outcomes[name].items():
             lines.append(f"| {name} | {kind} | " + " | ".join(str(counts[k]) for k in OUTCOMES)
                          + " |")
     return lines + [""]
@@ -376,7 +388,8 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
             earlier = ""
             if b_rows is None and (dest / "tables").is_dir():
                 b_rows = rows_file(dest, b, proto)
-                earlier = f" ({b}'s rows from an earlier run: {b_rows})"
+                earlier = (f" ({b}'s rows from an earlier run: "  # beside RESULTS.md
+                           f"{b_rows.relative_to(dest) if b_rows else None})")
             if a_rows is None or b_rows is None:
                 continue
             try:
@@ -395,14 +408,22 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
                              f"[{_numstr(ci and ci[0], 2)}, {_numstr(ci and ci[1], 2)}] — "
                              + ("FORCE better (interval excludes 0)" if holds else
                                 "the paper's ordering does NOT hold here") + earlier)
-    div = {n: s["online"].get("diversity") for n, s in scores.items()}
-    data_div = (scores["force"]["online"].get("dataset") or {}).get("diversity")
-    if data_div is not None and div.get("force") is not None:
-        gaps = {n: abs(v - data_div) for n, v in div.items() if v is not None}
-        best = min(gaps, key=gaps.get)
-        notes.append(f"online diversity closest to the data's ({data_div:.3f} m): {best} "
-                     f"({div[best]:.3f}); FORCE {div['force']:.3f}")
     return notes, pairs
+
+
+def diversity_note(methods: dict[str, dict]) -> str | None:
+    """Which method's online diversity is the closest to the data's, over every method
+    of ``methods`` (:func:`results_doc`'s entries, those merged from earlier runs
+    included); None without FORCE's or the data's figure."""
+    force = methods.get("force", {}).get("online", {})
+    data_div = (force.get("dataset") or {}).get("diversity")
+    if data_div is None or force.get("diversity") is None:
+        return None
+    div = {n: e["online"].get("diversity") for n, e in methods.items()}
+    gaps = {n: abs(v - data_div) for n, v in div.items() if v is not None}
+    best = min(gaps, key=gaps.get)
+    return (f"online diversity closest to the data's ({data_div:.3f} m) over the "
+            f"{len(gaps)} methods: {best} ({div[best]:.3f}); FORCE {force['diversity']:.3f}")
 
 
 def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Path]:
@@ -468,6 +489,8 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
         from benchmark.data import split_hash
 
         analyses = merge_earlier(dest, doc, split_hash(ds, "train"))
+    if (div_note := diversity_note(doc["methods"])) is not None:
+        notes.append(div_note)  # over the merged methods too
     atomic_write_json(dest / "results.json", doc)
     atomic_write_text(dest / "RESULTS.md", results_markdown(
         doc["methods"], doc["settings"], notes, doc["online_outcomes"], analyses))

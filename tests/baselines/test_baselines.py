@@ -824,7 +824,9 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
             assert m["a"] is None or m["a"] == pytest.approx(before[key]["a"], rel=1e-6,
                                                              abs=1e-9), key
         assert (dest / "tables" / f"force_{proto}.npz").exists()  # this run's rows, kept
-    assert any("nsm's rows from an earlier run" in n for n in res["findings"])
+    assert any("nsm's rows from an earlier run: tables/nsm_" in n for n in res["findings"])
+    div = [n for n in res["findings"] if "diversity closest" in n]  # over nsm (kept) too
+    assert len(div) == 1 and "over the 2 methods" in div[0], div
     # other force horizons roll out again without retraining; a method without a force
     # rolls out exactly as before, and the results record the horizons
     before = {n: dict(np.load(out / "submissions" / f"{n}_online.npz")) for n in ("nsm", "force")}
@@ -917,6 +919,30 @@ def test_a_toy_baseline_trains_rolls_out_and_is_listed(ds, toy_method, tmp_path,
     assert doc["toy"]["about"]["url"] == "https://example.org/toy"
     with pytest.raises(Exception, match="unknown method family 'nope'"):
         checkpoint.build_motion_net(dataclasses.replace(method("toy"), family="nope"))
+
+
+def test_results_tables_list_methods_in_registry_order_whatever_the_merge_order():
+    from baselines.report import OUTCOMES, in_registry_order, results_markdown
+
+    assert in_registry_order(["zz-plugin", "samp+", "interdiff", "nsm", "force-no-contact",
+                              "a-plugin", "force"]) == [
+        "force", "force-no-contact", "nsm", "samp+", "interdiff", "a-plugin", "zz-plugin"]
+    entry = {"offline": {"mpjpe_cm": 1.0}, "online": {"success_rate_pct": 2.0},
+             "training": {"frames": 1, "motion_frames_per_s": 1.0, "seconds": 1.0,
+                          "final_loss": 0.1, "final_val_loss": 0.1},
+             "rollout_seconds": 1.0, "scoring_seconds": 1.0}
+    merged = ["samp", "force-no-resistance", "nsm", "force"]  # as a merge appends them
+    counts = {k: 0 for k in OUTCOMES}
+    md = results_markdown({n: entry for n in merged}, {}, [],
+                          {n: {"all": counts} for n in merged})
+    checked = []
+    for section in md.split("\n## ")[1:]:  # offline, online, outcomes, training
+        rows = [line.split(" | ")[0][2:] for line in section.splitlines()
+                if line.startswith("| ") and line[2:].split(" | ")[0] in merged]
+        if rows:
+            assert rows == ["force", "force-no-resistance", "nsm", "samp"], section[:20]
+            checked.append(section.split("\n")[0])
+    assert len(checked) == 4, checked
 
 
 @pytest.mark.parametrize("share", [-0.1, 1.5])
