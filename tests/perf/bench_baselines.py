@@ -117,10 +117,16 @@ def _committed_run() -> list[dict]:
         return []
     if "settings" not in doc:
         return []
+    methods = doc["methods"]  # those merged from earlier calls too (separate_calls)
+    total_s = sum(m["training"]["seconds"] + (m.get("rollout_seconds") or 0)
+                  + (m.get("scoring_seconds") or 0) for m in methods.values())
+    calls = 1 + len({c.get("code_version") for c in
+                     doc["settings"].get("separate_calls", {}).values()})
     out = [{"figure": "make baselines (committed run): train + roll out + score, all methods",
-            "value": round(doc["settings"].get("method_seconds_total", 0) / 60, 1),
-            "unit": "min", "target": "<= 150 min on 2 cores",
-            "note": f"data {doc['settings']['data']}; last invocation "
+            "value": round(total_s / 60, 1), "unit": "min", "target": "<= 150 min on 2 cores",
+            "note": f"the sum over its {len(methods)} methods (from up to {calls} calls, "
+                    f"the shared phase autoencoder not counted); data "
+                    f"{doc['settings']['data']}; the last call "
                     f"{doc['settings'].get('wall_seconds_this_run', 0) / 60:.1f} min"}]
     for name, m in doc["methods"].items():
         out.append({"figure": f"{name}: training throughput in the committed run",
