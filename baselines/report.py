@@ -388,8 +388,8 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
             earlier = ""
             if b_rows is None and (dest / "tables").is_dir():
                 b_rows = rows_file(dest, b, proto)
-                earlier = (f" ({b}'s rows from an earlier run: "  # beside RESULTS.md
-                           f"{b_rows.relative_to(dest) if b_rows else None})")
+                if b_rows is not None:  # named as beside RESULTS.md
+                    earlier = f" ({b}'s rows from an earlier run: {b_rows.relative_to(dest)})"
             if a_rows is None or b_rows is None:
                 continue
             try:
@@ -409,6 +409,13 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
                              + ("FORCE better (interval excludes 0)" if holds else
                                 "the paper's ordering does NOT hold here") + earlier)
     return notes, pairs
+
+
+def method_seconds(entry: dict) -> float:
+    """A method's training, rollout and scoring seconds: of a score (this run's) or of
+    a :func:`results_doc` entry (results.json's, merged ones included)."""
+    return (entry["training"]["seconds"] + (entry.get("rollout_seconds") or 0)
+            + (entry.get("scoring_seconds") or 0))
 
 
 def diversity_note(methods: dict[str, dict]) -> str | None:
@@ -467,9 +474,7 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
                 "code_version": code_version(),
                 "processor": {"model": model, "simd": simd, "cpus": os.cpu_count()},
                 "wall_seconds_this_run": round(seconds, 1),
-                "method_seconds_total": round(sum(
-                    s["training"]["seconds"] + s.get("rollout_seconds", 0)
-                    + s.get("scoring_seconds", 0) for s in scores.values()), 1)}
+                "method_seconds_total": round(sum(map(method_seconds, scores.values())), 1)}
     doc = {"settings": settings, "methods": results_doc(scores), "paired": pairs,
            "findings": notes, "online_outcomes": outcomes}
     if dest.resolve() != out.resolve():  # the figures travel with the results

@@ -117,9 +117,10 @@ def _committed_run() -> list[dict]:
         return []
     if "settings" not in doc:
         return []
+    from baselines.report import method_seconds
+
     methods = doc["methods"]  # those merged from earlier calls too (separate_calls)
-    total_s = sum(m["training"]["seconds"] + (m.get("rollout_seconds") or 0)
-                  + (m.get("scoring_seconds") or 0) for m in methods.values())
+    total_s = sum(map(method_seconds, methods.values()))
     calls = 1 + len({c.get("code_version") for c in
                      doc["settings"].get("separate_calls", {}).values()})
     out = [{"figure": "make baselines (committed run): train + roll out + score, all methods",
