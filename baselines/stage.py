@@ -115,6 +115,7 @@ class BaselinesStage:
         self.trials = Path(trials)
 
     def plan(self, cfg: BaselinesConfig) -> list[WorkItem]:
+        from baselines.common.rollout import check_horizons
         from baselines.methods import method
         from benchmark.data import Dataset
 
@@ -125,6 +126,7 @@ class BaselinesStage:
             inputs += [root / "sequences" / f"{n}.npz" for n in split_names(ds, split)]
         out = Path(cfg.out)
         items = []
+        check_horizons(cfg.force_horizons_s)  # refused before any training, not after
         for name in cfg.methods:
             method(name)  # an unknown name is a ConfigError before anything runs
             s = slug(name)

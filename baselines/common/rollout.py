@@ -209,6 +209,14 @@ reached 81.7 / 66.7 / 90.0 % online success, with both 81.7 / 94.2 / 90.8 %
 (baselines/experiments/README.md, "force horizons")"""
 
 
+def check_horizons(horizons_s) -> None:
+    """Refuse force ensemble horizons that are not one or more seconds >= 0
+    (:class:`Rollout`'s ``horizons_s``), with what was given."""
+    if not horizons_s or min(horizons_s) < 0:
+        raise ConfigError(f"force ensemble horizons: expected one or more seconds >= 0, "
+                          f"got {list(horizons_s)}")
+
+
 def ensemble_force(force_sum: np.ndarray, force_n: np.ndarray, t1: int,
                    samples: np.ndarray, keep: np.ndarray = ENSEMBLED) -> np.ndarray:
     """Add one step's predicted force samples to the running sums and return the force
@@ -289,9 +297,7 @@ class Rollout:
     def __init__(self, bundle: Bundle, dataset: Dataset, seed: int = 0, ik: bool = True,
                  device: str = "cpu", fold: bool = True,
                  horizons_s: tuple[float, ...] = HORIZONS_S):
-        if not horizons_s or min(horizons_s) < 0:
-            raise ConfigError(f"force ensemble horizons: expected one or more seconds >= 0, "
-                              f"got {list(horizons_s)}")
+        check_horizons(horizons_s)
         self.ensembles = [ensembled(h) for h in horizons_s]
         self.device = torch.device(device)
         if self.device.type != "cpu":

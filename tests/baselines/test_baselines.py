@@ -945,6 +945,15 @@ def test_results_tables_list_methods_in_registry_order_whatever_the_merge_order(
     assert len(checked) == 4, checked
 
 
+def test_negative_force_horizons_are_refused_before_any_training(bench_data, tmp_path, capsys):
+    out = tmp_path / "bl"
+    assert main(["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "force",
+                 "--force-horizons-s", "0.5", "-1", "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "force ensemble horizons" in err and "-1.0" in err, err
+    assert not (out / "checkpoints").exists() and not (out / "scores").exists()
+
+
 @pytest.mark.parametrize("share", [-0.1, 1.5])
 def test_a_force_input_jitter_outside_0_1_is_refused_before_training(bench_data, tmp_path,
                                                                      capsys, share):
