@@ -1,5 +1,6 @@
 """The baselines' figures: a method's learning curve, and the FORCE paper's Figure 5
-(horizontal centre-of-mass shift against resistance, a method beside the data)."""
+(the centre of mass's lean against the load against resistance, a method beside the
+data)."""
 
 from __future__ import annotations
 
@@ -49,33 +50,46 @@ def plot_curve(curve: dict, title: str, out: str | Path) -> Path:
     return _save(fig, out)
 
 
-def plot_com_resistance(series: dict[str, tuple[np.ndarray, np.ndarray]],
-                        out: str | Path) -> Path:
-    """The paper's Figure 5: per sequence or trial, the mean horizontal CoM shift (cm,
-    towards the object) against the resistance (N), one colour per series with its
-    least-squares line and Pearson r in the legend.
+def plot_com_resistance(series: dict, out: str | Path) -> Path:
+    """The paper's Figure 5, one panel per action: per sequence or trial whose object
+    moved, the lean against the load (cm) against the resistance (N), one colour per
+    series with its least-squares line; the legend gives the Pearson r on the same
+    object (:func:`baselines.com_response.response`).
 
-    series : label -> (resistance (N,) newtons, shift (N,) metres)
+    series : label -> :class:`baselines.com_response.Series`
     """
+    from baselines.com_response import ACTIONS, response
+
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for (label, (res, shift)), colour in zip(series.items(), plt.rcParams[
-            "axes.prop_cycle"].by_key()["color"], strict=False):
-        res, shift = np.asarray(res, float), 100 * np.asarray(shift, float)
-        ok = np.isfinite(res) & np.isfinite(shift)
-        res, shift = res[ok], shift[ok]
-        r = pearson(res, shift)
-        ax.scatter(res, shift, s=14, alpha=0.6, color=colour,
-                   label=f"{label} (n={len(res)}, r={'–' if r is None else f'{r:.2f}'})")
-        if len(res) > 1 and np.ptp(res) > 0:
-            k, b = np.polyfit(res, shift, 1)
-            xs = np.linspace(res.min(), res.max(), 2)
-            ax.plot(xs, k * xs + b, color=colour, lw=1.5)
-    ax.set_xlabel("resistance (N)")
-    ax.set_ylabel("horizontal CoM shift towards the object (cm)")
-    ax.set_title("Centre-of-mass shift against resistance (FORCE paper, Fig. 5)", fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    fig, axes = plt.subplots(1, len(ACTIONS), figsize=(13.5, 4.2))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for (label, s), colour in zip(series.items(), colours, strict=False):
+        resp = response(s)
+        for ax, act in zip(axes, ACTIONS, strict=True):
+            res, lean = np.asarray(s.resistance, float), 100 * np.asarray(s.lean, float)
+            ok = (np.asarray(s.action).astype(str) == act) & np.asarray(s.moved, bool) \
+                & np.isfinite(res) & np.isfinite(lean)
+            x, y = res[ok], lean[ok]
+            if not len(x):
+                continue
+            r = resp[act]["r"]
+            jitter = (np.random.default_rng(0).uniform(-1, 1, len(x)) * 0.01
+                      * max(np.ptp(x), 1.0))  # repeated resistances stay visible
+            ax.scatter(x + jitter, y, s=12, alpha=0.5, color=colour,
+                       label=f"{label} (n={len(x)}, r={'–' if r is None else f'{r:.2f}'})")
+            if len(x) > 1 and np.ptp(x) > 0:
+                k, b = np.polyfit(x, y, 1)
+                xs = np.linspace(x.min(), x.max(), 2)
+                ax.plot(xs, k * xs + b, color=colour, lw=1.5)
+    for ax, act in zip(axes, ACTIONS, strict=True):
+        ax.set_title(act, fontsize=10)
+        ax.set_xlabel("resistance (N)")
+        ax.grid(alpha=0.3)
+        if ax.has_data():
+            ax.legend(fontsize=7, loc="best")
+    axes[0].set_ylabel("CoM lean against the load (cm)")
+    fig.suptitle("Centre-of-mass lean against resistance, objects that moved (FORCE paper, "
+                 "Fig. 5; r on the same object)", fontsize=11)
     return _save(fig, out)
 
 

@@ -1,6 +1,6 @@
 """The baselines' results: ``results.json`` and ``RESULTS.md`` (every method's offline
-and online figures with their 95 % intervals, beside the FORCE paper's), and the data
-for the paper's Figure 5 (centre-of-mass shift against resistance)."""
+and online figures with their 95 % intervals, beside the FORCE paper's), and the paper's
+Figure 5 (the centre of mass's lean against resistance: :mod:`baselines.com_response`)."""
 
 from __future__ import annotations
 
@@ -61,6 +61,8 @@ def results_doc(scores: dict[str, dict]) -> dict:
         if s.get("scored_on"):  # the ground truth's hashes: the server seeds only on it
             entry["scored_on"] = s["scored_on"]
         entry["rollout_seconds"] = s.get("rollout_seconds")
+        if s.get("sweep_seconds"):  # the resistance sweep's rollouts (Figure 5)
+            entry["sweep_seconds"] = s["sweep_seconds"]
         entry["scoring_seconds"] = s.get("scoring_seconds")
         out[name] = entry
     return out
@@ -189,46 +191,6 @@ def merge_earlier(dest: Path, doc: dict, data_hash: str) -> str:
 
 REQUIRED_HANDS = {"both": [0, 1], "left": [0], "right": [1]}
 """A trial's ``hands`` -> the wrist columns ([left, right]) it requires."""
-
-
-def com_series(dataset, offline_sub: Path | None, online_sub: Path | None,
-               trials=None, contact_m: float = 0.10) -> dict[str, tuple]:
-    """Figure 5's series: label -> (resistance N, CoM shift m, action) per sequence /
-    trial, three (N,) arrays.
-
-    data: every sequence of the dataset (its own motion); offline: the submission's
-    test-split motions (resistance of the sequence); online: the submission's
-    trials, interaction frames being those where every required wrist is within
-    ``contact_m`` of the object's surface.
-    """
-    from benchmark import metrics
-    from benchmark.scoring import score_table
-
-    out = {}
-    res, shift, acts = [], [], []
-    names = sorted(p.stem for p in (Path(dataset.root) / "sequences").glob("*.npz"))
-    for n in names:
-        seq = dataset.sequence(n)
-        c = metrics.com_shift(seq["joints"], seq["obj_trans"], seq.active)
-        res.append(float(np.max(seq["resistance"])))
-        shift.append(np.nan if c is None else c)
-        acts.append(seq.action)
-    out["data"] = (np.array(res), np.array(shift), np.array(acts))
-    if offline_sub is not None:
-        _, table = score_table(offline_sub, dataset.root)
-        out["offline"] = (table.col("resistance_N"), table.col("com_shift_m"),
-                          np.array([r["action"] for r in table.rows]))
-    if online_sub is not None and trials is not None:
-        res, shift, acts = [], [], []
-        for tr, j, ot, wd in trial_motions(dataset, online_sub, trials):
-            need = REQUIRED_HANDS[tr.hands]
-            active = (wd[:, need] < contact_m).all(axis=1)
-            c = metrics.com_shift(j, ot, active)
-            res.append(tr.resistance_N)
-            shift.append(np.nan if c is None else c)
-            acts.append(tr.action)
-        out["online"] = (np.array(res), np.array(shift), np.array(acts))
-    return out
 
 
 OUTCOMES = ("success", "never touched", "touched, not moved", "moved too little or late")
@@ -415,7 +377,7 @@ def method_seconds(entry: dict) -> float:
     """A method's training, rollout and scoring seconds: of a score (this run's) or of
     a :func:`results_doc` entry (results.json's, merged ones included)."""
     return (entry["training"]["seconds"] + (entry.get("rollout_seconds") or 0)
-            + (entry.get("scoring_seconds") or 0))
+            + (entry.get("scoring_seconds") or 0) + (entry.get("sweep_seconds") or 0))
 
 
 def diversity_note(methods: dict[str, dict]) -> str | None:
@@ -436,7 +398,7 @@ def diversity_note(methods: dict[str, dict]) -> str | None:
 def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Path]:
     """results.json, RESULTS.md (in ``cfg.results`` or ``cfg.out``), the report and
     Figure 5 from the finished methods' ``scores``; returns their paths."""
-    from baselines.plots import pearson, plot_com_resistance
+    from baselines.plots import plot_com_resistance
     from baselines.stage import slug, split_names
     from benchmark.report import write_reports
     from core.atomic_io import atomic_write_json, atomic_write_text
@@ -446,21 +408,19 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
     notes, pairs = findings(cfg, scores)
     fig5 = None
     if "force" in scores:
+        from baselines import com_response as cr
+
         sub = out / "submissions"
-        series = com_series(ds, sub / f"{slug('force')}_offline.npz",
-                            sub / f"{slug('force')}_online.npz", trials.trials)
-        labelled = {"data (all sequences)": series["data"],
-                    "FORCE, test split (offline)": series["offline"],
-                    "FORCE, online trials": series["online"]}
-        fig5 = plot_com_resistance({k: v[:2] for k, v in labelled.items()},
-                                   out / "figure5_com_resistance.png")
-        for label, (r, c, a) in labelled.items():
-            rr = pearson(r, c)
-            per = ", ".join(f"{act} {_numstr(pearson(r[a == act], c[a == act]), 2)} "
-                            f"(n={int(np.sum(a == act))})" for act in sorted(set(a)))
-            notes.append(f"CoM shift against resistance, {label}: Pearson r = "
-                         f"{'–' if rr is None else f'{rr:.2f}'} (paper's Figure 5: rises); "
-                         f"per action: {per}")
+        labelled = {"data (all sequences)": cr.data_series(ds),
+                    "FORCE, test split (offline)": cr.offline_series(
+                        sub / f"{slug('force')}_offline.npz", cfg.data),
+                    "FORCE, online trials": cr.online_series(
+                        ds, sub / f"{slug('force')}_online.npz", trials.trials)}
+        if (sweep := sub / f"{slug('force')}_sweep.npz").exists():
+            labelled["FORCE, online trials, resistance swept"] = cr.online_series(
+                ds, sweep, cr.sweep_trials(trials.trials, trials.capacity_N))
+        fig5 = plot_com_resistance(labelled, out / "figure5_com_resistance.png")
+        notes += [cr.finding(label, cr.response(series)) for label, series in labelled.items()]
     outcomes = {n: online_outcomes(ds, p, trials.trials) for n in scores
                 if (p := out / "submissions" / f"{slug(n)}_online.npz").exists()}
     paths = write_reports([s[p] for s in scores.values() for p in ("offline", "online")],

@@ -11,6 +11,8 @@ Outputs under ``out``::
     checkpoints/<method>.pt           the trained method
     submissions/<method>_offline.npz  its test-split submission
     submissions/<method>_online.npz   its online-trials submission
+    submissions/<method>_sweep.npz    the online trials at each added mass of the
+                                      resistance sweep (``sweep_methods`` only; Figure 5)
     scores/<method>.json              both scores (95 % intervals), training record
     tables/<method>_offline.npz       its scoring rows (one per test sequence), and
     tables/<method>_online.npz        per online trial: what ``forcekit compare``
@@ -64,6 +66,11 @@ class BaselinesConfig:
         "over (the mean of the network's predictions for it made at most that long "
         "before); with several, the one that drives the object hardest "
         "(rollout.HORIZONS_S, rollout.strongest; stage 9 used 0.5 alone)")
+    sweep_methods: list[str] = option(
+        default_factory=lambda: ["force"],
+        help="methods also rolled out on the online trials at each added mass of the "
+        "resistance sweep (com_response.SWEEP_KG), for the paper's Figure 5",
+        affects_output=False)
     merge: bool = option(False, "keep the methods of the results folder's results.json that "
                          "this run does not score (each recorded with the code and data it "
                          "was scored at) and RESULTS.md's analyses after its marker",
@@ -130,14 +137,18 @@ class BaselinesStage:
         for name in cfg.methods:
             method(name)  # an unknown name is a ConfigError before anything runs
             s = slug(name)
+            sweep = [out / "submissions" / f"{s}_sweep.npz"] if name in cfg.sweep_methods \
+                else []
             items.append(WorkItem(name, inputs, [
                 out / "scores" / f"{s}.json", out / "checkpoints" / f"{s}.pt",
                 out / "submissions" / f"{s}_offline.npz",
                 out / "submissions" / f"{s}_online.npz", out / "curves" / f"{s}.png",
-                out / "tables" / f"{s}_offline.npz", out / "tables" / f"{s}_online.npz"]))
+                out / "tables" / f"{s}_offline.npz", out / "tables" / f"{s}_online.npz",
+                *sweep]))
         return items
 
     def process(self, item: WorkItem, cfg: BaselinesConfig) -> None:
+        from baselines.com_response import sweep_trials
         from baselines.common import checkpoint
         from baselines.common.rollout import rollout_arrays
         from baselines.common.trainer import shared_pae, train
@@ -149,7 +160,7 @@ class BaselinesStage:
         from benchmark.scoring import save_rows, score_table, targets_sha256
         from core.atomic_io import atomic_save_npz
 
-        scores_path, ckpt, off_path, on_path, curve_path, off_rows, on_rows = item.outputs
+        scores_path, ckpt, off_path, on_path, curve_path, off_rows, on_rows = item.outputs[:7]
         ds = Dataset(cfg.data)
         spec = method(item.id)
         t0 = time.perf_counter()
@@ -172,13 +183,19 @@ class BaselinesStage:
         atomic_save_npz(off_path, rollout_arrays(
             bundle, ds, [offline_episode(s) for s in ds.sequences("test")], "offline",
             cfg.seed, meta=meta, progress=cfg.run.progress, device=cfg.train.device))
-        trials = read_trials(self.trials).trials
-        atomic_save_npz(on_path, rollout_arrays(
-            bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
-            meta={**meta, "split": "online"}, progress=cfg.run.progress, device=cfg.train.device,
-            horizons_s=tuple(cfg.force_horizons_s)))
+        trial_set = read_trials(self.trials)
+        online = [(on_path, trial_set.trials)] + [
+            (p, sweep_trials(trial_set.trials, trial_set.capacity_N)) for p in item.outputs[7:]]
+        t_roll = None
+        for path, trials in online:
+            atomic_save_npz(path, rollout_arrays(
+                bundle, ds, [online_episode(t) for t in trials], "online", cfg.seed,
+                meta={**meta, "split": "online"}, progress=cfg.run.progress,
+                device=cfg.train.device, horizons_s=tuple(cfg.force_horizons_s)))
+            if t_roll is None:  # the comparison's rollouts, the sweep's apart
+                t_roll = time.perf_counter() - t1
         bundle.net.cpu()
-        t_roll = time.perf_counter() - t1
+        t_sweep = time.perf_counter() - t1 - t_roll
         t2 = time.perf_counter()
         (s_off, t_off), (s_on, t_on) = (score_table(p, cfg.data) for p in (off_path, on_path))
         save_rows(s_off, t_off, cfg.data, off_rows)
@@ -197,7 +214,8 @@ class BaselinesStage:
                          "device": info["device"]},
             "scored_on": {"offline": targets_sha256(cfg.data, "offline", "test"),
                           "online": targets_sha256(cfg.data, "online")},
-            "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1)})
+            "rollout_seconds": round(t_roll, 1), "scoring_seconds": round(t_score, 1),
+            "sweep_seconds": round(t_sweep, 1)})
 
 
 def reusable_checkpoint(path: Path, spec, data_hash: str | set[str], train_cfg: TrainConfig):

@@ -734,8 +734,19 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     assert "| force |" in md and "FORCE paper" in md and "[" in md
     assert (out / "figure5_com_resistance.png").stat().st_size > 0
     assert any("FORCE vs nsm, offline mpjpe_cm" in n for n in results["findings"])
-    com = [n for n in results["findings"] if n.startswith("CoM shift against resistance")]
-    assert len(com) == 3 and all("per action: " in n and "(n=" in n for n in com)
+    com = [n for n in results["findings"] if n.startswith("CoM lean against the load")]
+    assert len(com) == 4 and all("per action: " in n and "(n=" in n for n in com)
+    assert any("resistance swept" in n for n in com)  # FORCE's sweep (Figure 5)
+    assert (out / "submissions" / "force_sweep.npz").stat().st_size > 0
+    assert not (out / "submissions" / "nsm_sweep.npz").exists()  # force only, by default
+    from baselines.com_response import sweep_trials
+    from benchmark.protocols import read_trials
+
+    trial_set = read_trials(out / "trials.json")
+    swept = sweep_trials(trial_set.trials, trial_set.capacity_N)
+    assert len(swept) >= 2 * len(trial_set.trials)  # three masses, the feasible ones
+    with np.load(out / "submissions" / "force_sweep.npz") as z:
+        assert {t.trial_id for t in swept} <= {k.split("/")[0] for k in z.files}
     outcomes = results["online_outcomes"]
     assert set(outcomes) == {"nsm", "force"}
     n_trials = 3 * 4  # few_trials: 3 per kind
