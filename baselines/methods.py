@@ -3,10 +3,10 @@ baselines of the FORCE paper's comparison, as settings of shared parts.
 
 | method | network | physics inputs | contacts (CNet + arm IK) |
 |---|---|---|---|
-| force | MNet: 8 experts, gating 128, experts 512 | force, resistance, contacts | yes |
-| force-no-physics | MNet | none | yes |
-| force-no-contact | MNet | force, resistance, contacts | no |
-| force-no-resistance | MNet | force, contacts | yes |
+| force | MNet: 8 experts, gating 128, experts 512; scheduled sampling | force, resistance, contacts | yes |
+| force-no-physics | MNet, scheduled sampling | none | yes |
+| force-no-contact | MNet, scheduled sampling | force, resistance, contacts | no |
+| force-no-resistance | MNet, scheduled sampling | force, contacts | yes |
 | nsm | 10 experts, phase-gated | none | no |
 | nsm+ | 10 experts | resistance, contacts | no |
 | samp | conditional VAE over 6 experts, scheduled sampling | none | no |
@@ -18,7 +18,8 @@ METHODS=force-ss``, not part of the default comparison):
 
 | method | what it tests |
 |---|---|
-| force-ss | FORCE trained as SAMP is: scheduled sampling over 8-frame clips |
+| force-1step | FORCE trained one step ahead from the data's own state (FORCE's training until
+  baselines stage 11; force-ss was the experiment that trained it as SAMP is) |
 
 (results: ``baselines/experiments/``)
 """
@@ -78,17 +79,17 @@ NSM_PAPER, NSM_URL = "Starke et al., SIGGRAPH Asia 2019", "https://doi.org/10.11
 SAMP_PAPER, SAMP_URL = "Hassan et al., ICCV 2021", "https://samp.is.tue.mpg.de/"
 INTERDIFF_PAPER, INTERDIFF_URL = "Xu et al., ICCV 2023", "https://arxiv.org/abs/2308.16905"
 METHODS = {m.name: m for m in [
-    MethodSpec("force", "moe", "full", True, description="FORCE: MNet with the "
-               "intuitive-physics encoding, CNet contacts and arm IK", paper=FORCE_PAPER,
-               url=FORCE_URL),
-    MethodSpec("force-ss", "moe", "full", True, scheduled=True, experiment=True,
-               description="FORCE trained with scheduled sampling (experiment)",
+    MethodSpec("force", "moe", "full", True, scheduled=True, description="FORCE: MNet with "
+               "the intuitive-physics encoding, CNet contacts and arm IK, trained with "
+               "scheduled sampling", paper=FORCE_PAPER, url=FORCE_URL),
+    MethodSpec("force-1step", "moe", "full", True, experiment=True,
+               description="FORCE trained one step ahead (experiment; FORCE until stage 11)",
                paper=FORCE_PAPER, url=FORCE_URL),
-    MethodSpec("force-no-physics", "moe", "none", True,
+    MethodSpec("force-no-physics", "moe", "none", True, scheduled=True,
                description="FORCE without the physics encoding", paper=FORCE_PAPER, url=FORCE_URL),
-    MethodSpec("force-no-contact", "moe", "full", False,
+    MethodSpec("force-no-contact", "moe", "full", False, scheduled=True,
                description="FORCE without contact prediction", paper=FORCE_PAPER, url=FORCE_URL),
-    MethodSpec("force-no-resistance", "moe", "no-resistance", True,
+    MethodSpec("force-no-resistance", "moe", "no-resistance", True, scheduled=True,
                description="FORCE without the resistance input", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("nsm", "moe", "none", False, experts=10, description="Neural State Machine: "
                "phase-gated mixture of 10 experts", paper=NSM_PAPER, url=NSM_URL),

@@ -1053,8 +1053,8 @@ def test_a_scheduled_mixture_of_experts_trains_through_its_own_predictions(ds):
     frames against the training budget."""
     from baselines.families import family
 
-    plain = method("force")
-    sched = dataclasses.replace(plain, name="force-ss", scheduled=True, scheduled_clip=4)
+    plain = method("force-1step")  # FORCE trained one step ahead
+    sched = dataclasses.replace(method("force"), scheduled_clip=4)
     fam = family("moe")
     assert fam.clip_length(plain) == 1 and fam.frames_per_sample(plain) == 1
     assert fam.clip_length(sched) == 4 and fam.frames_per_sample(sched) == 4
@@ -1098,9 +1098,11 @@ def test_experiments_run_when_named_and_stay_out_of_the_default_comparison():
     from baselines.methods import comparison, methods_help
     from baselines.stage import BaselinesConfig
 
-    assert METHODS["force-ss"].experiment and METHODS["force-ss"].scheduled
-    assert "force-ss" not in comparison() and "force" in comparison()
+    assert METHODS["force-1step"].experiment and not METHODS["force-1step"].scheduled
+    assert "force-1step" not in comparison() and "force" in comparison()
+    # FORCE and its ablations train as SAMP does, through their own predictions
+    assert all(METHODS[n].scheduled for n in comparison() if n.startswith("force"))
     assert len(comparison()) == 9  # the FORCE paper's comparison
     assert BaselinesConfig(data="x").methods == comparison()
-    assert "force-ss (moe, experiment)" in methods_help()
-    assert method("force-ss").name == "force-ss"  # runnable by name
+    assert "force-1step (moe, experiment)" in methods_help()
+    assert method("force-1step").name == "force-1step"  # runnable by name
