@@ -3,18 +3,21 @@ baselines of the FORCE paper's comparison, as settings of shared parts.
 
 | method | network | physics inputs | contacts (CNet + arm IK) |
 |---|---|---|---|
-| force | MNet: 8 experts, gating 128, experts 512; scheduled sampling | force, resistance, contacts | yes |
-| force-no-physics | MNet, scheduled sampling | none | yes |
-| force-no-contact | MNet, scheduled sampling | force, resistance, contacts | no |
-| force-no-resistance | MNet, scheduled sampling | force, contacts | yes |
+| force | MNet: 8 experts, gating 128, experts 512 | force, resistance, contacts | yes |
+| force-no-physics | MNet | none | yes |
+| force-no-contact | MNet | force, resistance, contacts | no |
+| force-no-resistance | MNet | force, contacts | yes |
 | nsm | 10 experts, phase-gated | none | no |
 | nsm+ | 10 experts | resistance, contacts | no |
 | samp | conditional VAE over 6 experts, scheduled sampling | none | no |
 | samp+ | as samp | resistance, contacts | no |
 | interdiff | diffusion over 8-frame windows + interaction correction | none | no |
 
+FORCE and its three ablations train with scheduled sampling (``scheduled``), as SAMP
+does (since baselines stage 11).
+
 Experiments (``MethodSpec.experiment``: trained and scored when named, ``make baselines
-METHODS=force-ss``, not part of the default comparison):
+METHODS=force-1step``, not part of the default comparison):
 
 | method | what it tests |
 |---|---|

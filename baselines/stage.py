@@ -82,8 +82,12 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "10"
-    """10: online, methods with a force ensemble each frame's force over 0.5 s and over
+    version = "11"
+    """11: FORCE and its ablations train with scheduled sampling (``MethodSpec.scheduled``;
+    their checkpoints retrain), and FORCE is also rolled out on the online trials with
+    the resistance swept (``sweep_methods``, ``submissions/<method>_sweep.npz``) for the
+    paper's Figure 5 (FORCE seed 0: 18.5 -> 9.4 cm offline MPJPE, 98.3 -> 93.3 % online);
+    10: online, methods with a force ensemble each frame's force over 0.5 s and over
     1 s and take the one that drives the object hardest (``force_horizons_s``,
     ``rollout.strongest``; was 0.5 s alone): a network that predicts a lift late still
     starts the object (FORCE seeds 1-3: 81.7 / 66.7 / 90.0 -> 81.7 / 94.2 / 90.8 %

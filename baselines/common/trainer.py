@@ -185,6 +185,9 @@ def train_motion(spec: MethodSpec, net: torch.nn.Module, x: torch.Tensor, y: tor
     per_epoch = len(starts) // per_sample
     if cfg.samples_per_epoch:
         per_epoch = min(per_epoch, cfg.samples_per_epoch)
+    # at least one batch a pass: a small set's clips of 8 frames can number fewer than
+    # a batch over 8 (there are at least a batch of clip starts, checked above)
+    per_epoch = max(per_epoch, cfg.batch_size)
     steps_per_epoch = max(1, per_epoch // cfg.batch_size)
     frames_per_step = cfg.batch_size * per_sample
     total = max(1, cfg.budget_frames // frames_per_step) if cfg.budget_frames else \

@@ -707,7 +707,7 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
                                                     few_trials):
     out = tmp_path / "bl"
     args = ["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "nsm",
-            "force", "--train-budget-frames", "192", "--train-batch-size", "32",
+            "force", "--train-budget-frames", "768", "--train-batch-size", "32",
             "--train-pae-epochs", "1",
             "--train-curve-points", "3", "--no-progress"]
     assert main(args) == 0
@@ -720,12 +720,13 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
             assert (out / f).stat().st_size > 0, f
         doc = json.loads((out / "scores" / f"{name}.json").read_text())
         curve = doc["training"]["curve"]
-        assert len(curve["train"]) == 3 and curve["frames"][-1] == 192
+        assert len(curve["train"]) == 3 and curve["frames"][-1] == 768  # 3 of FORCE's
+        # 8-frame clips at batch 32, 24 of NSM's one-frame steps
         assert all(v is not None and np.isfinite(v) for v in curve["val"])
         assert doc["offline"]["mpjpe_cm_ci95"] and doc["offline"]["non_collision_pct"] is not None
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == {"nsm", "force"}
-    assert results["settings"]["train"]["budget_frames"] == 192
+    assert results["settings"]["train"]["budget_frames"] == 768
     assert results["settings"]["force_horizons_s"] == [0.5, 1.0]   # the default
     from core.provenance import cpu_model
     assert results["settings"]["processor"] == {"model": cpu_model()[0], "simd": cpu_model()[1],
@@ -778,7 +779,7 @@ def test_baselines_stage_resumes_and_writes_results(bench_data, tmp_path, capsys
     # reusable_checkpoint accepts it; the retraining path itself ran in the first call)
     from baselines.stage import DEFAULT_TRAIN, reusable_checkpoint
 
-    train_cfg = TrainConfig(**{**DEFAULT_TRAIN, "budget_frames": 192, "batch_size": 32,
+    train_cfg = TrainConfig(**{**DEFAULT_TRAIN, "budget_frames": 768, "batch_size": 32,
                                "pae_epochs": 1, "curve_points": 3})
     ds = split_hash(Dataset(bench_data), "train")
     assert reusable_checkpoint(out / "checkpoints" / "nsm.pt", method("nsm"), ds,
