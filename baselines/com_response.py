@@ -41,9 +41,6 @@ SWEEP_KG = (0.0, 10.0, 20.0)
 heaviest push / pull object (the chair, 26 kg) stays under the data's push / pull
 capacity (299 N)"""
 
-G = 10.0
-"""m/s^2, as the online protocol's resistance (``benchmark.protocols.G``)"""
-
 
 class Series(NamedTuple):
     """Figure 5's points, one per sequence or trial: five (N,) arrays."""
@@ -109,6 +106,8 @@ def sweep_trials(trials, capacity_N: dict[str, float], masses=SWEEP_KG) -> list:
     trials : :class:`benchmark.protocols.Trial` list; capacity_N : {"carry",
     "push_pull"} -> N.
     """
+    from benchmark.protocols import G
+
     out = []
     for tr in trials:
         own_kg = tr.resistance_N / G - tr.added_mass_kg

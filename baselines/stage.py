@@ -138,6 +138,8 @@ class BaselinesStage:
         out = Path(cfg.out)
         items = []
         check_horizons(cfg.force_horizons_s)  # refused before any training, not after
+        for name in cfg.sweep_methods:
+            method(name)  # a mistyped name is refused, not silently left without a sweep
         for name in cfg.methods:
             method(name)  # an unknown name is a ConfigError before anything runs
             s = slug(name)

@@ -966,6 +966,15 @@ def test_negative_force_horizons_are_refused_before_any_training(bench_data, tmp
     assert not (out / "checkpoints").exists() and not (out / "scores").exists()
 
 
+def test_an_unknown_sweep_method_is_refused_before_any_training(bench_data, tmp_path, capsys):
+    out = tmp_path / "bl"
+    assert main(["baselines", "--data", str(bench_data), "--out", str(out), "--methods", "force",
+                 "--sweep-methods", "forse", "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "unknown method 'forse'" in err, err
+    assert not (out / "checkpoints").exists() and not (out / "scores").exists()
+
+
 @pytest.mark.parametrize("share", [-0.1, 1.5])
 def test_a_force_input_jitter_outside_0_1_is_refused_before_training(bench_data, tmp_path,
                                                                      capsys, share):
