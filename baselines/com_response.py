@@ -121,15 +121,30 @@ def sweep_trials(trials, capacity_N: dict[str, float], masses=SWEEP_KG) -> list:
     return out
 
 
-def data_series(dataset) -> Series:
+def before_contact(active: np.ndarray, frames: int) -> np.ndarray:
+    """active : (T,) bool interaction frames  ->  (T,) bool: the ``frames`` frames before
+    the first one (fewer where it comes sooner; none without an interaction frame)."""
+    active = np.asarray(active, dtype=bool)
+    out = np.zeros_like(active)
+    if active.any():
+        t0 = int(np.flatnonzero(active)[0])
+        out[max(0, t0 - int(frames)):t0] = True
+    return out
+
+
+def data_series(dataset, before_s: float = 0.0) -> Series:
     """Every sequence of ``dataset`` (its own motion); moved: an outcome other than
-    ``failed``."""
+    ``failed``. ``before_s`` > 0: the lean over that many seconds before the hands first
+    touch the object instead of over the interaction (the approach: in the release the
+    lean against a heavy load starts there)."""
     from benchmark import metrics
 
     res, shift, acts, objs, moved = [], [], [], [], []
     for n in sorted(p.stem for p in (Path(dataset.root) / "sequences").glob("*.npz")):
         seq = dataset.sequence(n)
-        c = metrics.com_shift(seq["joints"], seq["obj_trans"], seq.active)
+        frames = seq.active if before_s <= 0 else before_contact(
+            seq.active, round(before_s * float(seq.fps)))
+        c = metrics.com_shift(seq["joints"], seq["obj_trans"], frames)
         res.append(float(np.max(seq["resistance"])))
         shift.append(np.nan if c is None else c)
         acts.append(seq.action)
@@ -184,3 +199,50 @@ def finding(label: str, resp: dict) -> str:
     return (f"CoM lean against the load vs resistance on the same object (Figure 5), {label}, "
             f"objects that moved: Pearson r = {r_(resp['all'])} (n={resp['all']['n']}; the "
             f"paper's Figure 5 rises); per action: {per}")
+
+
+PROBE_SCALES = (0.5, 1.0, 2.0)
+"""The resistance scales of :func:`resistance_probe`"""
+
+
+def resistance_probe(bundle, dataset, splits=("val", "test"), scales=PROBE_SCALES,
+                     actions=("push", "pull"), seed: int = 0) -> dict:
+    """How far a method's own lean follows its resistance input alone, offline: the
+    interactions of ``actions`` (pushes and pulls) in ``splits`` whose object moved are
+    rolled out again with the resistance signal scaled by each of ``scales`` and the
+    human force alike (so the
+    force, which FORCE sees in units of the resistance, is the same input), everything
+    else the data's. Returns ``{"n": {action: count}, "data": {action: mean lean (m)},
+    scale: {action: mean lean (m)}}`` (the lean over the data's interaction frames).
+
+    bundle : a trained :class:`baselines.common.checkpoint.Bundle`; dataset : a
+    :class:`benchmark.data.Dataset` with those splits."""
+    from dataclasses import replace as dc_replace
+
+    from baselines.common.rollout import Rollout
+    from benchmark import metrics
+    from benchmark.controller import offline_episode
+
+    seqs = [s for sp in splits for s in dataset.sequences(sp) if s.action in actions
+            and ("outcome" not in s.data or str(s["outcome"]) != "failed")]
+    acts = np.array([s.action for s in seqs])
+
+    def mean_lean(joints_of) -> dict[str, float]:
+        le = np.array([LOAD_SIGN[s.action] * (metrics.com_shift(joints_of(i), s["obj_trans"],
+                                                                 s.active) or np.nan)
+                       for i, s in enumerate(seqs)])
+        return {a: float(np.nanmean(le[acts == a])) for a in actions if (acts == a).any()}
+
+    out = {"n": {a: int((acts == a).sum()) for a in actions},
+           "data": mean_lean(lambda i: seqs[i]["joints"])}
+    for k in scales:
+        eps = []
+        for s in seqs:
+            e = offline_episode(s)
+            c = dict(e.control)
+            c["resistance"] = np.asarray(c["resistance"], np.float64) * k
+            c["human_force"] = np.asarray(c["human_force"], np.float64) * k
+            eps.append(dc_replace(e, control=c))
+        res = Rollout(bundle, dataset, seed=seed).run(eps) if eps else []
+        out[float(k)] = mean_lean(lambda i, res=res: res[i]["joints"])
+    return out

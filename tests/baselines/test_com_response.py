@@ -115,3 +115,44 @@ def test_release_lean_rises_with_resistance_and_is_stable(release_push_pull):
                 variant(lambda j, o, a: (uniform_filter1d(j, 5, axis=0), o, a))):
         for act in ("push", "pull"):
             assert alt[act]["r"] == pytest.approx(out[act]["r"], abs=0.05), act
+
+
+def test_before_contact_is_the_frames_before_the_first_touch():
+    active = np.array([0, 0, 0, 0, 1, 1, 0, 1], bool)
+    np.testing.assert_array_equal(cr.before_contact(active, 2), [0, 0, 1, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(cr.before_contact(active, 9), [1, 1, 1, 1, 0, 0, 0, 0])
+    assert not cr.before_contact(np.zeros(5, bool), 3).any()
+    assert not cr.before_contact(np.ones(5, bool), 3).any()     # touching from frame 0
+
+
+def test_release_pushes_lean_into_a_heavy_load_before_the_hands_touch(release_push_pull):
+    """Why FORCE is given the task's resistance from the first frame (baselines stage
+    12): over the half second before the hands first touch, the release's pushes already
+    lean further into the heavier object (r 0.73 on the same object over 42 pushes; the
+    chair at 210 N 29 cm, at 60 N 15 cm), while its pulls do not yet lean back (r 0.07),
+    so a network that feels the resistance only on contact cannot set its approach."""
+    out = cr.response(cr.data_series(release_push_pull, before_s=0.5))
+    assert out["push"]["n"] >= 40 and out["push"]["r"] > 0.6
+    assert out["pull"]["r"] < 0.3
+
+
+def test_the_resistance_probe_rolls_out_the_pushes_and_pulls_at_each_scale(ds, force_bundle):
+    """resistance_probe: the data's lean and the method's at each scale of the resistance
+    input, for the pushes and pulls of the splits; at scale 1 the method's is its plain
+    offline rollout's."""
+    from baselines.common.rollout import Rollout
+    from benchmark import metrics
+    from benchmark.controller import offline_episode
+
+    out = cr.resistance_probe(force_bundle, ds, splits=("train",), scales=(1.0, 3.0),
+                              actions=cr.ACTIONS)      # (the synthetic set's are carries)
+    n = out["n"]
+    assert sum(n.values()) > 0 and set(out) == {"n", "data", 1.0, 3.0}
+    seqs = [s for s in ds.sequences("train") if s.action in cr.ACTIONS
+            and ("outcome" not in s.data or str(s["outcome"]) != "failed")]
+    plain = Rollout(force_bundle, ds).run([offline_episode(s) for s in seqs])
+    a = seqs[0].action
+    lean = [cr.LOAD_SIGN[s.action] * metrics.com_shift(r["joints"], s["obj_trans"], s.active)
+            for s, r in zip(seqs, plain, strict=True) if s.action == a]
+    assert out[1.0][a] == pytest.approx(np.mean(lean), abs=1e-6)
+    assert all(np.isfinite(v) for k in ("data", 1.0, 3.0) for v in out[k].values())
