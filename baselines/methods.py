@@ -60,6 +60,23 @@ class MethodSpec:
     scheduled: bool = False
     """mixture of experts: train over clips through its own predictions (scheduled
     sampling) instead of one step ahead from the data"""
+    resistance_known: bool = False
+    """the resistance input is the task's, from the episode's first frame on (the data's:
+    a sequence's largest resistance; online: the trial's), instead of the resistance
+    felt on contact frames only (0 before the hands touch). In the data the lean against
+    a heavy load starts before the hands touch the object, so a network that feels the
+    resistance only on contact has nothing to set its approach by (baselines stage 12)"""
+    gate_inputs: str = "phase"
+    """mixture of experts: the input parts (``features.input_layout`` names, comma-separated)
+    the gating network sees: the phase (the local phases of the PAE) by default, as NSM's
+    and SAMP's; FORCE's and force-no-contact's (since baselines stage 12) also the action
+    (``goal``) and the resistance, so the blend of experts changes with the load: with
+    the phase alone FORCE's lean did not follow the resistance (Figure 5, swept r 0.03),
+    with the three it does (0.48; pushes 0.69)"""
+    history_noise: float = 0.0
+    """mixture of experts: Gaussian noise of this standard deviation (in normalised units)
+    added in training to each clip's first pose, velocity and rotation inputs, so the
+    network has to take the motion from its other inputs too (0: none)"""
     experiment: bool = False
     """an experiment: trained and scored when named, not in the default comparison"""
     description: str = ""
@@ -82,15 +99,25 @@ NSM_PAPER, NSM_URL = "Starke et al., SIGGRAPH Asia 2019", "https://doi.org/10.11
 SAMP_PAPER, SAMP_URL = "Hassan et al., ICCV 2021", "https://samp.is.tue.mpg.de/"
 INTERDIFF_PAPER, INTERDIFF_URL = "Xu et al., ICCV 2023", "https://arxiv.org/abs/2308.16905"
 METHODS = {m.name: m for m in [
-    MethodSpec("force", "moe", "full", True, scheduled=True, description="FORCE: MNet with "
-               "the intuitive-physics encoding, CNet contacts and arm IK, trained with "
+    MethodSpec("force", "moe", "full", True, scheduled=True, resistance_known=True,
+               gate_inputs="phase,goal,resistance",
+               description="FORCE: MNet with the intuitive-physics encoding (the task's "
+               "resistance known from the start), CNet contacts and arm IK, trained with "
                "scheduled sampling", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-1step", "moe", "full", True, experiment=True,
                description="FORCE trained one step ahead (experiment; FORCE until stage 11)",
                paper=FORCE_PAPER, url=FORCE_URL),
+    MethodSpec("force-phase-gate", "moe", "full", True, scheduled=True, resistance_known=True,
+               experiment=True, description="FORCE with its gating on the phase alone "
+               "(experiment; stage 12's first run)", paper=FORCE_PAPER, url=FORCE_URL),
+    MethodSpec("force-history-noise", "moe", "full", True, scheduled=True,
+               resistance_known=True, history_noise=1.0, experiment=True,
+               description="FORCE gated on the phase alone, its motion history noised in "
+               "training (experiment)", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-physics", "moe", "none", True, scheduled=True,
                description="FORCE without the physics encoding", paper=FORCE_PAPER, url=FORCE_URL),
-    MethodSpec("force-no-contact", "moe", "full", False, scheduled=True,
+    MethodSpec("force-no-contact", "moe", "full", False, scheduled=True, resistance_known=True,
+               gate_inputs="phase,goal,resistance",
                description="FORCE without contact prediction", paper=FORCE_PAPER, url=FORCE_URL),
     MethodSpec("force-no-resistance", "moe", "no-resistance", True, scheduled=True,
                description="FORCE without the resistance input", paper=FORCE_PAPER, url=FORCE_URL),

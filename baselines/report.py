@@ -373,6 +373,56 @@ def findings(cfg, scores: dict) -> tuple[list[str], dict]:
     return notes, pairs
 
 
+AGAINST_DATA = ("non_collision_pct", "foot_slide_cm", "foot_slide_cm_s")
+"""Offline figures a method is also compared with the data on (the ground truth of the
+same test sequences): where FORCE's ordering against a baseline does not hold, whether
+either is off the data's own figure says why"""
+
+
+def against_data(table, keys: tuple[str, ...] = AGAINST_DATA, resamples: int = 1000,
+                 seed: int = 0) -> dict[str, dict]:
+    """Per metric of ``keys``: the method's figure, the data's on the same rows, and the
+    difference (method - data) with its paired 95 % bootstrap interval; also the mean
+    foot steps and stance seconds per sequence of both (the per-step foot slide divides
+    by the steps the stance detector finds).
+
+    table : a :class:`benchmark.table.Table` of offline scoring rows (with ``gt_``
+    columns)."""
+    from benchmark.bootstrap import resample_indices
+
+    idx = resample_indices(len(table), resamples, seed)
+    out: dict[str, dict] = {}
+    for key in keys:
+        m = registry.BY_KEY[key]
+        a, d = m.compute(table), m.reference(table)
+        diff = m.batch(table, idx) - np.asarray(m.data_aggregate(table, idx), np.float64)
+        diff = diff[np.isfinite(diff)]
+        out[key] = {"method": a, "data": d,
+                    "difference": None if a is None or d is None else a - d,
+                    "ci95": [float(v) for v in np.percentile(diff, [2.5, 97.5])]
+                    if diff.size > 1 else None}
+    for col in ("foot_steps", "foot_stance_s"):
+        out[col] = {"method": float(np.nanmean(table.col(col))),
+                    "data": float(np.nanmean(table.col(f"gt_{col}")))}
+    return out
+
+
+def against_data_note(name: str, comp: dict) -> str:
+    """One line of RESULTS.md's findings for an :func:`against_data` comparison."""
+    parts = []
+    for key in AGAINST_DATA:
+        v = comp.get(key)
+        if v is None or v["difference"] is None:
+            continue
+        ci = v["ci95"] or [None, None]
+        parts.append(f"{key} {v['method']:.2f} against {v['data']:.2f}, "
+                     f"{v['difference']:+.2f} [{_numstr(ci[0], 2)}, {_numstr(ci[1], 2)}]")
+    steps, stance = comp["foot_steps"], comp["foot_stance_s"]
+    return (f"{name} against the data (the same test sequences, offline): " + "; ".join(parts)
+            + f"; per sequence {steps['method']:.1f} steps over {stance['method']:.1f} s of "
+            f"stance, the data's {steps['data']:.1f} over {stance['data']:.1f} s")
+
+
 def method_seconds(entry: dict) -> float:
     """A method's training, rollout and scoring seconds: of a score (this run's) or of
     a :func:`results_doc` entry (results.json's, merged ones included)."""
@@ -456,6 +506,22 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
         analyses = merge_earlier(dest, doc, split_hash(ds, "train"))
     if (div_note := diversity_note(doc["methods"])) is not None:
         notes.append(div_note)  # over the merged methods too
+    doc["against_data"] = {}
+    for name in ("force",) + BASELINE_NAMES:  # over the merged methods' rows too
+        rows = rows_file(out, name, "offline") if name in scores else None
+        rows = rows or rows_file(dest, name, "offline")
+        if name not in doc["methods"] or rows is None:
+            continue
+        from benchmark.scoring import scored_rows
+        from core.errors import SchemaError
+
+        try:
+            comp = against_data(scored_rows(rows, cfg.data)[1])
+        except SchemaError as err:
+            notes.append(f"{name} against the data: not compared: {err}")
+            continue
+        doc["against_data"][name] = comp
+        notes.append(against_data_note(name, comp))
     atomic_write_json(dest / "results.json", doc)
     atomic_write_text(dest / "RESULTS.md", results_markdown(
         doc["methods"], doc["settings"], notes, doc["online_outcomes"], analyses))

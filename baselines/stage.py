@@ -82,8 +82,13 @@ class BaselinesStage:
     """Train, predict and score each method (one item per method)."""
 
     name = "baselines"
-    version = "11"
-    """11: FORCE and its ablations train with scheduled sampling (``MethodSpec.scheduled``;
+    version = "12"
+    """12: FORCE and force-no-contact see the task's resistance from the episode's first
+    frame (``MethodSpec.resistance_known``; was: felt on contact frames only), and their
+    mixture's gating sees the action and the resistance beside the phase
+    (``MethodSpec.gate_inputs``), so their checkpoints retrain (FORCE seed 0: Figure 5's
+    swept r 0.03 -> 0.48, online trials 0.07 -> 0.61; online success 93.3 -> 80.0 %);
+    11: FORCE and its ablations train with scheduled sampling (``MethodSpec.scheduled``;
     their checkpoints retrain), and FORCE is also rolled out on the online trials with
     the resistance swept (``sweep_methods``, ``submissions/<method>_sweep.npz``) for the
     paper's Figure 5 (FORCE seed 0: 18.5 -> 9.4 cm offline MPJPE, 98.3 -> 93.3 % online);

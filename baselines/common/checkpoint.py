@@ -91,11 +91,27 @@ class OutputsToInputs:
             self.xs.divisor[sl_in]).to(dev)
 
 
+def gate_columns(spec: MethodSpec) -> list[int]:
+    """The input columns the mixture's gating network sees (``spec.gate_inputs``)."""
+    from core.errors import ConfigError
+
+    lin = input_layout(spec.physics)
+    cols = []
+    for part in (p.strip() for p in spec.gate_inputs.split(",") if p.strip()):
+        if part not in lin:
+            raise ConfigError(f"method {spec.name!r}: gate_inputs names {part!r}, which is not "
+                              f"one of its inputs ({', '.join(n for n, _ in lin.parts)})")
+        cols += list(range(lin[part].start, lin[part].stop))
+    if not cols:
+        raise ConfigError(f"method {spec.name!r}: gate_inputs names no input")
+    return cols
+
+
 def build_motion_net(spec: MethodSpec) -> torch.nn.Module:
     """The method's motion network, built by its family for the feature layout of its
     physics inputs."""
     lin, lout = input_layout(spec.physics), output_layout(spec.physics)
-    gate = list(range(lin["phase"].start, lin["phase"].stop))
+    gate = gate_columns(spec)
     return family(spec.family).build(spec, lin.size, lout.size, gate)
 
 

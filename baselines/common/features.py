@@ -112,6 +112,25 @@ def resistance_unit(resistance: np.ndarray) -> np.ndarray:
     return np.maximum(r.max(axis=-1) if r.shape[-1] else 0.0, FORCE_UNIT_FLOOR_N)
 
 
+def task_resistance(resistance: np.ndarray) -> np.ndarray:
+    """resistance : (..., T) N, per frame (0 off contact; padding 0)  ->  (...,) N: the
+    resistance the episode's task sets (constant over its contact frames in the FORCE
+    release), 0 where no frame has one."""
+    r = np.asarray(resistance, dtype=np.float64)
+    return r.max(axis=-1) if r.shape[-1] else np.zeros(r.shape[:-1])
+
+
+def with_known_resistance(tr: Tracks, known: bool) -> Tracks:
+    """``tr`` with :attr:`Tracks.task_resistance` from its resistance track where
+    ``known`` (``MethodSpec.resistance_known``), else ``tr`` itself; the arrays are shared,
+    not copied."""
+    from dataclasses import replace
+
+    if not known:
+        return tr
+    return replace(tr, task_resistance=task_resistance(tr.resistance))
+
+
 def force_features(force: np.ndarray) -> np.ndarray:
     """force : (..., 3) in the root frame (units of :func:`force_unit`)  ->  (..., 4):
     x, y, z and the length of the horizontal part (x, z).
@@ -236,6 +255,11 @@ class Tracks:
     velocity: np.ndarray | None = None
     """(B, T, 22, 3) m/s world joint velocities, where known (a rollout's own predicted
     velocities); None: finite differences of ``joints``"""
+    task_resistance: np.ndarray | None = None
+    """(B,) N, each episode's resistance as its task sets it, known from its first frame
+    (:func:`task_resistance`); where given, the network's resistance input is this at
+    every frame (``MethodSpec.resistance_known``); None: the per-frame ``resistance``,
+    felt on contact frames only"""
     force_scale: np.ndarray | None = None
     """(B,) N, each episode's force unit (:func:`force_unit`) where it is known ahead
     (an online trial's resistance, before any hand feels it); None: from ``resistance``"""
@@ -305,7 +329,8 @@ def build_inputs(tr: Tracks, ep: np.ndarray, t: np.ndarray, physics: str,
     if "force" in layout:
         vals["force"] = encode_force(tr.force[e2, s], yw, force_unit(tr, ep, physics))
     if "resistance" in layout:
-        vals["resistance"] = tr.resistance[ep, t][:, None]
+        vals["resistance"] = (tr.resistance[ep, t] if tr.task_resistance is None
+                              else np.asarray(tr.task_resistance, np.float64)[ep])[:, None]
     if "contacts" in layout:
         vals["contacts"] = tr.contacts[e2, s]
     return layout.assemble(vals)

@@ -30,9 +30,12 @@ network, and writes frame t+1:
   hands at 1 (the task is to take hold with them). The resistance it sees is the
   trial's while a hand touches the object and 0 before, as in the data (where
   resistance is set on contact frames only;
-  a resistance felt from the first frame on kept FORCE's hands off the object: on 24
-  trials of the full release the object moved 20 cm in 29 % of trials, 46 % with both
-  changes); the object-motion test always uses the trial's resistance. Likewise the
+  a resistance felt from the first frame on by a network trained on the felt one kept
+  FORCE's hands off the object: on 24 trials of the full release the object moved 20 cm
+  in 29 % of trials, 46 % with both changes); a method trained on the task's resistance
+  from the first frame (``MethodSpec.resistance_known``: FORCE, since stage 12) sees the
+  trial's from the first frame (``Tracks.task_resistance``); the object-motion test
+  always uses the trial's resistance. Likewise the
   force fed back is 0 while no hand touches the object (only contact frames carry force
   in the data), and for a method given the resistance (FORCE) the force window's future
   samples during the interaction are the plan's: the force that works against the
@@ -84,6 +87,7 @@ from baselines.common.features import (
     input_layout,
     output_layout,
     resistance_unit,
+    task_resistance,
 )
 from baselines.common.frames import from_root, orient_yaw, to_root, yaw_matrix
 from baselines.common.ik import ARMS, SPINE, axis_rotation, bend, bend_axis, bend_for_reach, reach
@@ -434,7 +438,13 @@ class Rollout:
                     velocity=np.zeros((n, t, 22, 3)),
                     force_scale=np.array([resistance_unit(
                         e.ctrl["resistance"] if e.ctrl is not None
-                        else np.array([e.ep.trial.resistance_N])) for e in eps]))
+                        else np.array([e.ep.trial.resistance_N])) for e in eps]),
+                    # the task's resistance, known from the first frame where the method
+                    # is given it so (MethodSpec.resistance_known)
+                    task_resistance=np.array([task_resistance(
+                        e.ctrl["resistance"] if e.ctrl is not None
+                        else np.array([e.ep.trial.resistance_N])) for e in eps])
+                    if self.spec.resistance_known else None)
         self._windows = None
         sub_trans, sub_rot = np.zeros((n, t, 3)), np.tile(np.eye(3), (n, t, 1, 1))
         still = windows_for(np.repeat(self.b.rest_pose[None], 61, 0), np.zeros((61, 3)),

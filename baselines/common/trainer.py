@@ -34,6 +34,7 @@ from baselines.common.features import (
     input_layout,
     output_layout,
     root_rotations,
+    with_known_resistance,
 )
 from baselines.common.frames import to_root
 from baselines.common.phase import PeriodicAutoencoder, windows_for
@@ -318,7 +319,7 @@ def _validation(val: Tracks | None, spec: MethodSpec, pae, xs: Stats, ys: Stats,
         return None
     fill_phases(pae, val)
     vep, vt = sample_index(val)
-    vx, vy = features(val, vep, vt, spec.physics)
+    vx, vy = features(with_known_resistance(val, spec.resistance_known), vep, vt, spec.physics)
     return (torch.from_numpy(xs.norm(vx).astype(np.float32)).to(device),
             torch.from_numpy(ys.norm(vy).astype(np.float32)).to(device), vep, vt)
 
@@ -395,7 +396,7 @@ def train_on(spec: MethodSpec, data: TrainingData, cfg: TrainConfig,
         pae, pae_hist = train_pae(tracks, cfg, progress)
     fill_phases(pae, tracks)
     ep, t = sample_index(tracks)
-    xa, ya = features(tracks, ep, t, spec.physics)
+    xa, ya = features(with_known_resistance(tracks, spec.resistance_known), ep, t, spec.physics)
     xs, ys = Stats.of(xa), Stats.of(ya)
     jitter_force_inputs(xa, spec.physics, cfg.force_input_jitter, cfg.seed)
     x = torch.from_numpy(xs.norm(xa).astype(np.float32)).to(device)

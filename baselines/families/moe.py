@@ -30,6 +30,13 @@ class MixtureFamily(Family):
         (:func:`baselines.families.fed_back`)."""
         clip = self.clip_length(spec)
         cur = x[idx]
+        if spec.history_noise > 0:
+            import torch
+
+            cur = cur.clone()
+            cols = history_columns(spec)
+            noise = torch.randn((len(idx), len(cols)), generator=gen, device="cpu")
+            cur[:, cols] += spec.history_noise * noise.to(cur.device)
         loss = 0.0
         for k in range(clip):
             pred = net(cur)
@@ -38,6 +45,15 @@ class MixtureFamily(Family):
                 break
             cur = fed_back(spec, x, idx + k + 1, pred, p, gen, convert)
         return loss / clip
+
+
+def history_columns(spec) -> list[int]:
+    """The input columns of the motion's own history: pose (joints and velocities) and
+    rotations."""
+    from baselines.common.features import input_layout
+
+    lin = input_layout(spec.physics)
+    return [c for part in ("pose", "rotations") for c in range(lin[part].start, lin[part].stop)]
 
 
 register(MixtureFamily())

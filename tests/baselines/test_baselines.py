@@ -35,7 +35,7 @@ from baselines.common.trainer import (
     train_pae,
     training_tracks,
 )
-from baselines.methods import METHODS, method
+from baselines.methods import METHODS, MethodSpec, method
 from benchmark.checker import check_against, check_submission
 from benchmark.controller import offline_episode, online_episode, run_protocol
 from benchmark.data import Dataset, split_hash
@@ -604,6 +604,48 @@ def test_online_resistance_is_felt_only_on_touch(ds, force_bundle):
     assert roll._resistance(tr, 0, e, 0) == pytest.approx(trial.resistance_N)
 
 
+def test_a_known_resistance_is_the_tasks_from_the_first_frame(ds, force_bundle):
+    """FORCE (``resistance_known``) sees each episode's resistance from its first frame,
+    in training (the sequence's largest, also before the hands touch) and at run time
+    (online the trial's, offline the given signal's largest), while the felt track stays
+    0 until a hand touches; a method without it sees the felt track."""
+    from baselines.common.features import task_resistance, with_known_resistance
+
+    assert method("force").resistance_known and not method("nsm+").resistance_known
+    _, _, tracks = training_tracks(ds, "train")
+    ep, t = sample_index(tracks)
+    col = input_layout("full")["resistance"]
+    task = tracks.resistance.max(axis=1)
+    felt = build_inputs(tracks, ep, t, "full")[:, col][:, 0]
+    known = build_inputs(with_known_resistance(tracks, True), ep, t, "full")[:, col][:, 0]
+    np.testing.assert_allclose(felt, tracks.resistance[ep, t], rtol=1e-6)
+    np.testing.assert_allclose(known, task[ep], rtol=1e-6)
+    before = (tracks.resistance[ep, t] == 0) & (task[ep] > 0)
+    assert before.sum() > 10            # frames before the hands touch: 0 felt, known > 0
+    assert with_known_resistance(tracks, False) is tracks
+    np.testing.assert_allclose(task_resistance(np.zeros((2, 0))), [0.0, 0.0])
+    # the trained network's input statistics are the known resistance's
+    np.testing.assert_allclose(force_bundle.x_stats.mean[col][0], known.mean(), rtol=1e-4)
+
+    trials = [tr for tr in online_trials(ds).trials if tr.action == "push"][:2]
+    seq = ds.sequences("test")[0]
+    for bundle, expect_known in ((force_bundle, True), (dataclasses.replace(
+            force_bundle, spec=dataclasses.replace(force_bundle.spec,
+                                                   resistance_known=False)), False)):
+        roll = Rollout(bundle, ds)
+        eps = [roll._episode(online_episode(tr)) for tr in trials] + [
+            roll._episode(offline_episode(seq))]
+        tr, _, _ = roll._tracks(eps)
+        assert not tr.resistance[:2].any()  # the felt track: nothing before a touch
+        x0 = build_inputs(tr, np.arange(3), np.zeros(3, int), "full")[:, col][:, 0]
+        if expect_known:
+            np.testing.assert_allclose(x0, [trials[0].resistance_N, trials[1].resistance_N,
+                                            float(np.max(eps[2].ctrl["resistance"]))])
+        else:
+            assert tr.task_resistance is None
+            np.testing.assert_allclose(x0[:2], 0.0)
+
+
 def test_online_force_is_fed_back_only_where_a_hand_touches(ds, force_bundle):
     """In the data only contact frames carry force: online the network's own force is
     fed back as 0 while no hand touches the object, now and at the future samples where
@@ -1116,3 +1158,96 @@ def test_experiments_run_when_named_and_stay_out_of_the_default_comparison():
     assert BaselinesConfig(data="x").methods == comparison()
     assert "force-1step (moe, experiment)" in methods_help()
     assert method("force-1step").name == "force-1step"  # runnable by name
+
+
+def test_a_method_is_compared_with_the_data_on_the_same_rows():
+    """against_data: the method minus the ground truth of the same sequences, paired;
+    a method that is the data differs by 0, one whose planted feet travel twice as far
+    slides twice the data's figure per step and per second of stance."""
+    from baselines.report import against_data, against_data_note
+    from benchmark.table import Table
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for _ in range(12):
+        gt = {"non_collision_pct": float(rng.uniform(60, 95)),
+              "foot_travel_m": float(rng.uniform(0.5, 2.0)),
+              "foot_steps": float(rng.integers(10, 40)), "foot_stance_s": float(rng.uniform(5, 25))}
+        rows.append({**gt, **{f"gt_{k}": v for k, v in gt.items()}})
+    same = against_data(Table(rows))
+    for key in ("non_collision_pct", "foot_slide_cm", "foot_slide_cm_s"):
+        assert same[key]["difference"] == pytest.approx(0.0, abs=1e-9)
+        assert same[key]["ci95"] == pytest.approx([0.0, 0.0], abs=1e-9)
+    slid = against_data(Table([{**r, "foot_travel_m": 2 * r["gt_foot_travel_m"],
+                                "non_collision_pct": r["gt_non_collision_pct"] - 5} for r in rows]))
+    for key in ("foot_slide_cm", "foot_slide_cm_s"):
+        assert slid[key]["difference"] == pytest.approx(slid[key]["data"])
+        assert slid[key]["ci95"][0] > 0
+    assert slid["non_collision_pct"]["difference"] == pytest.approx(-5.0)
+    assert slid["foot_steps"]["method"] == pytest.approx(slid["foot_steps"]["data"])
+    line = against_data_note("force", slid)
+    assert line.startswith("force against the data") and "non_collision_pct" in line
+
+
+def test_the_gating_sees_the_inputs_a_method_names():
+    """``gate_inputs``: the mixture's gating network reads the named parts' columns (the
+    phase by default; FORCE's since stage 12 also the action and the resistance); a part
+    the method does not have is a clear error."""
+    from baselines.common.checkpoint import build_motion_net, gate_columns
+    from core.errors import ConfigError
+
+    lin = input_layout("full")
+    force = method("force")
+    phase_only = dataclasses.replace(force, gate_inputs=MethodSpec.gate_inputs)
+    assert MethodSpec.gate_inputs == "phase"
+    assert gate_columns(phase_only) == list(range(lin["phase"].start, lin["phase"].stop))
+    wide = dataclasses.replace(force, gate_inputs="phase, goal,resistance")
+    cols = gate_columns(wide)
+    assert cols == (list(range(lin["phase"].start, lin["phase"].stop))
+                    + list(range(lin["goal"].start, lin["goal"].stop)) + [lin["resistance"].start])
+    assert gate_columns(force) == cols == gate_columns(method("force-no-contact"))
+    net = build_motion_net(wide)
+    assert net.gating.net[0].in_features == len(cols)
+    x = torch.zeros((3, lin.size))
+    x[:, lin["resistance"].start] = torch.tensor([-1.0, 0.0, 2.0])
+    g = net.gate(x)                              # the resistance alone changes the blend
+    assert not torch.allclose(g[0], g[2])
+    g = build_motion_net(phase_only).gate(x)     # the phase alone: the same blend
+    assert torch.allclose(g[0], g[2])
+    with pytest.raises(ConfigError, match="resistance"):
+        gate_columns(dataclasses.replace(method("nsm"), gate_inputs="phase,resistance"))
+
+
+def test_history_noise_perturbs_only_the_first_frames_own_motion(ds):
+    """``history_noise``: the clip's first input has noise on its pose, velocity and
+    rotation columns only (the loss differs from the noiseless one), seeded."""
+    from baselines.families import family
+    from baselines.families.moe import history_columns
+
+    spec = dataclasses.replace(method("force"), scheduled_clip=2)
+    noisy = dataclasses.replace(spec, history_noise=1.0)
+    x, y, ep, t, conv = _normalised_samples(ds, spec.physics)
+    lin = input_layout(spec.physics)
+    cols = history_columns(spec)
+    assert cols == list(range(lin["pose"].start, lin["pose"].stop)) + list(
+        range(lin["rotations"].start, lin["rotations"].stop))
+    seen = []
+
+    class Spy(torch.nn.Module):
+        def forward(self, v):
+            seen.append(v.clone())
+            return torch.zeros((len(v), y.shape[1]))
+
+    idx = torch.from_numpy(np.flatnonzero((ep[1:] == ep[:-1]) & (t[1:] == t[:-1] + 1))[:32])
+    fam = family("moe")
+    clean = fam.loss(spec, Spy(), x, y, idx, torch.Generator().manual_seed(0), 0.0, conv)
+    first_clean = seen[0]
+    seen.clear()
+    fam.loss(noisy, Spy(), x, y, idx, torch.Generator().manual_seed(0), 0.0, conv)
+    diff = seen[0] - first_clean
+    rest = np.ones(lin.size, bool)
+    rest[cols] = False
+    assert diff[:, cols].std() == pytest.approx(1.0, rel=0.1)
+    assert float(diff[:, rest].abs().max()) == 0.0
+    torch.testing.assert_close(seen[1], x[idx + 1])     # later frames: the data's (p = 0)
+    assert torch.isfinite(clean)
