@@ -121,6 +121,12 @@ def sweep_trials(trials, capacity_N: dict[str, float], masses=SWEEP_KG) -> list:
     return out
 
 
+def sequence_moved(seq) -> bool:
+    """Whether a release sequence's object moved: its outcome is not ``failed`` (a
+    sequence without an outcome counts as moved)."""
+    return "outcome" not in seq.data or str(seq["outcome"]) != "failed"
+
+
 def before_contact(active: np.ndarray, frames: int) -> np.ndarray:
     """active : (T,) bool interaction frames  ->  (T,) bool: the ``frames`` frames before
     the first one (fewer where it comes sooner; none without an interaction frame)."""
@@ -149,7 +155,7 @@ def data_series(dataset, before_s: float = 0.0) -> Series:
         shift.append(np.nan if c is None else c)
         acts.append(seq.action)
         objs.append(str(seq["obj_id"]))
-        moved.append(str(seq["outcome"]) != "failed" if "outcome" in seq.data else True)
+        moved.append(sequence_moved(seq))
     acts = np.array(acts)
     return Series(np.array(res), lean(np.array(shift), acts), acts, np.array(objs),
                   np.array(moved, dtype=bool))
@@ -223,8 +229,8 @@ def resistance_probe(bundle, dataset, splits=("val", "test"), scales=PROBE_SCALE
     from benchmark import metrics
     from benchmark.controller import offline_episode
 
-    seqs = [s for sp in splits for s in dataset.sequences(sp) if s.action in actions
-            and ("outcome" not in s.data or str(s["outcome"]) != "failed")]
+    seqs = [s for sp in splits for s in dataset.sequences(sp)
+            if s.action in actions and sequence_moved(s)]
     acts = np.array([s.action for s in seqs])
 
     def mean_lean(joints_of) -> dict[str, float]:

@@ -506,15 +506,15 @@ def write_results(cfg, ds, scores: dict, trials, seconds: float) -> dict[str, Pa
         analyses = merge_earlier(dest, doc, split_hash(ds, "train"))
     if (div_note := diversity_note(doc["methods"])) is not None:
         notes.append(div_note)  # over the merged methods too
+    from benchmark.scoring import scored_rows
+    from core.errors import SchemaError
+
     doc["against_data"] = {}
     for name in ("force",) + BASELINE_NAMES:  # over the merged methods' rows too
         rows = rows_file(out, name, "offline") if name in scores else None
         rows = rows or rows_file(dest, name, "offline")
         if name not in doc["methods"] or rows is None:
             continue
-        from benchmark.scoring import scored_rows
-        from core.errors import SchemaError
-
         try:
             comp = against_data(scored_rows(rows, cfg.data)[1])
         except SchemaError as err:

@@ -22,7 +22,7 @@ from baselines.families import family
 from baselines.methods import MethodSpec
 from baselines.networks import ContactVAE
 from core.atomic_io import atomic_path
-from core.errors import SchemaError
+from core.errors import ConfigError, SchemaError
 
 FORMAT = "forcekit.baseline/4"
 """4: each force sample has a fourth channel, its horizontal part's length
@@ -93,8 +93,6 @@ class OutputsToInputs:
 
 def gate_columns(spec: MethodSpec) -> list[int]:
     """The input columns the mixture's gating network sees (``spec.gate_inputs``)."""
-    from core.errors import ConfigError
-
     lin = input_layout(spec.physics)
     cols = []
     for part in (p.strip() for p in spec.gate_inputs.split(",") if p.strip()):

@@ -108,8 +108,7 @@ def resistance_unit(resistance: np.ndarray) -> np.ndarray:
     """resistance : (..., T) N, per frame (0 off contact)  ->  (...,) N: the episode's
     resistance (it is constant over its contact frames in the FORCE release), at least
     ``FORCE_UNIT_FLOOR_N``."""
-    r = np.asarray(resistance, dtype=np.float64)
-    return np.maximum(r.max(axis=-1) if r.shape[-1] else 0.0, FORCE_UNIT_FLOOR_N)
+    return np.maximum(task_resistance(resistance), FORCE_UNIT_FLOOR_N)
 
 
 def task_resistance(resistance: np.ndarray) -> np.ndarray:

@@ -427,6 +427,8 @@ class Rollout:
     def _tracks(self, eps: list[_Episode]) -> tuple[Tracks, np.ndarray, np.ndarray]:
         n = len(eps)
         t = max(e.frames for e in eps)
+        res = [e.ctrl["resistance"] if e.ctrl is not None  # each episode's, in N
+               else np.array([e.ep.trial.resistance_N]) for e in eps]
         tr = Tracks(origin=np.zeros((n, t, 3)), yaw=np.zeros((n, t)),
                     joints=np.zeros((n, t, 22, 3)), actions=np.zeros((n, t, 5)),
                     force=np.zeros((n, t, 3)), contacts=np.zeros((n, t, 2)),
@@ -436,14 +438,10 @@ class Rollout:
                     geometry=[geometry_for(self.ds, e.ep.object) for e in eps],
                     rotations=np.zeros((n, t, 22, 6)), goal=np.stack([e.goal for e in eps]),
                     velocity=np.zeros((n, t, 22, 3)),
-                    force_scale=np.array([resistance_unit(
-                        e.ctrl["resistance"] if e.ctrl is not None
-                        else np.array([e.ep.trial.resistance_N])) for e in eps]),
+                    force_scale=np.array([resistance_unit(r) for r in res]),
                     # the task's resistance, known from the first frame where the method
                     # is given it so (MethodSpec.resistance_known)
-                    task_resistance=np.array([task_resistance(
-                        e.ctrl["resistance"] if e.ctrl is not None
-                        else np.array([e.ep.trial.resistance_N])) for e in eps])
+                    task_resistance=np.array([task_resistance(r) for r in res])
                     if self.spec.resistance_known else None)
         self._windows = None
         sub_trans, sub_rot = np.zeros((n, t, 3)), np.tile(np.eye(3), (n, t, 1, 1))
